@@ -1,0 +1,231 @@
+"""What both formulations share: samples of (q, q̇, q̈) → torques → criterion and inequalities.
+
+A formulation is a nonlinear program over a parameter vector p (knot values and t_f):
+
+    min f(p)  s.t.  c(p) ≤ 0 (inequalities on the sampling grid),  h(p) = 0 (equalities),
+              d(p) ≤ 0 (the domain of definition (23), cheap, without any robot function).
+
+The solver asks ``domain`` first and ``evaluate`` only where the domain holds.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+import pinocchio as pin
+
+from mjtraj import constraints, criteria
+from mjtraj.dynamics import inverse_dynamics
+from mjtraj.spline import Grid, SplineTrajectory
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Values and Jacobians of a formulation at one p (robot functions evaluated once)."""
+
+    f: float
+    df: np.ndarray
+    c: np.ndarray
+    dc: np.ndarray
+    h: np.ndarray
+    dh: np.ndarray
+
+
+@dataclass(frozen=True)
+class JointSamples:
+    """(q, q̇, q̈) on a grid (S, n) each, and their Jacobians with respect to p (S, n, n_params)."""
+
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    dq: np.ndarray | None = None
+    dv: np.ndarray | None = None
+    da: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Verification:
+    """A solution checked on a grid denser than the optimizer's (DESIGN §7)."""
+
+    energy: float  # exact criterion (28), J
+    energy_smoothed: float  # the criterion the optimizer minimized, on its own grid, J
+    path_violation: float  # max |g| of the path/contact constraint (5), m
+    constraint_violation: float  # max positive part of every inequality, natural units
+    constraint_violation_by_kind: dict[str, float]
+
+
+@dataclass
+class Counters:
+    """Robot-function evaluations, domain evaluations, and evaluations outside the domain."""
+
+    evaluations: int = 0
+    domain_evaluations: int = 0
+    out_of_domain: int = 0
+
+
+@dataclass
+class TrajectoryFormulation(ABC):
+    """Common part of the full (II-C) and reduced (II-D) formulations."""
+
+    phase: object
+    n_phases: int
+    per_phase: int = 8
+    t_f0: float = 1.0  # initial final time of the quintic initial guess, s
+    t_f_bounds: tuple[float, float] = (0.05, 20.0)
+    smoothing: float = 0.01  # δ of the smoothed max in (28), W
+    counters: Counters = field(default_factory=Counters)
+
+    def __post_init__(self):
+        self.robot = self.phase.robot
+        self.grid = Grid(self.n_phases, self.per_phase)
+        self._data = self.robot.pin_model.createData()
+        self._splines: dict[Grid, SplineTrajectory] = {}
+
+    def spline(self, grid: Grid) -> SplineTrajectory:
+        """The knot layout sampled on a grid (cached: its sampling matrices are constant)."""
+        if grid not in self._splines:
+            self._splines[grid] = SplineTrajectory(self.layout, grid)
+        return self._splines[grid]
+
+    # --- what each formulation defines ----------------------------------------------------
+    method: ClassVar[str] = ""  # "full" or "reduced"
+
+    @property
+    @abstractmethod
+    def n_params(self) -> int: ...
+
+    @abstractmethod
+    def initial_guess(self) -> np.ndarray: ...
+
+    @abstractmethod
+    def joint_samples(self, p: np.ndarray, grid: Grid, jacobian: bool) -> JointSamples: ...
+
+    @abstractmethod
+    def scale(self) -> np.ndarray:
+        """Typical magnitude of each parameter; the solver works on p / scale."""
+
+    def domain(self, p: np.ndarray, jacobian: bool = True):
+        """(23) on the sampling grid: values ≤ 0 required, and their Jacobian; empty if none."""
+        self.counters.domain_evaluations += 1
+        return np.zeros(0), np.zeros((0, p.size))
+
+    def equalities(self, p: np.ndarray, samples: JointSamples):
+        return np.zeros(0), np.zeros((0, p.size))
+
+    def path_violation(self, p: np.ndarray, grid: Grid) -> float:
+        """max |x_e(q(t)) - x_path| on a grid, from pinocchio's frame placement (independent)."""
+        s = self.joint_samples(p, grid, jacobian=False)
+        model, data = self.robot.pin_model, self._data
+        frame = self.robot.frame_id(self.phase.site)
+        worst = 0.0
+        for q in s.q:
+            pin.framesForwardKinematics(model, data, q)
+            worst = max(worst, abs(data.oMf[frame].translation[0] - self.phase.x_path))
+        return worst
+
+    # --- shared machinery -------------------------------------------------------------------
+    @property
+    def lower(self) -> np.ndarray:
+        lo = np.full(self.n_params, -np.inf)
+        lo[-1] = self.t_f_bounds[0]
+        return lo
+
+    @property
+    def upper(self) -> np.ndarray:
+        hi = np.full(self.n_params, np.inf)
+        hi[-1] = self.t_f_bounds[1]
+        return hi
+
+    def _constraint_kinds(self, grid: Grid) -> list[tuple[str, slice]]:
+        n, size = self.robot.pin_model.nv, grid.size
+        return [("joint_limits", slice(0, 2 * n * size)), ("envelope", slice(2 * n * size, 6 * n * size))]
+
+    def evaluate(self, p: np.ndarray) -> Evaluation:
+        """Criterion, inequalities and equalities with Jacobians at p (one robot evaluation)."""
+        self.counters.evaluations += 1
+        s = self.joint_samples(p, self.grid, jacobian=True)
+        f, df, c, dc = self._criterion_and_inequalities(p, s, self.grid, self.smoothing)
+        h, dh = self.equalities(p, s)
+        return Evaluation(f, df, c, dc, h, dh)
+
+    def _criterion_and_inequalities(self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True):
+        robot = self.robot
+        motors = robot.motors
+        dyn = inverse_dynamics(robot.pin_model, self._data, s.q, s.v, s.a, derivatives=jacobian)
+        u, v = dyn.u, s.v
+        h = p[-1] / self.n_phases
+        density, d_du, d_dv = criteria.energy_density(u, v, motors.resistance, motors.kem, delta)
+        f = h * float(grid.weights @ density)
+        limits = constraints.joint_limits(s.q, robot.q_lower, robot.q_upper)
+        env, env_du, env_dv = constraints.envelope(u, v, motors.torque_max, motors.speed_max)
+        c = np.concatenate([limits.ravel(), env.ravel()])
+        if not jacobian:
+            return f, None, c, None
+        du = (
+            np.einsum("sij,sjp->sip", dyn.du_dq, s.dq)
+            + np.einsum("sij,sjp->sip", dyn.du_dv, s.dv)
+            + np.einsum("sij,sjp->sip", dyn.du_da, s.da)
+        )
+        df = h * np.einsum("s,si,sip->p", grid.weights, d_du, du)
+        df += h * np.einsum("s,si,sip->p", grid.weights, d_dv, s.dv)
+        df[-1] += f / p[-1]
+        dlimits = np.concatenate([s.dq, -s.dq], axis=1)  # (S, 2n, P)
+        denv = env_du[None, :, :, None] * du[:, None] + env_dv[None, :, :, None] * s.dv[:, None]
+        dc = np.concatenate([dlimits.reshape(-1, p.size), denv.reshape(-1, p.size)])
+        return f, df, c, dc
+
+    def curvature(self, p: np.ndarray) -> np.ndarray:
+        """PSD approximation of ∇²f from first derivatives only (a Gauss-Newton matrix of (28)).
+
+        With P = R u²/K² + u θ̇ and φ the smoothed max: h Σ_s w_s Σ_j [φ''(P) ∇P ∇Pᵀ +
+        φ'(P) (2R/K²) ∇u ∇uᵀ]; the indefinite part of the mechanical power is left to BFGS.
+        """
+        s = self.joint_samples(p, self.grid, jacobian=True)
+        motors = self.robot.motors
+        dyn = inverse_dynamics(self.robot.pin_model, self._data, s.q, s.v, s.a, derivatives=True)
+        du = (
+            np.einsum("sij,sjp->sip", dyn.du_dq, s.dq)
+            + np.einsum("sij,sjp->sip", dyn.du_dv, s.dv)
+            + np.einsum("sij,sjp->sip", dyn.du_da, s.da)
+        )
+        power = criteria.joint_power(dyn.u, s.v, motors.resistance, motors.kem)
+        slope, bend = criteria.smooth_max0_derivatives(power, self.smoothing)
+        dP = (2.0 * motors.resistance * dyn.u / motors.kem**2 + s.v)[..., None] * du + dyn.u[..., None] * s.dv
+        h = p[-1] / self.n_phases
+        w = h * self.grid.weights[:, None]
+        joule = w * slope * 2.0 * motors.resistance / motors.kem**2
+        return np.einsum("sj,sjp,sjq->pq", w * bend, dP, dP) + np.einsum("sj,sjp,sjq->pq", joule, du, du)
+
+    def verify(self, p: np.ndarray, factor: int = 10) -> Verification:
+        """Exact criterion and worst violations on a grid ``factor`` times denser."""
+        dense = self.grid.denser(factor)
+        s = self.joint_samples(p, dense, jacobian=False)
+        energy, _, c, _ = self._criterion_and_inequalities(p, s, dense, 0.0, jacobian=False)
+        kinds = {name: float(max(c[sl].max(initial=-np.inf), 0.0)) for name, sl in self._constraint_kinds(dense)}
+        d = self._domain_values(p, dense)
+        if d.size:
+            kinds["ik_existence"] = float(max(d.max(), 0.0))
+        s_opt = self.joint_samples(p, self.grid, jacobian=False)
+        smoothed, _, _, _ = self._criterion_and_inequalities(p, s_opt, self.grid, self.smoothing, jacobian=False)
+        return Verification(
+            energy=energy,
+            energy_smoothed=smoothed,
+            path_violation=self.path_violation(p, dense),
+            constraint_violation=max(kinds.values()),
+            constraint_violation_by_kind=kinds,
+        )
+
+    def _domain_values(self, p: np.ndarray, grid: Grid) -> np.ndarray:
+        return np.zeros(0)
+
+    def times(self, p: np.ndarray, grid: Grid | None = None) -> np.ndarray:
+        return (grid or self.grid).times(p[-1])
+
+    def torques(self, p: np.ndarray, grid: Grid) -> tuple[JointSamples, np.ndarray]:
+        """Joint samples and the torques (1) on a grid."""
+        s = self.joint_samples(p, grid, jacobian=False)
+        dyn = inverse_dynamics(self.robot.pin_model, self._data, s.q, s.v, s.a, derivatives=False)
+        return s, dyn.u

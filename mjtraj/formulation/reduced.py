@@ -1,0 +1,75 @@
+"""Reduced formulation (II-D): Cartesian knots z_a as parameters, q_b by the inverse model.
+
+p = [z_a,k, ż_a,k, z̈_a,k for k = 1..N-1, t_f]: 3 n_z (N-1) + 1 parameters (3N - 2 for the arm).
+The path constraint holds exactly at every instant; the price is the existence constraint (23),
+outside of which nothing is defined, so the solver must keep (23) at every trial point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from mjtraj.errors import OutOfDomainError
+from mjtraj.formulation.base import JointSamples, TrajectoryFormulation
+from mjtraj.formulation.full import _knot_scale, _quintic_guess
+from mjtraj.spline import Grid, KnotLayout
+
+
+@dataclass
+class ReducedFormulation(TrajectoryFormulation):
+    method = "reduced"
+    strict: bool = True  # raise on evaluation outside (23); baselines set False (then clamped, counted)
+
+    @cached_property
+    def layout(self) -> KnotLayout:
+        return KnotLayout.rest_to_rest(np.array([self.phase.z_start]), np.array([self.phase.z_end]), self.n_phases)
+
+    @property
+    def n_params(self) -> int:
+        return self.layout.n_params
+
+    def initial_guess(self) -> np.ndarray:
+        """One quintic in z_e from the initial to the final state over t_f0 (section III-B)."""
+        return _quintic_guess(self.layout, self.t_f0)
+
+    def scale(self) -> np.ndarray:
+        return _knot_scale(self.layout, self.t_f0)
+
+    def _z_samples(self, p, grid, jacobian):
+        return self.spline(grid).evaluate(p, jacobian)
+
+    def domain(self, p: np.ndarray, jacobian: bool = True):
+        self.counters.domain_evaluations += 1
+        Z, dZ = self._z_samples(p, self.grid, jacobian)
+        values, grad = self.phase.domain(Z[0])
+        if not jacobian:
+            return values.ravel(), None
+        return values.ravel(), np.einsum("ska,sap->skp", grad, dZ[0]).reshape(-1, p.size)
+
+    def _domain_values(self, p, grid):
+        Z, _ = self._z_samples(p, grid, False)
+        return self.phase.domain(Z[0])[0].ravel()
+
+    def joint_samples(self, p: np.ndarray, grid: Grid, jacobian: bool) -> JointSamples:
+        Z, dZ = self._z_samples(p, grid, jacobian)
+        z, zd, zdd = Z
+        if grid is self.grid and np.max(self.phase.domain(z)[0]) > 0.0:
+            self.counters.out_of_domain += 1
+            if self.strict:
+                raise OutOfDomainError("robot function evaluated outside the existence domain (23)")
+            z = self.phase.clamp(z)
+        m = self.phase.task_motion(z, zd, zdd)
+        if not jacobian:
+            return JointSamples(m.q, m.qd, m.qdd)
+        dz, dzd, dzdd = dZ
+        dq = np.einsum("sia,sap->sip", m.dq_dz, dz)
+        dv = np.einsum("sia,sap->sip", m.dqd_dz, dz) + np.einsum("sia,sap->sip", m.dq_dz, dzd)
+        da = (
+            np.einsum("sia,sap->sip", m.dqdd_dz, dz)
+            + np.einsum("sia,sap->sip", m.dqdd_dzd, dzd)
+            + np.einsum("sia,sap->sip", m.dq_dz, dzdd)
+        )
+        return JointSamples(m.q, m.qd, m.qdd, dq, dv, da)

@@ -1,0 +1,55 @@
+"""Joint motion from task motion through an inverse geometric model, with derivatives (21)-(22).
+
+Let q = h(y) invert a forward model y = F(q) (square, n = m), and let the task coordinates be an
+affine function y = y0 + Y z of the parameters' coordinates z. Differentiating F(h(y)) = y:
+
+    h1 = F1⁻¹ Y
+    h2 = -F1⁻¹ F2[h1, h1]
+    h3 = -F1⁻¹ (F2[h1, h2] (three terms) + F3[h1, h1, h1])
+
+and along a motion z(t):  q̇ = h1 ż,  q̈ = h1 z̈ + h2[ż, ż]. The Jacobians of (q, q̇, q̈) with
+respect to (z, ż, z̈) then need h1, h2 and h3. Everything is batched over samples (leading axis).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class TaskMotion:
+    """(q, q̇, q̈) at every sample and their Jacobians with respect to (z, ż, z̈).
+
+    Shapes: q, qd, qdd (S, n); dq_dz etc. (S, n, m). Absent entries are structurally zero:
+    dq/dż = dq/dz̈ = dq̇/dz̈ = 0, dq̇/dż = dq̈/dz̈ = dq/dz.
+    """
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    dq_dz: np.ndarray
+    dqd_dz: np.ndarray
+    dqdd_dz: np.ndarray
+    dqdd_dzd: np.ndarray
+
+
+def joint_motion(q, F1, F2, F3, Y, z, zd, zdd) -> TaskMotion:
+    """Joint motion and its Jacobians from the forward model's derivative tensors at q = h(y).
+
+    F1 (S, n, n), F2 (S, n, n, n), F3 (S, n, n, n, n): derivatives of the forward model;
+    Y (n, m): task coordinates per parameter coordinate; z, zd, zdd (S, m).
+    """
+    F1inv = np.linalg.inv(F1)
+    h1 = F1inv @ Y  # (S, n, m)
+    h2 = -np.einsum("sij,sjkl,ska,slb->siab", F1inv, F2, h1, h1)
+    t = np.einsum("sjkl,ska,slbc->sjabc", F2, h1, h2)
+    rhs = t + t.transpose(0, 1, 3, 4, 2) + t.transpose(0, 1, 4, 2, 3)
+    rhs += np.einsum("sjklr,ska,slb,src->sjabc", F3, h1, h1, h1)
+    h3 = -np.einsum("sij,sjabc->siabc", F1inv, rhs)
+    qd = np.einsum("sia,sa->si", h1, zd)
+    h2zd = np.einsum("siab,sb->sia", h2, zd)
+    qdd = np.einsum("sia,sa->si", h1, zdd) + np.einsum("sia,sa->si", h2zd, zd)
+    dqdd_dz = np.einsum("siab,sb->sia", h2, zdd) + np.einsum("siabc,sb,sc->sia", h3, zd, zd)
+    return TaskMotion(q, qd, qdd, h1, h2zd, dqdd_dz, 2.0 * h2zd)

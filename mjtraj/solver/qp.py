@@ -1,0 +1,43 @@
+"""QP subproblems of the SQP, solved by a backend chosen by name through qpsolvers (piqp default)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import qpsolvers
+
+from mjtraj.errors import SolverError
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    """Primal step and multipliers (inequality z ≥ 0, equality y) of one QP, or found = False."""
+
+    found: bool
+    x: np.ndarray | None = None
+    z: np.ndarray | None = None
+    y: np.ndarray | None = None
+
+
+def check_backend(name: str) -> None:
+    if name not in qpsolvers.available_solvers:
+        raise SolverError(f'QP solver "{name}" is not installed; available: {", ".join(qpsolvers.available_solvers)}')
+
+
+def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, backend: str = "piqp") -> QPSolution:
+    """min ½ xᵀPx + qᵀx  s.t.  Gx ≤ h, Ax = b, lb ≤ x ≤ ub."""
+    if G is not None and G.shape[0] == 0:
+        G = h = None
+    if A is not None and A.shape[0] == 0:
+        A = b = None
+    problem = qpsolvers.Problem(P, q, G, h, A, b, lb, ub)
+    try:
+        sol = qpsolvers.solve_problem(problem, solver=backend)
+    except qpsolvers.SolverError as exc:  # wrap, do not leak the backend's exception
+        raise SolverError(f"QP backend {backend} failed: {exc}") from None
+    if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
+        return QPSolution(False)
+    z = sol.z if sol.z is not None else np.zeros(0)
+    y = sol.y if sol.y is not None else np.zeros(0)
+    return QPSolution(True, sol.x, np.maximum(z, 0.0), y)

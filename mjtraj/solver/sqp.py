@@ -1,0 +1,466 @@
+"""Our SQP: feasible three-step mode for the reduced problem (24), l1-merit mode for the full one.
+
+Feasible mode, the paper's procedure (end of II-D):
+  1. minimize max d(p), the existence constraints (23), until they hold: only d is evaluated;
+  2. minimize max c(p), the inequalities (2), (3), (4), keeping d ≤ 0 at every trial point;
+  3. minimize f(p) keeping d ≤ 0 and c ≤ 0 at every accepted iterate.
+Every trial point is checked against d before any robot function is evaluated, so the robot is
+never evaluated where its inverse geometric model does not exist. Steps 1-2 solve the minimax
+QP  min t + ½ δᵀBδ  s.t.  c + Cδ ≤ t,  d + Dδ ≤ 0;  step 3 the QP  min ∇fᵀδ + ½ δᵀBδ  s.t.
+c + Cδ ≤ -η. The margins η start at zero and are raised, constraint by constraint, by the
+linearization error seen at a rejected trial (a second-order correction), so that steps along
+active convex constraints stay feasible.
+
+Infeasible-start mode (problems with equalities, e.g. the full formulation): the QP
+min ∇fᵀδ + ½ δᵀBδ  s.t.  h + Hδ = 0, c + Cδ ≤ 0 (elastic if inconsistent), Armijo on the l1
+merit f + ν(‖h‖₁ + Σ max(c, 0)), one second-order correction against the Maratos effect.
+
+B is a damped-BFGS approximation of the Lagrangian's Hessian in scaled variables x / scale.
+Constraint rows far from active (c < -threshold) are left out of the QP; a row that blocks a
+trial step is taken in from then on.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mjtraj.solver.qp import QPSolution, check_backend, solve_qp
+from mjtraj.solver.result import STATUSES, Iteration, SolverResult
+
+
+@dataclass(frozen=True)
+class SQPOptions:
+    """Options of the SQP; tolerances are on scaled variables x / scale."""
+
+    max_iterations: int = 300  # accepted iterations, all steps together
+    tolerance: float = 1e-9  # optimality: |∇f·δ| ≤ tolerance (1 + |f|)
+    step_tolerance: float = 1e-10  # ‖δ‖∞ below which the iterate is stationary
+    feasibility_tolerance: float = 1e-9  # max |h| accepted as feasible (infeasible-start mode)
+    trust_radius: float = 0.1  # initial bound on ‖δ‖∞
+    working_set_threshold: float = 0.3  # rows with c ≥ -threshold enter the QP
+    armijo: float = 1e-4
+    max_backtracks: int = 40
+    max_corrections: int = 2  # QP re-solves with learnt margins per iteration (step 3)
+    qp_backend: str = "piqp"
+    mode: str = "auto"  # "feasible", "infeasible" or "auto" (feasible unless there are equalities)
+    callback: Callable[[Iteration], None] | None = None
+
+
+class _BFGS:
+    """Damped BFGS (Powell) on the Lagrangian; identity-scaled at the first update unless started
+    from a curvature matrix the problem provides."""
+
+    def __init__(self, n: int, start: np.ndarray | None = None):
+        self.B = np.eye(n) if start is None else start
+        self.fresh = start is None
+
+    def update(self, s: np.ndarray, r: np.ndarray) -> None:
+        sr = float(s @ r)
+        if self.fresh and sr > 1e-16:
+            self.B = np.eye(s.size) * max(float(r @ r) / sr, 1e-8)
+            self.fresh = False
+        Bs = self.B @ s
+        sBs = float(s @ Bs)
+        if sBs <= 1e-300:
+            return
+        if sr < 0.2 * sBs:
+            theta = 0.8 * sBs / (sBs - sr)
+            r = theta * r + (1 - theta) * Bs
+            sr = float(s @ r)
+        self.B += np.outer(r, r) / sr - np.outer(Bs, Bs) / sBs
+        self.B = 0.5 * (self.B + self.B.T)
+
+
+@dataclass
+class _Point:
+    """An iterate in scaled variables with what has been evaluated there."""
+
+    y: np.ndarray
+    d: np.ndarray
+    D: np.ndarray | None
+    f: float = np.nan
+    g: np.ndarray | None = None
+    c: np.ndarray | None = None
+    C: np.ndarray | None = None
+    h: np.ndarray | None = None
+    H: np.ndarray | None = None
+
+    @property
+    def evaluated(self) -> bool:
+        return self.c is not None
+
+
+@dataclass
+class SQP:
+    """The solver; one instance per solve."""
+
+    problem: object
+    options: SQPOptions = field(default_factory=SQPOptions)
+
+    def __post_init__(self):
+        check_backend(self.options.qp_backend)
+        p = self.problem
+        self.scale = np.asarray(p.scale(), dtype=float)
+        self.lower = np.asarray(p.lower) / self.scale
+        self.upper = np.asarray(p.upper) / self.scale
+        self.history: list[Iteration] = []
+        self.accepted: list[np.ndarray] = []
+        self.step_ends: dict[int, np.ndarray] = {}
+        self.radius = self.options.trust_radius
+        self.forced: set[tuple[str, int]] = set()
+
+    # --- evaluation in scaled variables -----------------------------------------------------
+    def _x(self, y):
+        return y * self.scale
+
+    def _domain(self, y) -> _Point:
+        d, D = self.problem.domain(self._x(y))
+        return _Point(y, np.asarray(d), None if D is None else D * self.scale)
+
+    def _evaluate(self, pt: _Point) -> _Point:
+        e = self.problem.evaluate(self._x(pt.y))
+        pt.f, pt.g = e.f, e.df * self.scale
+        pt.c, pt.C = e.c, e.dc * self.scale
+        pt.h, pt.H = e.h, e.dh * self.scale
+        return pt
+
+    def _curvature(self, pt: _Point) -> np.ndarray | None:
+        """The problem's PSD curvature estimate in scaled variables, regularized, if it has one."""
+        if not hasattr(self.problem, "curvature"):
+            return None
+        H = self.problem.curvature(self._x(pt.y)) * np.outer(self.scale, self.scale)
+        ridge = 1e-3 * max(float(np.max(np.diag(H))), 1e-12)
+        return H + ridge * np.eye(pt.y.size)
+
+    @staticmethod
+    def _violation(pt: _Point) -> float:
+        parts = [np.max(pt.d, initial=0.0)]
+        if pt.evaluated:
+            parts += [np.max(pt.c, initial=0.0), np.max(np.abs(pt.h), initial=0.0)]
+        return float(max(max(parts), 0.0))
+
+    def _rows(self, name: str, values: np.ndarray, floor: float) -> np.ndarray:
+        """Working set: rows at or above ``floor``, plus rows that blocked a trial before."""
+        rows = values >= floor
+        for kind, i in self.forced:
+            if kind == name:
+                rows[i] = True
+        return np.nonzero(rows)[0]
+
+    def _box(self, y):
+        r = self.radius
+        return np.maximum(self.lower - y, -r), np.minimum(self.upper - y, r)
+
+    def _record(self, step, pt: _Point, objective, step_norm, alpha):
+        it = Iteration(len(self.history) + 1, step, float(objective), self._violation(pt), float(step_norm),
+                       float(alpha), self.problem.counters.evaluations)
+        self.history.append(it)
+        self.accepted.append(self._x(pt.y))
+        if self.options.callback is not None:
+            self.options.callback(it)
+
+    def _adapt_radius(self, alpha: float, step_norm: float) -> None:
+        """The box ‖δ‖∞ ≤ radius is a safeguard, not the step control (the line search is)."""
+        if alpha == 1.0 and step_norm >= 0.9 * self.radius:
+            self.radius = min(2.0 * self.radius, 1e4)
+        elif alpha <= 0.25:
+            self.radius = max(0.5 * self.radius, 2.0 * alpha * step_norm, 1e-6)
+
+    # --- driver -----------------------------------------------------------------------------
+    def solve(self, x0: np.ndarray | None = None) -> SolverResult:
+        start = time.perf_counter()
+        p = self.problem
+        x0 = p.initial_guess() if x0 is None else np.asarray(x0, dtype=float)
+        pt = self._domain(x0 / self.scale)
+        mode = self.options.mode
+        if mode == "auto":
+            mode = "feasible"
+            if pt.d.size == 0:
+                probe = self._evaluate(_Point(pt.y, pt.d, pt.D))
+                mode = "infeasible" if probe.h.size else "feasible"
+                pt = probe
+        if mode == "feasible":
+            status, message, pt = self._feasible(pt)
+        else:
+            if not pt.evaluated:
+                pt = self._evaluate(pt)
+            status, message, pt = self._infeasible_start(pt)
+        c = p.counters
+        objective = pt.f if pt.evaluated else float(np.max(pt.d, initial=np.nan))
+        return SolverResult(
+            x=self._x(pt.y), status=status, message=message, solver=f"sqp-{mode}",
+            iterations=len(self.history), evaluations=c.evaluations, domain_evaluations=c.domain_evaluations,
+            out_of_domain=c.out_of_domain, seconds=time.perf_counter() - start, objective=float(objective),
+            violation=self._violation(pt), history=self.history, step_ends=self.step_ends, accepted=self.accepted,
+        )
+
+    def _out_of_iterations(self) -> bool:
+        return len(self.history) >= self.options.max_iterations
+
+    # --- feasible mode -------------------------------------------------------------------------
+    def _feasible(self, pt: _Point):
+        if np.max(pt.d, initial=-1.0) > 0.0:
+            ok, message, pt = self._minimax(pt, step=1)
+            if not ok:
+                return message, STATUSES.get(message, message), pt
+        self.step_ends[1] = self._x(pt.y)
+        if not pt.evaluated:
+            pt = self._evaluate(pt)
+        if np.max(pt.c, initial=-1.0) > 0.0:
+            ok, message, pt = self._minimax(pt, step=2)
+            if not ok:
+                return message, STATUSES.get(message, message), pt
+        self.step_ends[2] = self._x(pt.y)
+        status, pt = self._descend(pt)
+        self.step_ends[3] = self._x(pt.y)
+        return status, STATUSES[status], pt
+
+    def _trial_step12(self, y, step: int) -> tuple[_Point | None, np.ndarray]:
+        """Trial point for step 1 or 2; None if it breaks a kept constraint (then which rows)."""
+        trial = self._domain(y)
+        if step == 1:
+            return trial, trial.d
+        bad = np.nonzero(trial.d > 0.0)[0]
+        if bad.size:
+            return None, bad
+        self._evaluate(trial)
+        return trial, trial.c
+
+    def _minimax(self, pt: _Point, step: int):
+        """Steps 1 and 2: drive the maximum of the targets (d, then c) to ≤ 0."""
+        opts = self.options
+        bfgs = _BFGS(pt.y.size)
+        target_name = "d" if step == 1 else "c"
+        while True:
+            T, TJ = (pt.d, pt.D) if step == 1 else (pt.c, pt.C)
+            phi = float(np.max(T))
+            if phi <= 0.0:
+                return True, "", pt
+            if self._out_of_iterations():
+                return False, "iteration_limit", pt
+            tr = self._rows(target_name, T, min(phi, 0.0) - opts.working_set_threshold)
+            G = [np.hstack([TJ[tr], -np.ones((tr.size, 1))])]
+            hh = [-T[tr]]
+            kr = np.zeros(0, dtype=int)
+            if step == 2:
+                kr = self._rows("d", pt.d, -opts.working_set_threshold)
+                G.append(np.hstack([pt.D[kr], np.zeros((kr.size, 1))]))
+                hh.append(-pt.d[kr])
+            n = pt.y.size
+            P = np.zeros((n + 1, n + 1))
+            P[:n, :n] = bfgs.B
+            q = np.zeros(n + 1)
+            q[-1] = 1.0
+            lo, hi = self._box(pt.y)
+            sol = solve_qp(P, q, np.vstack(G), np.concatenate(hh), lb=np.append(lo, -np.inf), ub=np.append(hi, np.inf),
+                           backend=opts.qp_backend)
+            if not sol.found:
+                return False, "qp_failed", pt
+            delta, t_model = sol.x[:n], sol.x[n]
+            predicted = phi - t_model
+            if predicted <= opts.tolerance * (1.0 + abs(phi)) or np.max(np.abs(delta)) <= opts.step_tolerance:
+                return False, "infeasible", pt
+            alpha, trial = 1.0, None
+            for _ in range(opts.max_backtracks):
+                cand, values = self._trial_step12(pt.y + alpha * delta, step)
+                if cand is None:
+                    self.forced.update(("d", int(i)) for i in values)
+                elif np.max(values) <= phi - opts.armijo * alpha * predicted:
+                    trial = cand
+                    break
+                alpha *= 0.5
+            if trial is None:
+                return False, "line_search_failed", pt
+            lam = sol.z[: tr.size]
+            grad_old = TJ[tr].T @ lam
+            TJn = trial.D if step == 1 else trial.C
+            grad_new = TJn[tr].T @ lam
+            if step == 2 and kr.size:
+                mu = sol.z[tr.size :]
+                grad_old += pt.D[kr].T @ mu
+                grad_new += trial.D[kr].T @ mu
+            bfgs.update(trial.y - pt.y, grad_new - grad_old)
+            norm = alpha * np.max(np.abs(delta))
+            self._adapt_radius(alpha, np.max(np.abs(delta)))
+            pt = trial
+            self._record(step, pt, float(np.max(trial.d if step == 1 else trial.c)), norm, alpha)
+
+    def _descend(self, pt: _Point) -> tuple[str, _Point]:
+        """Step 3: feasible descent on f keeping every inequality (domain d and c) ≤ 0."""
+        opts = self.options
+        bfgs = _BFGS(pt.y.size, self._curvature(pt))
+        kappa = {"d": np.zeros(pt.d.size), "c": np.zeros(pt.c.size)}  # curvature per row, per ‖δ‖∞²
+        expected = self.radius  # expected step length, sets the margins η = κ expected²
+        while True:
+            if self._out_of_iterations():
+                return "iteration_limit", pt
+            found = None
+            for attempt in range(opts.max_corrections + 1):
+                dr = self._rows("d", pt.d, -opts.working_set_threshold)
+                cr = self._rows("c", pt.c, -opts.working_set_threshold)
+                sol = self._tilted_qp(bfgs.B, pt, dr, cr, kappa, expected)
+                if sol is None:
+                    return "qp_failed", pt
+                delta = sol.x
+                slope = float(pt.g @ delta)
+                norm = float(np.max(np.abs(delta)))
+                if -slope <= opts.tolerance * (1.0 + abs(pt.f)) or norm <= opts.step_tolerance:
+                    return "converged", pt
+                may_correct = attempt < opts.max_corrections
+                found, blocked = self._line_search_feasible(pt, delta, slope, kappa, may_correct)
+                if found is not None or not blocked:
+                    break
+                expected = norm  # blocked by curvature: retry with the margins just learnt
+            if found is None:
+                return "line_search_failed", pt
+            alpha, trial = found
+            lam_d, lam_c = sol.z[: dr.size], sol.z[dr.size :]
+            grad_old = pt.g + pt.D[dr].T @ lam_d + pt.C[cr].T @ lam_c
+            grad_new = trial.g + trial.D[dr].T @ lam_d + trial.C[cr].T @ lam_c
+            bfgs.update(trial.y - pt.y, grad_new - grad_old)
+            self._adapt_radius(alpha, norm)
+            expected = min(self.radius, alpha * norm)
+            for k in kappa.values():
+                k *= 0.5  # curvature is local: let old estimates fade
+            pt = trial
+            self._record(3, pt, pt.f, alpha * norm, alpha)
+
+    def _tilted_qp(self, B, pt: _Point, dr, cr, kappa, expected) -> QPSolution | None:
+        """min gᵀδ + ½δᵀBδ s.t. d + Dδ ≤ -η_d, c + Cδ ≤ -η_c, box.
+
+        The margins η are relaxed (to zero at the end) until the QP is consistent and its step
+        descends, so they never hide a descent direction nor fake a stationary point.
+        """
+        G = np.vstack([pt.D[dr], pt.C[cr]])
+        margin = np.concatenate([kappa["d"][dr], kappa["c"][cr]]) * expected**2
+        base = np.concatenate([-pt.d[dr], -pt.c[cr]])
+        lo, hi = self._box(pt.y)
+        while True:
+            sol = solve_qp(B, pt.g, G, base - margin, lb=lo, ub=hi, backend=self.options.qp_backend)
+            if not margin.any():
+                return sol if sol.found else None
+            if sol.found and float(pt.g @ sol.x) < 0.0:
+                return sol
+            margin *= 0.25
+            if np.max(margin) < 1e-14:
+                margin[:] = 0.0
+
+    def _line_search_feasible(self, pt: _Point, delta, slope, kappa, may_correct: bool):
+        """Backtrack until feasible and Armijo, learning the curvature of the rows that block.
+
+        Returns ((alpha, point), False) on success; (None, True) when the full step broke a
+        constraint and ``may_correct`` (retry the QP with the margins learnt); (None, False) when
+        backtracking found nothing.
+        """
+        opts = self.options
+        norm2 = float(np.max(np.abs(delta))) ** 2
+        alpha = 1.0
+        for _ in range(opts.max_backtracks):
+            trial = self._domain(pt.y + alpha * delta)
+            values, base, jac, name = trial.d, pt.d, pt.D, "d"
+            if np.max(values, initial=-1.0) <= 0.0:
+                self._evaluate(trial)
+                values, base, jac, name = trial.c, pt.c, pt.C, "c"
+            bad = np.nonzero(values > 0.0)[0]
+            if bad.size:
+                err = values[bad] - base[bad] - alpha * (jac[bad] @ delta)
+                kappa[name][bad] = np.maximum(kappa[name][bad], np.maximum(err, 0.0) / (alpha**2 * norm2))
+                self.forced.update((name, int(i)) for i in bad)
+                if alpha == 1.0 and may_correct:
+                    return None, True
+                alpha *= 0.5
+                continue
+            if trial.f <= pt.f + opts.armijo * alpha * slope:
+                return (alpha, trial), False
+            alpha *= 0.5
+        return None, False
+
+    # --- infeasible-start mode -----------------------------------------------------------------
+    def _infeasible_start(self, pt: _Point):
+        opts = self.options
+        bfgs = _BFGS(pt.y.size, self._curvature(pt))
+        if not bfgs.fresh:
+            self.radius = np.inf  # the curvature start makes the first steps sane: no box needed
+        nu = 1.0
+
+        def viol1(q: _Point) -> float:
+            return float(np.abs(q.h).sum() + np.maximum(q.c, 0.0).sum())
+
+        def merit(q: _Point) -> float:
+            return q.f + nu * viol1(q)
+
+        while True:
+            if self._out_of_iterations():
+                return "iteration_limit", STATUSES["iteration_limit"], pt
+            cr = self._rows("c", pt.c, -opts.working_set_threshold)
+            sol = self._equality_qp(bfgs.B, pt, cr, pt.h, pt.c)
+            if sol is None:
+                return "qp_failed", STATUSES["qp_failed"], pt
+            delta = sol.x[: pt.y.size]
+            multipliers = np.concatenate([np.abs(sol.y), sol.z])
+            if multipliers.size:
+                nu = max(nu, 1.5 * float(np.max(multipliers)) + 1e-6)
+            slope = float(pt.g @ delta)
+            feasible = max(np.max(np.abs(pt.h), initial=0.0), np.max(pt.c, initial=0.0)) <= opts.feasibility_tolerance
+            small = abs(slope) <= opts.tolerance * (1.0 + abs(pt.f)) or np.max(np.abs(delta)) <= opts.step_tolerance
+            if feasible and small:
+                return "converged", STATUSES["converged"], pt
+            direction = slope - nu * viol1(pt)
+            if direction >= 0 and np.max(np.abs(delta)) <= opts.step_tolerance:
+                status = "infeasible" if not feasible else "converged"
+                return status, STATUSES[status], pt
+            m0 = merit(pt)
+            trial, alpha = None, 1.0
+            full = self._evaluate(self._domain(pt.y + delta))
+            if merit(full) <= m0 + opts.armijo * direction:
+                trial = full
+            else:  # second-order correction, then backtracking on the plain step
+                soc = self._equality_qp(bfgs.B, pt, cr, full.h - pt.H @ delta, full.c[cr] - pt.C[cr] @ delta, shifted=True)
+                if soc is not None:
+                    cand = self._evaluate(self._domain(pt.y + soc.x[: pt.y.size]))
+                    if merit(cand) <= m0 + opts.armijo * direction:
+                        trial, delta = cand, soc.x[: pt.y.size]
+                alpha = 0.5
+                while trial is None and alpha > 2.0**-opts.max_backtracks:
+                    cand = self._evaluate(self._domain(pt.y + alpha * delta))
+                    if merit(cand) <= m0 + opts.armijo * alpha * direction:
+                        trial = cand
+                        break
+                    alpha *= 0.5
+            if trial is None:
+                return "line_search_failed", STATUSES["line_search_failed"], pt
+            lam_h, lam_c = sol.y, sol.z[: cr.size]
+            grad_old = pt.g + pt.H.T @ lam_h + pt.C[cr].T @ lam_c
+            grad_new = trial.g + trial.H.T @ lam_h + trial.C[cr].T @ lam_c
+            bfgs.update(trial.y - pt.y, grad_new - grad_old)
+            norm = alpha * np.max(np.abs(delta))
+            self._adapt_radius(alpha, np.max(np.abs(delta)))
+            pt = trial
+            self._record(0, pt, pt.f, norm, alpha)
+
+    def _equality_qp(self, B, pt: _Point, cr, h_const, c_const, shifted: bool = False) -> QPSolution | None:
+        """min gᵀδ + ½δᵀBδ s.t. h + Hδ = 0, c + Cδ ≤ 0 on rows cr; elastic (ℓ∞ slack) if inconsistent."""
+        c_rows = c_const if shifted else c_const[cr]
+        lo, hi = self._box(pt.y)
+        sol = solve_qp(B, pt.g, pt.C[cr], -c_rows, pt.H, -h_const, lo, hi, backend=self.options.qp_backend)
+        if sol.found:
+            return sol
+        n, m = pt.y.size, h_const.size
+        P = np.zeros((n + 1, n + 1))
+        P[:n, :n] = B
+        q = np.append(pt.g, 1e3 * (1.0 + np.max(np.abs(pt.g))))
+        G = np.vstack([
+            np.hstack([pt.H, -np.ones((m, 1))]),
+            np.hstack([-pt.H, -np.ones((m, 1))]),
+            np.hstack([pt.C[cr], -np.ones((cr.size, 1))]),
+        ])
+        hh = np.concatenate([-h_const, h_const, -c_rows])
+        sol = solve_qp(P, q, G, hh, lb=np.append(lo, 0.0), ub=np.append(hi, np.inf), backend=self.options.qp_backend)
+        if not sol.found:
+            return None
+        z = sol.z
+        return QPSolution(True, sol.x, z[2 * m :], z[:m] - z[m : 2 * m])

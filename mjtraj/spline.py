@@ -1,0 +1,219 @@
+"""Piecewise quintic Hermite trajectories on N equal phases, with t_f as a parameter (10)-(11).
+
+Knots t_k = k t_f / N, k = 0..N, carry (x_k, ẋ_k, ẍ_k) for every coordinate. On phase k, with
+h = t_f / N and s = (t - t_k) / h in [0, 1], the quintic matching the six end values is
+
+    x(s) = Σ_r  h^r [B_r(s) x_k^(r) + E_r(s) x_{k+1}^(r)],     r = 0, 1, 2,
+
+so that every sample of the d-th time derivative at a fixed s is Σ_r h^(r-d) P[d][r] @ knots with
+constant matrices P. The grid is fixed in s, so ∂/∂t_f of any sample is explicit, and each sample
+touches the knots of its own phase only (the banded structure the solver exploits).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+# Coefficients (ascending powers of s) of the six Hermite basis quintics: B_0, B_1, B_2 weigh the
+# start knot's (x, h ẋ, h² ẍ), E_0, E_1, E_2 the end knot's. Solved once from the 6x6 system.
+_POW = np.arange(6)
+
+
+def _hermite_coefficients() -> np.ndarray:
+    def row(s: float, d: int) -> np.ndarray:
+        c = np.array([np.prod(np.arange(p - d + 1, p + 1)) if p >= d else 0.0 for p in _POW])
+        return c * np.where(_POW >= d, float(s) ** np.maximum(_POW - d, 0), 0.0)
+
+    conditions = np.array([row(0, 0), row(0, 1), row(0, 2), row(1, 0), row(1, 1), row(1, 2)])
+    return np.linalg.solve(conditions, np.eye(6)).T  # row i: coefficients of basis i
+
+
+_COEF = _hermite_coefficients()
+
+
+def hermite_basis(s: np.ndarray, d: int) -> np.ndarray:
+    """d-th s-derivative of the six basis quintics at s, shape (len(s), 6)."""
+    s = np.asarray(s, dtype=float)
+    out = np.zeros((s.size, 6))
+    for p in range(d, 6):
+        factor = np.prod(np.arange(p - d + 1, p + 1))
+        out += np.outer(s ** (p - d), _COEF[:, p] * factor)
+    return out
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Sampling instants fixed in phase fraction: phase index and s in [0, 1] per sample.
+
+    ``per_phase`` samples per phase at s = j / per_phase (j = 0..per_phase-1), plus the final
+    knot: N·per_phase + 1 samples, knots included. Quadrature weights are Simpson's rule per
+    phase (per_phase even) or the trapezoid rule (odd), in units of h.
+    """
+
+    n_phases: int
+    per_phase: int
+
+    def __post_init__(self):
+        if self.n_phases < 1 or self.per_phase < 1:
+            raise ValueError("a grid needs at least one phase and one sample per phase")
+
+    @cached_property
+    def phase(self) -> np.ndarray:
+        k = np.repeat(np.arange(self.n_phases), self.per_phase)
+        return np.append(k, self.n_phases - 1)
+
+    @cached_property
+    def s(self) -> np.ndarray:
+        s = np.tile(np.arange(self.per_phase) / self.per_phase, self.n_phases)
+        return np.append(s, 1.0)
+
+    @property
+    def size(self) -> int:
+        return self.n_phases * self.per_phase + 1
+
+    def times(self, t_f: float) -> np.ndarray:
+        """Sample instants in s for a final time t_f."""
+        return (self.phase + self.s) * t_f / self.n_phases
+
+    @cached_property
+    def weights(self) -> np.ndarray:
+        """Quadrature weights such that ∫ f dt ≈ h Σ w_i f_i."""
+        m = self.per_phase
+        if m % 2 == 0:
+            local = np.ones(m + 1)
+            local[1:-1:2], local[2:-1:2] = 4.0, 2.0
+            local /= 3.0 * m
+        else:
+            local = np.full(m + 1, 1.0 / m)
+            local[[0, -1]] = 0.5 / m
+        w = np.zeros(self.size)
+        for k in range(self.n_phases):
+            w[k * m : k * m + m + 1] += local
+        return w
+
+    def denser(self, factor: int) -> Grid:
+        """The same phases sampled ``factor`` times more densely (verification grid)."""
+        return Grid(self.n_phases, self.per_phase * factor)
+
+
+@dataclass(frozen=True)
+class HermiteSampler:
+    """Linear maps from knot values to samples on a grid, for derivative orders d = 0, 1, 2.
+
+    Knots are stacked as rows 3k + r (knot k, derivative order r) of a (3(N+1), n_coord) array.
+    """
+
+    grid: Grid
+
+    @cached_property
+    def _parts(self) -> np.ndarray:
+        """P[d, r]: (n_samples, 3(N+1)) with samples^(d) = Σ_r h^(r-d) P[d, r] @ knots."""
+        g = self.grid
+        n_knots = g.n_phases + 1
+        parts = np.zeros((3, 3, g.size, 3 * n_knots))
+        rows = np.arange(g.size)
+        for d in range(3):
+            basis = hermite_basis(g.s, d)
+            for r in range(3):
+                parts[d, r, rows, 3 * g.phase + r] = basis[:, r]
+                parts[d, r, rows, 3 * (g.phase + 1) + r] = basis[:, 3 + r]
+        return parts
+
+    def matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """S[d] (3, n_samples, 3(N+1)) and dS[d]/dh for phase duration h."""
+        powers = np.arange(3)[None, :] - np.arange(3)[:, None]  # r - d
+        scale = h ** powers.astype(float)
+        dscale = powers * h ** (powers - 1.0)
+        S = np.einsum("dr,drij->dij", scale, self._parts)
+        dS = np.einsum("dr,drij->dij", dscale, self._parts)
+        return S, dS
+
+    def sample(self, knots: np.ndarray, t_f: float) -> np.ndarray:
+        """(3, n_samples, n_coord): value, first and second time derivative at every sample."""
+        S, _ = self.matrices(t_f / self.grid.n_phases)
+        return S @ knots
+
+
+@dataclass(frozen=True)
+class KnotLayout:
+    """Which knot values are parameters: p = [knots[free] in (k, r, coord) order, t_f].
+
+    ``fixed`` holds the values of the knots that are not parameters (boundary conditions (7)).
+    """
+
+    fixed: np.ndarray  # (N+1, 3, n_coord)
+    free: np.ndarray  # bool, same shape
+
+    @property
+    def n_phases(self) -> int:
+        return self.fixed.shape[0] - 1
+
+    @property
+    def n_coord(self) -> int:
+        return self.fixed.shape[2]
+
+    @property
+    def n_params(self) -> int:
+        return int(self.free.sum()) + 1
+
+    @classmethod
+    def rest_to_rest(cls, start: np.ndarray, end: np.ndarray, n_phases: int) -> KnotLayout:
+        """Interior knots free; start and end at rest (ẋ = ẍ = 0) at the given values."""
+        start, end = np.atleast_1d(start), np.atleast_1d(end)
+        fixed = np.zeros((n_phases + 1, 3, start.size))
+        fixed[0, 0], fixed[-1, 0] = start, end
+        free = np.zeros(fixed.shape, dtype=bool)
+        free[1:-1] = True
+        return cls(fixed, free)
+
+    def knots(self, p: np.ndarray) -> np.ndarray:
+        """(3(N+1), n_coord) knot array for parameters p."""
+        k = self.fixed.copy()
+        k[self.free] = p[:-1]
+        return k.reshape(-1, self.n_coord)
+
+    def params(self, knots: np.ndarray, t_f: float) -> np.ndarray:
+        """Inverse of ``knots``: the parameter vector holding these knots and t_f."""
+        return np.append(np.asarray(knots).reshape(self.fixed.shape)[self.free], t_f)
+
+    @cached_property
+    def _free_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """Row (3k + r) and coordinate of every free parameter, in parameter order."""
+        k, r, c = np.nonzero(self.free)
+        return 3 * k + r, c
+
+
+@dataclass(frozen=True)
+class SplineTrajectory:
+    """A KnotLayout sampled on a grid: samples and their Jacobian with respect to p."""
+
+    layout: KnotLayout
+    grid: Grid
+
+    @cached_property
+    def sampler(self) -> HermiteSampler:
+        if self.grid.n_phases != self.layout.n_phases:
+            raise ValueError("grid and knot layout disagree on the number of phases")
+        return HermiteSampler(self.grid)
+
+    def evaluate(self, p: np.ndarray, jacobian: bool = True):
+        """Samples X (3, S, n_coord) and, if asked, dX/dp (3, S, n_coord, n_params).
+
+        The Jacobian is dense here (a sample's row is zero outside its phase's 6 knots and t_f).
+        """
+        t_f = p[-1]
+        n = self.layout.n_phases
+        S, dS = self.sampler.matrices(t_f / n)
+        knots = self.layout.knots(p)
+        X = S @ knots
+        if not jacobian:
+            return X, None
+        rows, coord = self.layout._free_index
+        J = np.zeros(X.shape + (p.size,))
+        cols = np.arange(p.size - 1)
+        J[:, :, coord, cols] = S[:, :, rows]
+        J[..., -1] = (dS @ knots) / n
+        return X, J
