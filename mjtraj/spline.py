@@ -180,6 +180,27 @@ class KnotLayout:
         return np.append(np.asarray(knots).reshape(self.fixed.shape)[self.free], t_f)
 
     @cached_property
+    def param_knot(self) -> np.ndarray:
+        """Knot index of every parameter (N + 1 for t_f, which touches every sample)."""
+        k, _, _ = np.nonzero(self.free)
+        return np.append(k, self.n_phases + 1)
+
+    def hessian_colors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Groups of parameters with disjoint Hessian columns, and the Hessian's sparsity.
+
+        A knot's parameters act on its two phases only, so two parameters interact iff their
+        knots differ by at most one (t_f interacts with all). Parameters with the same slot in
+        knots k, k+3, k+6, ... share a color: 3·(parameters per knot) + 1 colors for any N.
+        """
+        knot = self.param_knot
+        _, r, c = np.nonzero(self.free)
+        slot = np.append(r * self.n_coord + c, -1)
+        colors = np.where(slot >= 0, (knot % 3) * 3 * self.n_coord + slot, 9 * self.n_coord)
+        near = np.abs(knot[:, None] - knot[None, :]) <= 1
+        near[-1, :] = near[:, -1] = True
+        return colors, near
+
+    @cached_property
     def _free_index(self) -> tuple[np.ndarray, np.ndarray]:
         """Row (3k + r) and coordinate of every free parameter, in parameter order."""
         k, r, c = np.nonzero(self.free)

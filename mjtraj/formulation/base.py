@@ -177,6 +177,10 @@ class TrajectoryFormulation(ABC):
         dc = np.concatenate([dlimits.reshape(-1, p.size), denv.reshape(-1, p.size)])
         return f, df, c, dc
 
+    def hessian_colors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Column groups and sparsity of ∇²L, for the solver's finite-difference Hessian."""
+        return self.layout.hessian_colors()
+
     def curvature(self, p: np.ndarray) -> np.ndarray:
         """PSD approximation of ∇²f from first derivatives only (a Gauss-Newton matrix of (28)).
 

@@ -17,7 +17,7 @@ merit f + ν(‖h‖₁ + Σ max(c, 0)), one second-order correction against the
 
 B is a damped-BFGS approximation of the Lagrangian's Hessian in scaled variables x / scale.
 Constraint rows far from active (c < -threshold) are left out of the QP; a row that blocks a
-trial step is taken in from then on.
+trial step is taken in for the rest of that iteration.
 """
 
 from __future__ import annotations
@@ -41,11 +41,15 @@ class SQPOptions:
     step_tolerance: float = 1e-10  # ‖δ‖∞ below which the iterate is stationary
     feasibility_tolerance: float = 1e-9  # max |h| accepted as feasible (infeasible-start mode)
     trust_radius: float = 0.1  # initial bound on ‖δ‖∞
-    working_set_threshold: float = 0.3  # rows with c ≥ -threshold enter the QP
+    working_set_reach: float = 3.0  # rows that a step this many times the last would activate enter the QP
+    working_set_near: float = 0.02  # rows this close to active always enter the QP
+    working_set_first: float = 0.3  # before the first step: rows this close to active
     armijo: float = 1e-4
     max_backtracks: int = 40
     max_corrections: int = 2  # QP re-solves with learnt margins per iteration (step 3)
     qp_backend: str = "piqp"
+    hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored if the problem has colors, else bfgs)
+    hessian_refresh: int = 10  # with a colored Hessian: recomputed every this many iterations, BFGS between
     mode: str = "auto"  # "feasible", "infeasible" or "auto" (feasible unless there are equalities)
     callback: Callable[[Iteration], None] | None = None
 
@@ -73,6 +77,49 @@ class _BFGS:
             sr = float(s @ r)
         self.B += np.outer(r, r) / sr - np.outer(Bs, Bs) / sBs
         self.B = 0.5 * (self.B + self.B.T)
+
+
+class _HessianModel:
+    """B for the QP: the colored finite-difference ∇²L, refreshed every ``hessian_refresh``
+    iterations and BFGS-updated in between; or plain BFGS where the problem has no colors."""
+
+    def __init__(self, sqp: SQP, pt: _Point):
+        self.sqp = sqp
+        self.colored = sqp._uses_colored_hessian()
+        self.bfgs = _BFGS(pt.y.size, None if self.colored else sqp._curvature(pt))
+        self.lam = {"d": np.zeros(pt.d.size), "c": np.zeros(pt.c.size), "h": np.zeros(pt.h.size)}
+        self.age = None  # iterations since the last exact Hessian
+
+    @property
+    def curvature_started(self) -> bool:
+        return self.colored or not self.bfgs.fresh
+
+    def matrix(self, pt: _Point) -> np.ndarray:
+        if self.colored and (self.age is None or self.age >= self.sqp.options.hessian_refresh):
+            self.bfgs.B, self.bfgs.fresh, self.age = self.sqp._colored_hessian(pt, self.lam), False, 0
+        return self.bfgs.B
+
+    def accept(self, old: _Point, new: _Point, lam: dict[str, np.ndarray]) -> None:
+        """Take the QP's multipliers (full-length per kind) and move to the new iterate."""
+        self.lam = lam
+        if self.age is not None:
+            self.age += 1
+        grad_old = self.sqp._lagrangian_gradient(old, lam)
+        self.bfgs.update(new.y - old.y, self.sqp._lagrangian_gradient(new, lam) - grad_old)
+
+
+def _full(size: int, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+    out = np.zeros(size)
+    out[rows] = values
+    return out
+
+
+def _convexify(H: np.ndarray) -> np.ndarray:
+    """The QP needs B ≻ 0: eigenvalues replaced by their modulus, floored."""
+    w, V = np.linalg.eigh(0.5 * (H + H.T))
+    w = np.abs(w)
+    w = np.maximum(w, max(1e-8 * float(np.max(w, initial=0.0)), 1e-10))
+    return (V * w) @ V.T
 
 
 @dataclass
@@ -111,6 +158,7 @@ class SQP:
         self.accepted: list[np.ndarray] = []
         self.step_ends: dict[int, np.ndarray] = {}
         self.radius = self.options.trust_radius
+        self.last_delta: np.ndarray | None = None  # the last accepted step (sets the working set's reach)
         self.forced: set[tuple[str, int]] = set()
 
     # --- evaluation in scaled variables -----------------------------------------------------
@@ -136,6 +184,50 @@ class SQP:
         ridge = 1e-3 * max(float(np.max(np.diag(H))), 1e-12)
         return H + ridge * np.eye(pt.y.size)
 
+    def _uses_colored_hessian(self) -> bool:
+        mode = self.options.hessian
+        return mode == "colored" or (mode == "auto" and hasattr(self.problem, "hessian_colors"))
+
+    def _lagrangian_gradient(self, pt: _Point, lam: dict[str, np.ndarray]) -> np.ndarray:
+        grad = pt.g + pt.C.T @ lam["c"] + pt.H.T @ lam["h"]
+        if pt.D is not None and pt.D.size:
+            grad = grad + pt.D.T @ lam["d"]
+        return grad
+
+    def _colored_hessian(self, pt: _Point, lam: dict[str, np.ndarray], step: float = 1e-6) -> np.ndarray:
+        """∇²L by forward differences of ∇L, one evaluation per column group (colors).
+
+        Perturbed points are checked against the domain (23) first and mirrored if they leave it,
+        so no robot function is evaluated outside it.
+        """
+        colors, near = self.problem.hessian_colors()
+        base = self._lagrangian_gradient(pt, lam)
+        n = pt.y.size
+        H = np.zeros((n, n))
+        known = np.zeros((n, n), dtype=bool)
+        for color in np.unique(colors):
+            members = np.nonzero(colors == color)[0]
+            for sign in (1.0, -1.0):
+                e = np.zeros(n)
+                e[members] = sign * step
+                y = np.clip(pt.y + e, self.lower, self.upper)
+                trial = self._domain(y)
+                if np.max(trial.d, initial=-1.0) <= 0.0:
+                    break
+            else:
+                continue  # both sides leave the domain: this group keeps a zero block (ridge later)
+            self._evaluate(trial)
+            diff = (self._lagrangian_gradient(trial, lam) - base) / (y - pt.y)[members].mean()
+            hits = near[:, members]  # (n, |members|): which member a row's entry belongs to
+            single = hits.sum(axis=1) == 1
+            rows = np.nonzero(single)[0]
+            cols = members[np.argmax(hits[rows], axis=1)]
+            H[rows, cols] = diff[rows]
+            known[rows, cols] = True
+        fill = ~known & known.T
+        H[fill] = H.T[fill]
+        return _convexify(H)
+
     @staticmethod
     def _violation(pt: _Point) -> float:
         parts = [np.max(pt.d, initial=0.0)]
@@ -143,9 +235,16 @@ class SQP:
             parts += [np.max(pt.c, initial=0.0), np.max(np.abs(pt.h), initial=0.0)]
         return float(max(max(parts), 0.0))
 
-    def _rows(self, name: str, values: np.ndarray, floor: float) -> np.ndarray:
-        """Working set: rows at or above ``floor``, plus rows that blocked a trial before."""
-        rows = values >= floor
+    def _rows(self, name: str, values: np.ndarray, jac: np.ndarray, floor: float = 0.0) -> np.ndarray:
+        """Working set: rows within ``near`` of ``floor``, rows that a step like the last one,
+        ``reach`` times over, would bring to ``floor``, and rows that blocked a trial of this
+        iteration. Before the first step, rows within ``first`` of ``floor``."""
+        opts = self.options
+        if self.last_delta is None:
+            rows = values >= floor - opts.working_set_first
+        else:
+            change = np.abs(jac @ self.last_delta)
+            rows = (values >= floor - opts.working_set_near) | (values + opts.working_set_reach * change >= floor)
         for kind, i in self.forced:
             if kind == name:
                 rows[i] = True
@@ -160,6 +259,9 @@ class SQP:
                        float(alpha), self.problem.counters.evaluations)
         self.history.append(it)
         self.accepted.append(self._x(pt.y))
+        self.forced.clear()  # rows that blocked this iteration's trials need not stay in later QPs
+        self.last_delta = pt.y - self._last_y
+        self._last_y = pt.y
         if self.options.callback is not None:
             self.options.callback(it)
 
@@ -176,6 +278,7 @@ class SQP:
         p = self.problem
         x0 = p.initial_guess() if x0 is None else np.asarray(x0, dtype=float)
         pt = self._domain(x0 / self.scale)
+        self._last_y = pt.y
         mode = self.options.mode
         if mode == "auto":
             mode = "feasible"
@@ -242,12 +345,12 @@ class SQP:
                 return True, "", pt
             if self._out_of_iterations():
                 return False, "iteration_limit", pt
-            tr = self._rows(target_name, T, min(phi, 0.0) - opts.working_set_threshold)
+            tr = self._rows(target_name, T, TJ, min(phi, 0.0))
             G = [np.hstack([TJ[tr], -np.ones((tr.size, 1))])]
             hh = [-T[tr]]
             kr = np.zeros(0, dtype=int)
             if step == 2:
-                kr = self._rows("d", pt.d, -opts.working_set_threshold)
+                kr = self._rows("d", pt.d, pt.D)
                 G.append(np.hstack([pt.D[kr], np.zeros((kr.size, 1))]))
                 hh.append(-pt.d[kr])
             n = pt.y.size
@@ -292,17 +395,18 @@ class SQP:
     def _descend(self, pt: _Point) -> tuple[str, _Point]:
         """Step 3: feasible descent on f keeping every inequality (domain d and c) ≤ 0."""
         opts = self.options
-        bfgs = _BFGS(pt.y.size, self._curvature(pt))
+        hessian = _HessianModel(self, pt)
         kappa = {"d": np.zeros(pt.d.size), "c": np.zeros(pt.c.size)}  # curvature per row, per ‖δ‖∞²
         expected = self.radius  # expected step length, sets the margins η = κ expected²
         while True:
             if self._out_of_iterations():
                 return "iteration_limit", pt
             found = None
+            B = hessian.matrix(pt)
             for attempt in range(opts.max_corrections + 1):
-                dr = self._rows("d", pt.d, -opts.working_set_threshold)
-                cr = self._rows("c", pt.c, -opts.working_set_threshold)
-                sol = self._tilted_qp(bfgs.B, pt, dr, cr, kappa, expected)
+                dr = self._rows("d", pt.d, pt.D)
+                cr = self._rows("c", pt.c, pt.C)
+                sol = self._tilted_qp(B, pt, dr, cr, kappa, expected)
                 if sol is None:
                     return "qp_failed", pt
                 delta = sol.x
@@ -318,10 +422,9 @@ class SQP:
             if found is None:
                 return "line_search_failed", pt
             alpha, trial = found
-            lam_d, lam_c = sol.z[: dr.size], sol.z[dr.size :]
-            grad_old = pt.g + pt.D[dr].T @ lam_d + pt.C[cr].T @ lam_c
-            grad_new = trial.g + trial.D[dr].T @ lam_d + trial.C[cr].T @ lam_c
-            bfgs.update(trial.y - pt.y, grad_new - grad_old)
+            lam = {"d": _full(pt.d.size, dr, sol.z[: dr.size]), "c": _full(pt.c.size, cr, sol.z[dr.size :]),
+                   "h": np.zeros(pt.h.size)}
+            hessian.accept(pt, trial, lam)
             self._adapt_radius(alpha, norm)
             expected = min(self.radius, alpha * norm)
             for k in kappa.values():
@@ -382,9 +485,9 @@ class SQP:
     # --- infeasible-start mode -----------------------------------------------------------------
     def _infeasible_start(self, pt: _Point):
         opts = self.options
-        bfgs = _BFGS(pt.y.size, self._curvature(pt))
-        if not bfgs.fresh:
-            self.radius = np.inf  # the curvature start makes the first steps sane: no box needed
+        hessian = _HessianModel(self, pt)
+        if hessian.curvature_started:
+            self.radius = np.inf  # a curvature-based B makes the first steps sane: no box needed
         nu = 1.0
 
         def viol1(q: _Point) -> float:
@@ -396,8 +499,9 @@ class SQP:
         while True:
             if self._out_of_iterations():
                 return "iteration_limit", STATUSES["iteration_limit"], pt
-            cr = self._rows("c", pt.c, -opts.working_set_threshold)
-            sol = self._equality_qp(bfgs.B, pt, cr, pt.h, pt.c)
+            cr = self._rows("c", pt.c, pt.C)
+            B = hessian.matrix(pt)
+            sol = self._equality_qp(B, pt, cr, pt.h, pt.c)
             if sol is None:
                 return "qp_failed", STATUSES["qp_failed"], pt
             delta = sol.x[: pt.y.size]
@@ -419,7 +523,7 @@ class SQP:
             if merit(full) <= m0 + opts.armijo * direction:
                 trial = full
             else:  # second-order correction, then backtracking on the plain step
-                soc = self._equality_qp(bfgs.B, pt, cr, full.h - pt.H @ delta, full.c[cr] - pt.C[cr] @ delta, shifted=True)
+                soc = self._equality_qp(B, pt, cr, full.h - pt.H @ delta, full.c[cr] - pt.C[cr] @ delta, shifted=True)
                 if soc is not None:
                     cand = self._evaluate(self._domain(pt.y + soc.x[: pt.y.size]))
                     if merit(cand) <= m0 + opts.armijo * direction:
@@ -433,10 +537,8 @@ class SQP:
                     alpha *= 0.5
             if trial is None:
                 return "line_search_failed", STATUSES["line_search_failed"], pt
-            lam_h, lam_c = sol.y, sol.z[: cr.size]
-            grad_old = pt.g + pt.H.T @ lam_h + pt.C[cr].T @ lam_c
-            grad_new = trial.g + trial.H.T @ lam_h + trial.C[cr].T @ lam_c
-            bfgs.update(trial.y - pt.y, grad_new - grad_old)
+            lam = {"d": np.zeros(pt.d.size), "c": _full(pt.c.size, cr, sol.z[: cr.size]), "h": sol.y}
+            hessian.accept(pt, trial, lam)
             norm = alpha * np.max(np.abs(delta))
             self._adapt_radius(alpha, np.max(np.abs(delta)))
             pt = trial
