@@ -18,8 +18,13 @@ def joint_limits(q, q_lower, q_upper):
 
 
 def envelope(u, v, torque_max, speed_max):
-    """Values (S, 4, n) of (25) and the constant partials d/du (4, n), d/dθ̇ (4, n)."""
-    du = ENVELOPE_SIGNS[:, :1] / torque_max
-    dv = ENVELOPE_SIGNS[:, 1:] / speed_max
-    values = du[None] * u[:, None, :] + dv[None] * v[:, None, :] - 1.0
-    return values, du, dv
+    """Values (S, 4, n) of (25), rows in the order of ENVELOPE_SIGNS."""
+    a, b = u / torque_max, v / speed_max
+    return np.stack([a + b, a - b, -a + b, -a - b], axis=1) - 1.0
+
+
+def envelope_jacobian(du, dv, torque_max, speed_max):
+    """d(25)/dp (S, 4, n, P) from du/dp and dθ̇/dp (S, n, P)."""
+    a, b = du / torque_max[:, None], dv / speed_max[:, None]
+    plus, minus = a + b, a - b
+    return np.stack([plus, minus, -minus, -plus], axis=1)

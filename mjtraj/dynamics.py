@@ -33,9 +33,9 @@ def inverse_dynamics(model: pin.Model, data: pin.Data, q, v, a, derivatives: boo
     du_dq = np.empty((n_samples, model.nv, model.nv))
     du_dv = np.empty_like(du_dq)
     mass = np.empty_like(du_dq)
+    rnea_derivatives = pin.computeRNEADerivatives
     for i in range(n_samples):
-        dq, dv, M = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
+        du_dq[i], du_dv[i], mass[i] = rnea_derivatives(model, data, q[i], v[i], a[i])
         u[i] = data.tau
-        du_dq[i], du_dv[i], mass[i] = dq, dv, M
     mass = np.triu(mass) + np.swapaxes(np.triu(mass, 1), 1, 2)  # pinocchio fills the upper triangle
     return InverseDynamics(u, du_dq, du_dv, mass)

@@ -70,9 +70,7 @@ class Robot:
         m = self.pin_model
         if not m.existFrame(name, frame_type):
             sites = [f.name for f in m.frames if f.type == frame_type]
-            raise ModelError(
-                f'site "{name}" not in model {self.name}; sites: {", ".join(sites) or "none"}'
-            )
+            raise ModelError(f'site "{name}" not in model {self.name}; sites: {", ".join(sites) or "none"}')
         return m.getFrameId(name, frame_type)
 
     def site_position_in_body(self, name: str) -> np.ndarray:
@@ -97,7 +95,7 @@ def _read_motors(mj_model: mujoco.MjModel, path: Path) -> Motors:
     values = []
     for key in MOTOR_KEYS:
         if key not in numerics:
-            raise ModelError(f"{path}: missing <custom><numeric name=\"{key}\"> (one value per actuator)")
+            raise ModelError(f'{path}: missing <custom><numeric name="{key}"> (one value per actuator)')
         value = numerics[key]
         if value.shape != (mj_model.nu,):
             raise ModelError(f"{path}: numeric {key} has {value.size} values, model has {mj_model.nu} actuators")
@@ -119,7 +117,9 @@ def load_robot(path: str | Path) -> Robot:
     try:
         pin_model = pin.buildModelFromMJCF(str(path))
     except Exception as exc:  # pinocchio raises bare RuntimeError/ValueError from C++
-        raise ModelError(f"{path}: pinocchio cannot load it: {str(exc).splitlines()[0]}") from None
+        text = str(exc).strip()
+        reason = text.split("message:")[-1].strip().splitlines()[0] if text else type(exc).__name__
+        raise ModelError(f"{path}: pinocchio cannot load it: {reason}") from None
     composite = [j.shortname() for j in pin_model.joints if "Composite" in j.shortname()]
     if composite:
         raise ModelError(

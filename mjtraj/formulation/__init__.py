@@ -6,4 +6,11 @@ from mjtraj.formulation.reduced import ReducedFormulation
 
 FORMULATIONS = {"full": FullFormulation, "reduced": ReducedFormulation}
 
-__all__ = ["FORMULATIONS", "Evaluation", "FullFormulation", "ReducedFormulation", "TrajectoryFormulation", "Verification"]
+__all__ = [
+    "FORMULATIONS",
+    "Evaluation",
+    "FullFormulation",
+    "ReducedFormulation",
+    "TrajectoryFormulation",
+    "Verification",
+]

@@ -27,11 +27,11 @@ class Evaluation:
     """Values and Jacobians of a formulation at one p (robot functions evaluated once)."""
 
     f: float
-    df: np.ndarray
+    df: np.ndarray | None  # None where only values were asked for
     c: np.ndarray
-    dc: np.ndarray
+    dc: np.ndarray | None
     h: np.ndarray
-    dh: np.ndarray
+    dh: np.ndarray | None
 
 
 @dataclass(frozen=True)
@@ -59,9 +59,11 @@ class Verification:
 
 @dataclass
 class Counters:
-    """Robot-function evaluations, domain evaluations, and evaluations outside the domain."""
+    """Robot-function evaluations (of which with Jacobians), domain evaluations, and evaluations
+    outside the domain."""
 
     evaluations: int = 0
+    gradient_evaluations: int = 0
     domain_evaluations: int = 0
     out_of_domain: int = 0
 
@@ -112,8 +114,8 @@ class TrajectoryFormulation(ABC):
         self.counters.domain_evaluations += 1
         return np.zeros(0), np.zeros((0, p.size))
 
-    def equalities(self, p: np.ndarray, samples: JointSamples):
-        return np.zeros(0), np.zeros((0, p.size))
+    def equalities(self, p: np.ndarray, samples: JointSamples, jacobian: bool = True):
+        return np.zeros(0), np.zeros((0, p.size)) if jacobian else None
 
     def path_violation(self, p: np.ndarray, grid: Grid) -> float:
         """max |x_e(q(t)) - x_path| on a grid, from pinocchio's frame placement (independent)."""
@@ -143,12 +145,13 @@ class TrajectoryFormulation(ABC):
         n, size = self.robot.pin_model.nv, grid.size
         return [("joint_limits", slice(0, 2 * n * size)), ("envelope", slice(2 * n * size, 6 * n * size))]
 
-    def evaluate(self, p: np.ndarray) -> Evaluation:
-        """Criterion, inequalities and equalities with Jacobians at p (one robot evaluation)."""
+    def evaluate(self, p: np.ndarray, jacobian: bool = True) -> Evaluation:
+        """Criterion, inequalities and equalities at p, with their Jacobians if asked."""
         self.counters.evaluations += 1
-        s = self.joint_samples(p, self.grid, jacobian=True)
-        f, df, c, dc = self._criterion_and_inequalities(p, s, self.grid, self.smoothing)
-        h, dh = self.equalities(p, s)
+        self.counters.gradient_evaluations += jacobian
+        s = self.joint_samples(p, self.grid, jacobian=jacobian)
+        f, df, c, dc = self._criterion_and_inequalities(p, s, self.grid, self.smoothing, jacobian)
+        h, dh = self.equalities(p, s, jacobian)
         return Evaluation(f, df, c, dc, h, dh)
 
     def _criterion_and_inequalities(self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True):
@@ -160,7 +163,7 @@ class TrajectoryFormulation(ABC):
         density, d_du, d_dv = criteria.energy_density(u, v, motors.resistance, motors.kem, delta)
         f = h * float(grid.weights @ density)
         limits = constraints.joint_limits(s.q, robot.q_lower, robot.q_upper)
-        env, env_du, env_dv = constraints.envelope(u, v, motors.torque_max, motors.speed_max)
+        env = constraints.envelope(u, v, motors.torque_max, motors.speed_max)
         c = np.concatenate([limits.ravel(), env.ravel()])
         if not jacobian:
             return f, None, c, None
@@ -173,7 +176,7 @@ class TrajectoryFormulation(ABC):
         df += h * np.einsum("s,si,sip->p", grid.weights, d_dv, s.dv)
         df[-1] += f / p[-1]
         dlimits = np.concatenate([s.dq, -s.dq], axis=1)  # (S, 2n, P)
-        denv = env_du[None, :, :, None] * du[:, None] + env_dv[None, :, :, None] * s.dv[:, None]
+        denv = constraints.envelope_jacobian(du, s.dv, robot.motors.torque_max, robot.motors.speed_max)
         dc = np.concatenate([dlimits.reshape(-1, p.size), denv.reshape(-1, p.size)])
         return f, df, c, dc
 

@@ -45,15 +45,19 @@ class FullFormulation(TrajectoryFormulation):
     def _knot_rows(self) -> np.ndarray:
         return np.arange(1, self.n_phases) * self.per_phase  # interior knots on the grid
 
-    def equalities(self, p: np.ndarray, s: JointSamples):
-        """(12) at the interior knots k = 1..N-1: 3 rows each (position, velocity, acceleration)."""
+    def equalities(self, p: np.ndarray, s: JointSamples, jacobian: bool = True):
+        """(12) at the interior knots k = 1..N-1: 3 rows each (position, velocity, acceleration).
+
+        Rows in one unit (m): velocity rows times h0, acceleration rows times h0², h0 = t_f0 / N.
+        """
         k = self._knot_rows
         values, jac = self.phase.equalities(s.q[k], s.v[k], s.a[k])
-        dqva = np.concatenate([s.dq[k], s.dv[k], s.da[k]], axis=1)  # (K, 3n, P)
-        # rows in one unit (m): velocity rows times h0, acceleration rows times h0², h0 = t_f0 / N
         units = (self.t_f0 / self.n_phases) ** np.arange(3)
-        values, jac = values * units, jac * units[:, None]
-        return values.ravel(), np.einsum("kij,kjp->kip", jac, dqva).reshape(-1, p.size)
+        values = (values * units).ravel()
+        if not jacobian:
+            return values, None
+        dqva = np.concatenate([s.dq[k], s.dv[k], s.da[k]], axis=1)  # (K, 3n, P)
+        return values, np.einsum("kij,kjp->kip", jac * units[:, None], dqva).reshape(-1, p.size)
 
 
 def _quintic_guess(layout: KnotLayout, t_f: float) -> np.ndarray:
@@ -61,8 +65,14 @@ def _quintic_guess(layout: KnotLayout, t_f: float) -> np.ndarray:
     n = layout.n_phases
     start, end = layout.fixed[0, 0], layout.fixed[-1, 0]
     tau = np.arange(n + 1) / n
-    shape = np.stack([10 * tau**3 - 15 * tau**4 + 6 * tau**5, (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / t_f,
-                      (60 * tau - 180 * tau**2 + 120 * tau**3) / t_f**2], axis=1)
+    shape = np.stack(
+        [
+            10 * tau**3 - 15 * tau**4 + 6 * tau**5,
+            (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / t_f,
+            (60 * tau - 180 * tau**2 + 120 * tau**3) / t_f**2,
+        ],
+        axis=1,
+    )
     knots = shape[:, :, None] * (end - start)[None, None, :]
     knots[:, 0] += start
     return layout.params(knots, t_f)

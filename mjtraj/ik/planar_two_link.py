@@ -12,6 +12,8 @@ import numpy as np
 
 from mjtraj.errors import OutOfDomainError
 
+_MAX_INDEX = {d: np.maximum.reduce(np.indices((2,) * d)) for d in range(1, 4)}  # max(j1..jd) per entry
+
 
 @dataclass(frozen=True)
 class PlanarTwoLink:
@@ -41,10 +43,9 @@ class PlanarTwoLink:
             if d == 0:
                 out.append(term.sum(axis=2))
                 continue
-            tensor = np.zeros((theta.shape[0], 2) + (2,) * d)
-            for idx in np.ndindex(*(2,) * d):
-                tensor[(slice(None), slice(None)) + idx] = term[:, :, max(idx) :].sum(axis=2)
-            out.append(tensor)
+            # links i ≥ j for each j: the entry for joints (j1..jd) is the sum over i ≥ max(j)
+            tail = np.cumsum(term[:, :, ::-1], axis=2)[:, :, ::-1]
+            out.append(tail[:, :, _MAX_INDEX[d]])
         return out
 
     def reach_margin(self, p: np.ndarray) -> np.ndarray:
@@ -60,7 +61,5 @@ class PlanarTwoLink:
         if np.any(np.abs(c2) > 1.0):
             raise OutOfDomainError(f"point out of reach of the two-link chain (|cos θ2| = {np.abs(c2).max():.6g} > 1)")
         theta2 = self.elbow * np.arccos(c2)
-        theta1 = np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(
-            self.l2 * np.sin(theta2), self.l1 + self.l2 * np.cos(theta2)
-        )
+        theta1 = np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(self.l2 * np.sin(theta2), self.l1 + self.l2 * np.cos(theta2))
         return np.stack([theta1, theta2], axis=1)

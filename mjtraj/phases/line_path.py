@@ -108,7 +108,11 @@ class LinePath:
         G, G2, G3 = F1[:, 0], F2[:, 0], F3[:, 0]  # x row
         G2v = np.einsum("sij,sj->si", G2, v)
         values = np.stack(
-            [p[:, 0] - self.x_path, np.einsum("si,si->s", G, v), np.einsum("si,si->s", G, a) + np.einsum("si,si->s", G2v, v)],
+            [
+                p[:, 0] - self.x_path,
+                np.einsum("si,si->s", G, v),
+                np.einsum("si,si->s", G, a) + np.einsum("si,si->s", G2v, v),
+            ],
             axis=1,
         )
         n = q.shape[1]

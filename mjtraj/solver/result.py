@@ -12,6 +12,7 @@ STATUSES = {
     "infeasible": "the constraints could not be satisfied (a local minimum of their maximum is positive)",
     "line_search_failed": "no acceptable step along the search direction",
     "qp_failed": "the QP subproblem could not be solved",
+    "time_limit": "stopped at the time limit before convergence",
 }
 
 

@@ -169,12 +169,17 @@ class SQP:
         d, D = self.problem.domain(self._x(y))
         return _Point(y, np.asarray(d), None if D is None else D * self.scale)
 
-    def _evaluate(self, pt: _Point) -> _Point:
-        e = self.problem.evaluate(self._x(pt.y))
-        pt.f, pt.g = e.f, e.df * self.scale
-        pt.c, pt.C = e.c, e.dc * self.scale
-        pt.h, pt.H = e.h, e.dh * self.scale
+    def _evaluate(self, pt: _Point, jacobian: bool = True) -> _Point:
+        """Robot functions at pt: values, and their Jacobians if asked (trial points need none)."""
+        e = self.problem.evaluate(self._x(pt.y), jacobian=jacobian)
+        pt.f, pt.c, pt.h = e.f, e.c, e.h
+        if jacobian:
+            pt.g, pt.C, pt.H = e.df * self.scale, e.dc * self.scale, e.dh * self.scale
         return pt
+
+    def _complete(self, pt: _Point) -> _Point:
+        """Jacobians at an accepted trial point, evaluated there once."""
+        return pt if pt.g is not None else self._evaluate(pt, jacobian=True)
 
     def _curvature(self, pt: _Point) -> np.ndarray | None:
         """The problem's PSD curvature estimate in scaled variables, regularized, if it has one."""
@@ -255,8 +260,15 @@ class SQP:
         return np.maximum(self.lower - y, -r), np.minimum(self.upper - y, r)
 
     def _record(self, step, pt: _Point, objective, step_norm, alpha):
-        it = Iteration(len(self.history) + 1, step, float(objective), self._violation(pt), float(step_norm),
-                       float(alpha), self.problem.counters.evaluations)
+        it = Iteration(
+            len(self.history) + 1,
+            step,
+            float(objective),
+            self._violation(pt),
+            float(step_norm),
+            float(alpha),
+            self.problem.counters.evaluations,
+        )
         self.history.append(it)
         self.accepted.append(self._x(pt.y))
         self.forced.clear()  # rows that blocked this iteration's trials need not stay in later QPs
@@ -295,10 +307,20 @@ class SQP:
         c = p.counters
         objective = pt.f if pt.evaluated else float(np.max(pt.d, initial=np.nan))
         return SolverResult(
-            x=self._x(pt.y), status=status, message=message, solver=f"sqp-{mode}",
-            iterations=len(self.history), evaluations=c.evaluations, domain_evaluations=c.domain_evaluations,
-            out_of_domain=c.out_of_domain, seconds=time.perf_counter() - start, objective=float(objective),
-            violation=self._violation(pt), history=self.history, step_ends=self.step_ends, accepted=self.accepted,
+            x=self._x(pt.y),
+            status=status,
+            message=message,
+            solver=f"sqp-{mode}",
+            iterations=len(self.history),
+            evaluations=c.evaluations,
+            domain_evaluations=c.domain_evaluations,
+            out_of_domain=c.out_of_domain,
+            seconds=time.perf_counter() - start,
+            objective=float(objective),
+            violation=self._violation(pt),
+            history=self.history,
+            step_ends=self.step_ends,
+            accepted=self.accepted,
         )
 
     def _out_of_iterations(self) -> bool:
@@ -330,7 +352,7 @@ class SQP:
         bad = np.nonzero(trial.d > 0.0)[0]
         if bad.size:
             return None, bad
-        self._evaluate(trial)
+        self._evaluate(trial, jacobian=False)
         return trial, trial.c
 
     def _minimax(self, pt: _Point, step: int):
@@ -359,8 +381,15 @@ class SQP:
             q = np.zeros(n + 1)
             q[-1] = 1.0
             lo, hi = self._box(pt.y)
-            sol = solve_qp(P, q, np.vstack(G), np.concatenate(hh), lb=np.append(lo, -np.inf), ub=np.append(hi, np.inf),
-                           backend=opts.qp_backend)
+            sol = solve_qp(
+                P,
+                q,
+                np.vstack(G),
+                np.concatenate(hh),
+                lb=np.append(lo, -np.inf),
+                ub=np.append(hi, np.inf),
+                backend=opts.qp_backend,
+            )
             if not sol.found:
                 return False, "qp_failed", pt
             delta, t_model = sol.x[:n], sol.x[n]
@@ -378,6 +407,8 @@ class SQP:
                 alpha *= 0.5
             if trial is None:
                 return False, "line_search_failed", pt
+            if step == 2:
+                self._complete(trial)
             lam = sol.z[: tr.size]
             grad_old = TJ[tr].T @ lam
             TJn = trial.D if step == 1 else trial.C
@@ -422,8 +453,12 @@ class SQP:
             if found is None:
                 return "line_search_failed", pt
             alpha, trial = found
-            lam = {"d": _full(pt.d.size, dr, sol.z[: dr.size]), "c": _full(pt.c.size, cr, sol.z[dr.size :]),
-                   "h": np.zeros(pt.h.size)}
+            self._complete(trial)
+            lam = {
+                "d": _full(pt.d.size, dr, sol.z[: dr.size]),
+                "c": _full(pt.c.size, cr, sol.z[dr.size :]),
+                "h": np.zeros(pt.h.size),
+            }
             hessian.accept(pt, trial, lam)
             self._adapt_radius(alpha, norm)
             expected = min(self.radius, alpha * norm)
@@ -466,7 +501,7 @@ class SQP:
             trial = self._domain(pt.y + alpha * delta)
             values, base, jac, name = trial.d, pt.d, pt.D, "d"
             if np.max(values, initial=-1.0) <= 0.0:
-                self._evaluate(trial)
+                self._evaluate(trial, jacobian=False)
                 values, base, jac, name = trial.c, pt.c, pt.C, "c"
             bad = np.nonzero(values > 0.0)[0]
             if bad.size:
@@ -519,24 +554,25 @@ class SQP:
                 return status, STATUSES[status], pt
             m0 = merit(pt)
             trial, alpha = None, 1.0
-            full = self._evaluate(self._domain(pt.y + delta))
+            full = self._evaluate(self._domain(pt.y + delta), jacobian=False)
             if merit(full) <= m0 + opts.armijo * direction:
                 trial = full
             else:  # second-order correction, then backtracking on the plain step
                 soc = self._equality_qp(B, pt, cr, full.h - pt.H @ delta, full.c[cr] - pt.C[cr] @ delta, shifted=True)
                 if soc is not None:
-                    cand = self._evaluate(self._domain(pt.y + soc.x[: pt.y.size]))
+                    cand = self._evaluate(self._domain(pt.y + soc.x[: pt.y.size]), jacobian=False)
                     if merit(cand) <= m0 + opts.armijo * direction:
                         trial, delta = cand, soc.x[: pt.y.size]
                 alpha = 0.5
                 while trial is None and alpha > 2.0**-opts.max_backtracks:
-                    cand = self._evaluate(self._domain(pt.y + alpha * delta))
+                    cand = self._evaluate(self._domain(pt.y + alpha * delta), jacobian=False)
                     if merit(cand) <= m0 + opts.armijo * alpha * direction:
                         trial = cand
                         break
                     alpha *= 0.5
             if trial is None:
                 return "line_search_failed", STATUSES["line_search_failed"], pt
+            self._complete(trial)
             lam = {"d": np.zeros(pt.d.size), "c": _full(pt.c.size, cr, sol.z[: cr.size]), "h": sol.y}
             hessian.accept(pt, trial, lam)
             norm = alpha * np.max(np.abs(delta))
@@ -555,11 +591,13 @@ class SQP:
         P = np.zeros((n + 1, n + 1))
         P[:n, :n] = B
         q = np.append(pt.g, 1e3 * (1.0 + np.max(np.abs(pt.g))))
-        G = np.vstack([
-            np.hstack([pt.H, -np.ones((m, 1))]),
-            np.hstack([-pt.H, -np.ones((m, 1))]),
-            np.hstack([pt.C[cr], -np.ones((cr.size, 1))]),
-        ])
+        G = np.vstack(
+            [
+                np.hstack([pt.H, -np.ones((m, 1))]),
+                np.hstack([-pt.H, -np.ones((m, 1))]),
+                np.hstack([pt.C[cr], -np.ones((cr.size, 1))]),
+            ]
+        )
         hh = np.concatenate([-h_const, h_const, -c_rows])
         sol = solve_qp(P, q, G, hh, lb=np.append(lo, 0.0), ub=np.append(hi, np.inf), backend=self.options.qp_backend)
         if not sol.found:

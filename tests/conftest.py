@@ -1,0 +1,37 @@
+"""Shared fixtures: the arm of section III loaded once, its path phase and its task."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mjtraj.model import load_robot
+from mjtraj.phases import LinePath
+from mjtraj.task import load_task
+
+ROOT = Path(__file__).resolve().parents[1]
+ARM = ROOT / "assets" / "arm2" / "arm2.xml"
+ARM_TASK = ROOT / "tasks" / "arm2_vertical_line.toml"
+Z_MAX = float(np.sqrt(0.5**2 - 0.363**2))
+
+
+@pytest.fixture(scope="session")
+def arm():
+    return load_robot(ARM)
+
+
+@pytest.fixture(scope="session")
+def arm_path(arm):
+    return LinePath(arm, "tip", 0.363, -Z_MAX + 0.1, Z_MAX - 0.1)
+
+
+@pytest.fixture(scope="session")
+def arm_task():
+    return load_task(ARM_TASK)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261212)

@@ -1,0 +1,95 @@
+"""The command line: `mjtraj compare`, its JSON and PNG, and one-line errors on bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mjtraj.cli import main
+from tests.conftest import ARM_TASK, ROOT
+
+ROW_KEYS = {
+    "phases",
+    "method",
+    "n_params",
+    "iterations",
+    "evaluations",
+    "seconds",
+    "energy",
+    "final_time",
+    "path_violation",
+    "constraint_violation",
+    "status",
+}
+
+
+def test_compare_writes_table_json_and_plot(tmp_path, capsys):
+    out, png = tmp_path / "rows.json", tmp_path / "fig.png"
+    assert main(["compare", str(ARM_TASK), "--phases", "4,5", "--json", str(out), "--plot", str(png), "-q"]) == 0
+    table = capsys.readouterr().out
+    assert table.startswith("| N | method |") and table.count("\n| 4 |") == 2
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["phases"], r["method"]) for r in rows] == [(4, "reduced"), (4, "full"), (5, "reduced"), (5, "full")]
+    assert ROW_KEYS <= set(rows[0])
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "mjtraj.cli", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+@pytest.mark.parametrize(
+    "content,expect",
+    [
+        ('[task]\nname="a"\nmodel="nope.xml"\nphase="line_path"\n', "task.model: file"),
+        ('[task]\nname="a"\nmodel="../assets/arm2/arm2.xml"\nphase="walk"\n', "task.phase: unknown phase"),
+        (
+            '[task]\nname="a"\nmodel="../assets/arm2/arm2.xml"\nphase="line_path"\n[path]\nsite="tip"\nx=0.363\n'
+            "z_start=-0.2\nz_end=0.4\n",
+            "path.z_end = 0.4 m is unreachable",
+        ),
+        (
+            '[task]\nname="a"\nmodel="../assets/arm2/arm2.xml"\nphase="line_path"\n[path]\nsite="hand"\nx=0.363\n'
+            "z_start=-0.2\nz_end=0.2\n",
+            'site "hand" not in model arm2; sites: tip',
+        ),
+        (
+            '[task]\nname="a"\nmodel="../assets/arm2/arm2.xml"\nphase="line_path"\n[path]\nsite="tip"\nx=0.363\n'
+            'z_start=-0.2\nz_end=0.2\ncolor="red"\n',
+            "path.color: unknown key",
+        ),
+        (
+            '[task]\nname="a"\nmodel="../assets/arm2/arm2.xml"\nphase="line_path"\n[path]\nsite="tip"\nx="far"\n'
+            "z_start=-0.2\nz_end=0.2\n",
+            "path.x: must be a number",
+        ),
+        (
+            '[task]\nname="a"\nmodel="../assets/arm2/arm2.xml"\nphase="line_path"\n[path]\nsite="tip"\nx=0.363\n'
+            "z_start=-0.2\nz_end=0.2\n[discretization]\nphases=0\n",
+            "discretization.phases: must be at least 1",
+        ),
+        ("[task\n", "not valid TOML"),
+    ],
+)
+def test_bad_task_gives_one_line_and_exit_2(tmp_path, content, expect):
+    task = ROOT / "tasks" / f".bad_{abs(hash(content))}.toml"  # beside the shipped tasks, so "../assets" resolves
+    task.write_text(content)
+    try:
+        proc = _run("compare", str(task), "--phases", "4")
+    finally:
+        task.unlink()
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and expect in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_bad_phases_and_missing_file_are_one_line_errors(tmp_path):
+    for args, expect in (
+        (["compare", str(ARM_TASK), "--phases", "9-4"], "range 9-4 is empty"),
+        (["compare", str(tmp_path / "none.toml")], "does not exist"),
+        (["compare", str(ARM_TASK), "--json", str(tmp_path / "no" / "x.json")], "does not exist"),
+    ):
+        proc = _run(*args)
+        assert proc.returncode == 2 and expect in proc.stderr and "Traceback" not in proc.stderr, proc.stderr

@@ -1,0 +1,80 @@
+"""Both formulations: parameter counts, every gradient and Jacobian against finite differences."""
+
+import numpy as np
+import pytest
+
+from mjtraj.errors import OutOfDomainError
+from mjtraj.formulation import FullFormulation, ReducedFormulation
+
+
+def _perturbed_guess(formulation, rng, size=0.02):
+    p = formulation.initial_guess()
+    return p + size * rng.standard_normal(p.size) * formulation.scale()
+
+
+@pytest.mark.parametrize(
+    "cls,count", [(FullFormulation, lambda n: 6 * n - 5), (ReducedFormulation, lambda n: 3 * n - 2)]
+)
+def test_parameter_counts(arm_path, cls, count):
+    for n in (4, 7, 10):
+        assert cls(arm_path, n_phases=n).n_params == count(n)
+
+
+@pytest.mark.parametrize("cls", [FullFormulation, ReducedFormulation])
+def test_gradients_match_central_differences(arm_path, cls, rng):
+    """∇f, ∂c/∂p, ∂h/∂p (and ∂d/∂p for the reduced domain) against central differences."""
+    fm = cls(arm_path, n_phases=4, per_phase=4)
+    p = _perturbed_guess(fm, rng)
+    e = fm.evaluate(p)
+    d, D = fm.domain(p)
+    analytic = np.vstack([e.df[None], e.dc, e.dh, D])
+
+    def values(x):
+        ev = fm.evaluate(x)
+        return np.concatenate([[ev.f], ev.c, ev.h, fm.domain(x, jacobian=False)[0]])
+
+    scale = fm.scale()
+    fd = np.zeros_like(analytic)
+    for i in range(p.size):
+        step = 1e-6 * scale[i]
+        x1, x2 = p.copy(), p.copy()
+        x1[i] += step
+        x2[i] -= step
+        fd[:, i] = (values(x1) - values(x2)) / (2 * step)
+    err = np.abs(analytic - fd) / (1.0 + np.abs(fd))
+    assert err.max() < 1e-6, f"worst row {np.unravel_index(err.argmax(), err.shape)}: {err.max():.2e}"
+
+
+def test_reduced_keeps_the_path_exactly_and_full_does_not_between_knots(arm_path, rng):
+    """Reduced: the tip is on x = 0.363 m everywhere; full from a joint-space guess: only near knots."""
+    red = ReducedFormulation(arm_path, n_phases=5)
+    full = FullFormulation(arm_path, n_phases=5)
+    grid = red.grid.denser(10)
+    assert red.path_violation(_perturbed_guess(red, rng), grid) < 1e-12
+    assert full.path_violation(full.initial_guess(), grid) > 1e-3
+
+
+def test_reduced_refuses_to_evaluate_outside_the_domain(arm_path):
+    """(23) broken at a sample: evaluate raises and counts; nothing robot-side is returned."""
+    fm = ReducedFormulation(arm_path, n_phases=4)
+    p = fm.initial_guess()
+    p[0] = 0.34  # the first interior z knot beyond z_max - ε
+    assert fm.domain(p)[0].max() > 0
+    with pytest.raises(OutOfDomainError):
+        fm.evaluate(p)
+    assert fm.counters.out_of_domain == 1
+
+
+@pytest.mark.parametrize("cls", [FullFormulation, ReducedFormulation])
+def test_curvature_is_positive_semidefinite(arm_path, cls, rng):
+    fm = cls(arm_path, n_phases=4)
+    H = fm.curvature(_perturbed_guess(fm, rng))
+    assert np.linalg.eigvalsh(H).min() > -1e-9 * np.abs(H).max()
+
+
+def test_verification_reports_exact_energy_close_to_smoothed(arm_path):
+    """The exact criterion (δ = 0, dense grid) and the smoothed one differ by less than n δ t_f / 2 + quadrature."""
+    fm = ReducedFormulation(arm_path, n_phases=6)
+    p = fm.initial_guess()
+    v = fm.verify(p)
+    assert abs(v.energy - v.energy_smoothed) < 2 * fm.smoothing * p[-1] / 2 + 1e-3

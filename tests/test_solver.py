@@ -1,0 +1,76 @@
+"""The SQP on problems with published optima, its feasibility guarantees, and the baseline."""
+
+import numpy as np
+import pytest
+
+from mjtraj.errors import SolverError
+from mjtraj.formulation import ReducedFormulation
+from mjtraj.solver import SQPOptions, solve
+from tests import problems
+
+
+@pytest.mark.parametrize("make", problems.FEASIBLE + (problems.hs071,), ids=lambda f: f.__name__)
+def test_reaches_the_published_optimum(make):
+    """HS35, HS76, HS21 (infeasible start), Rosenbrock on a disk, HS71 (equalities): f* to 1e-6."""
+    prob = make()
+    result = solve(prob, "sqp")
+    assert result.status == "converged", result.log_lines()[-3:]
+    assert result.objective == pytest.approx(prob.f_star, rel=1e-6, abs=1e-6)
+    np.testing.assert_allclose(result.x, prob.x_star, atol=2e-4)
+
+
+@pytest.mark.parametrize("make", problems.FEASIBLE, ids=lambda f: f.__name__)
+def test_feasible_mode_never_accepts_an_infeasible_iterate(make):
+    """After steps 1 and 2, every accepted iterate satisfies every inequality (step 3 keeps them)."""
+    prob = make()
+    result = solve(prob, "sqp", SQPOptions(mode="feasible"))
+    step3 = [x for x, it in zip(result.accepted, result.history, strict=True) if it.step == 3]
+    assert step3, "no step-3 iterations"
+    for x in step3:
+        e = prob.evaluate(x)
+        assert np.max(e.c, initial=-1) <= 0.0
+        assert np.max(prob.domain(x)[0], initial=-1) <= 0.0
+    kept = [x for x, it in zip(result.accepted, result.history, strict=True) if it.step == 2]
+    for x in kept:
+        assert np.max(prob.domain(x)[0], initial=-1) <= 0.0, "step 2 must keep the domain"
+
+
+def test_domain_restored_before_any_evaluation():
+    """Rosenbrock started outside its domain: step 1 uses the domain only; zero evaluations outside."""
+    prob = problems.rosenbrock_disk(x0=(2.0, 2.0))
+    result = solve(prob, "sqp")
+    assert result.converged and result.out_of_domain == 0
+    assert 1 in result.step_ends and result.history[0].step == 1
+    for x in prob.visited:
+        assert x @ x <= 3.0
+
+
+def test_iteration_limit_is_reported():
+    result = solve(problems.hs076(), "sqp", SQPOptions(max_iterations=1))
+    assert result.status == "iteration_limit" and result.iterations == 1
+
+
+def test_unknown_solver_names_the_choices():
+    with pytest.raises(SolverError, match="solvers: sqp, slsqp"):
+        solve(problems.hs035(), "knitro")
+
+
+def test_reduced_arm_from_a_guess_outside_the_domain_never_evaluates_outside(arm_path):
+    """z knots pushed beyond z_max (23 broken): the three steps restore it with zero bad evaluations."""
+    fm = ReducedFormulation(arm_path, n_phases=6)
+    p0 = fm.initial_guess()
+    p0[0:-1:3] = np.sign(p0[0:-1:3] + 1e-9) * 0.36  # every interior z knot beyond z_max = 0.3438 m
+    assert fm.domain(p0)[0].max() > 0
+    result = solve(fm, "sqp", x0=p0)
+    assert result.converged
+    assert result.out_of_domain == 0 and fm.counters.out_of_domain == 0
+    assert result.history[0].step == 1
+    reference = solve(ReducedFormulation(arm_path, n_phases=6), "sqp")
+    assert result.objective == pytest.approx(reference.objective, rel=1e-5)
+
+
+def test_slsqp_baseline_solves_hs_problems():
+    for make in (problems.hs035, problems.hs071):
+        prob = make()
+        result = solve(prob, "slsqp", gradients="analytic")
+        assert result.objective == pytest.approx(prob.f_star, rel=1e-5)
