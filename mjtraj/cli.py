@@ -69,7 +69,9 @@ def cmd_compare(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mjtraj", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="mjtraj", description="Trajectory optimization of fixed-contact phases (reduced-parameter method)."
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser(
         "compare",

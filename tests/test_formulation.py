@@ -78,3 +78,13 @@ def test_verification_reports_exact_energy_close_to_smoothed(arm_path):
     p = fm.initial_guess()
     v = fm.verify(p)
     assert abs(v.energy - v.energy_smoothed) < 2 * fm.smoothing * p[-1] / 2 + 1e-3
+
+
+def test_verification_outside_the_domain_reports_undefined_not_a_crash(arm_path):
+    """A trajectory beyond z_max has no q(t): energy NaN, existence violation measured."""
+    fm = ReducedFormulation(arm_path, n_phases=4)
+    p = fm.initial_guess()
+    p[0:-1:3] = 0.36
+    v = fm.verify(p)
+    assert np.isnan(v.energy) and np.isnan(v.path_violation)
+    assert v.constraint_violation_by_kind["ik_existence"] > 0.015

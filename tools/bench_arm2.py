@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -75,9 +77,10 @@ def main() -> None:
             ref = ours_time.get((10, method))
             cells.append(f"{ours_time[(n, method)] / n / (ref / 10):.2f}" if ref else "-")
         print(f"| {n} | {cells[0]} | {cells[1]} |")
+    outside_start(task, robot, args.slsqp_limit)
 
 
-def optimize_slsqp(task, method, n, robot, limit):
+def optimize_slsqp(task, method, n, robot, limit, x0=None):
     """SLSQP with scipy's forward differences (values-only evaluations) on the same formulation."""
     formulation = build_formulation(task, method, n, robot)
     if method == "reduced":
@@ -89,8 +92,36 @@ def optimize_slsqp(task, method, n, robot, limit):
         time_limit=limit,
         max_iterations=1000,
         tolerance=task.optimization.tolerance,
+        x0=x0,
     )
     return Optimization(formulation, result, formulation.verify(result.x))
+
+
+def outside_start(task, robot, limit) -> None:
+    """Both solvers from a guess whose z knots lie beyond z_max (23 broken): who evaluates outside."""
+    print()
+    print("From a guess outside the domain of the inverse geometric model (every interior z knot at")
+    print("+-0.36 m, beyond z_max = 0.3438 m): evaluations of the robot where (23) fails.")
+    print()
+    print("| N | solver | status | time (s) | energy (J) | robot evaluations | of which outside (23) |")
+    print("|---|---|---|---|---|---|---|")
+    for n in (6, 10):
+        formulation = build_formulation(task, "reduced", n, robot)
+        x0 = formulation.initial_guess()
+        x0[0:-1:3] = np.where(x0[0:-1:3] >= 0, 0.36, -0.36)
+        ours = solve(formulation, "sqp", x0=x0)
+        energy = formulation.verify(ours.x).energy
+        print(
+            f"| {n} | ours (feasible 3-step) | {ours.status} | {ours.seconds:.3f} | {energy:.6f} "
+            f"| {ours.evaluations} | {ours.out_of_domain} |"
+        )
+        base = optimize_slsqp(task, "reduced", n, robot, limit, x0=x0)
+        b = base.result
+        print(
+            f"| {n} | SLSQP-FD | {b.status} | {b.seconds:.2f} | {base.verification.energy:.6f} "
+            f"| {b.evaluations} | {b.out_of_domain} |",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ import pinocchio as pin
 
 from mjtraj import constraints, criteria
 from mjtraj.dynamics import inverse_dynamics
+from mjtraj.errors import OutOfDomainError
 from mjtraj.spline import Grid, SplineTrajectory
 
 
@@ -207,14 +208,25 @@ class TrajectoryFormulation(ABC):
         return np.einsum("sj,sjp,sjq->pq", w * bend, dP, dP) + np.einsum("sj,sjp,sjq->pq", joule, du, du)
 
     def verify(self, p: np.ndarray, factor: int = 10) -> Verification:
-        """Exact criterion and worst violations on a grid ``factor`` times denser."""
+        """Exact criterion and worst violations on a grid ``factor`` times denser.
+
+        Where the trajectory leaves the domain of its inverse geometric model (a baseline solver
+        may end there), q(t) does not exist: energy and path violation are NaN and the existence
+        violation says by how much (23) fails.
+        """
         dense = self.grid.denser(factor)
-        s = self.joint_samples(p, dense, jacobian=False)
-        energy, _, c, _ = self._criterion_and_inequalities(p, s, dense, 0.0, jacobian=False)
-        kinds = {name: float(max(c[sl].max(initial=-np.inf), 0.0)) for name, sl in self._constraint_kinds(dense)}
+        kinds: dict[str, float] = {}
         d = self._domain_values(p, dense)
         if d.size:
             kinds["ik_existence"] = float(max(d.max(), 0.0))
+        try:
+            s = self.joint_samples(p, dense, jacobian=False)
+        except OutOfDomainError:
+            nan = float("nan")
+            return Verification(nan, nan, nan, kinds["ik_existence"], kinds)
+        energy, _, c, _ = self._criterion_and_inequalities(p, s, dense, 0.0, jacobian=False)
+        for name, sl in self._constraint_kinds(dense):
+            kinds[name] = float(max(c[sl].max(initial=-np.inf), 0.0))
         s_opt = self.joint_samples(p, self.grid, jacobian=False)
         smoothed, _, _, _ = self._criterion_and_inequalities(p, s_opt, self.grid, self.smoothing, jacobian=False)
         return Verification(

@@ -1,0 +1,7 @@
+"""``python3 -m mjtraj …`` is the ``mjtraj`` command."""
+
+import sys
+
+from mjtraj.cli import main
+
+sys.exit(main())
