@@ -65,6 +65,15 @@ class Robot:
         """Total mass in kg, from pinocchio's inertias."""
         return float(sum(inertia.mass for inertia in self.pin_model.inertias))
 
+    def numeric(self, name: str) -> np.ndarray:
+        """An MJCF ``<custom><numeric>`` value (e.g. ``friction``, the sole's Coulomb μ)."""
+        m = self.mj_model
+        for i in range(m.nnumeric):
+            if m.numeric(i).name == name:
+                return np.array(m.numeric(i).data)
+        names = [m.numeric(i).name for i in range(m.nnumeric)]
+        raise ModelError(f'numeric "{name}" not in model {self.name}; numerics: {", ".join(names)}')
+
     def frame_id(self, name: str, frame_type=pin.FrameType.OP_FRAME) -> int:
         """Pinocchio frame id of a site (MJCF sites become OP_FRAMEs); lists the sites if absent."""
         m = self.pin_model
@@ -105,6 +114,61 @@ def _read_motors(mj_model: mujoco.MjModel, path: Path) -> Motors:
     return Motors(*values)
 
 
+def _mj_joint_name_at(mj_model: mujoco.MjModel, idx_q: int) -> str:
+    for j in range(mj_model.njnt):
+        if mj_model.jnt_qposadr[j] == idx_q:
+            return mj_model.joint(j).name
+    raise ModelError(f"model {mj_model.names[:20]!r}: no MuJoCo joint at qpos index {idx_q}")
+
+
+def split_composite_joints(model: pin.Model, mj_model: mujoco.MjModel) -> pin.Model:
+    """The same model with every JointModelComposite replaced by a chain of its sub-joints.
+
+    pinocchio 4.1 computes wrong derivatives for composite joints (DESIGN §8), which
+    buildModelFromMJCF makes from a body with several joints (a planar root: slide x, slide z,
+    hinge y). The chain has massless links between the sub-joints and the body's inertia on
+    the last one; q and v keep their order, so they stay MuJoCo's. Frames follow their joints.
+    """
+    if not any("Composite" in j.shortname() for j in model.joints):
+        return model
+    new = pin.Model()
+    new.name, new.gravity = model.name, model.gravity
+    joint_map = {0: 0}  # old joint -> the new joint that carries its body (the chain's last)
+    chains: dict[int, list[int]] = {}  # old joint -> the new joints that replace it
+    for jid in range(1, model.njoints):
+        jm = model.joints[jid]
+        parent, placement = joint_map[model.parents[jid]], model.jointPlacements[jid]
+        chains[jid] = []
+        if "Composite" in jm.shortname():
+            comp = jm.extract()
+            idx_q = jm.idx_q
+            for k, (sub, sub_place) in enumerate(zip(comp.joints, comp.jointPlacements, strict=True)):
+                name = _mj_joint_name_at(mj_model, idx_q)
+                parent = new.addJoint(parent, sub, placement * sub_place if k == 0 else sub_place, name)
+                chains[jid].append(parent)
+                idx_q += sub.nq
+        else:
+            parent = new.addJoint(parent, jm, placement, model.names[jid])
+            chains[jid].append(parent)
+        joint_map[jid] = parent
+        new.appendBodyToJoint(parent, model.inertias[jid], pin.SE3.Identity())
+    for attr in ("lowerPositionLimit", "upperPositionLimit", "effortLimit", "velocityLimit", "armature", "damping"):
+        setattr(new, attr, getattr(model, attr).copy())
+    frame_map = {0: 0}
+    for fid in range(1, len(model.frames)):
+        f = model.frames[fid]
+        if f.type == pin.FrameType.JOINT:  # one joint frame per joint of the chain, chained
+            parent_frame = frame_map[f.parentFrame]
+            for jid in chains[f.parentJoint]:
+                parent_frame = new.addJointFrame(jid, parent_frame)
+            frame_map[fid] = parent_frame
+            continue
+        nf = pin.Frame(f)
+        nf.parentJoint, nf.parentFrame = joint_map[f.parentJoint], frame_map[f.parentFrame]
+        frame_map[fid] = new.addFrame(nf, False)
+    return new
+
+
 def load_robot(path: str | Path) -> Robot:
     """Load an MJCF file into MuJoCo and pinocchio and check the two agree on the joints."""
     path = Path(path)
@@ -120,12 +184,7 @@ def load_robot(path: str | Path) -> Robot:
         text = str(exc).strip()
         reason = text.split("message:")[-1].strip().splitlines()[0] if text else type(exc).__name__
         raise ModelError(f"{path}: pinocchio cannot load it: {reason}") from None
-    composite = [j.shortname() for j in pin_model.joints if "Composite" in j.shortname()]
-    if composite:
-        raise ModelError(
-            f"{path}: bodies with several joints are not supported yet "
-            "(pinocchio 4.1 gets JointModelComposite derivatives wrong, DESIGN §8)"
-        )
+    pin_model = split_composite_joints(pin_model, mj_model)
     motors = _read_motors(mj_model, path)
     joints = []
     for i in range(mj_model.nu):

@@ -1,5 +1,7 @@
 """The arm in both engines: same inertia and inverse dynamics, motor constants read from MJCF."""
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -8,23 +10,70 @@ import pytest
 from mjtraj.errors import ModelError
 from mjtraj.model import load_robot
 
+ASSETS = sorted((Path(__file__).resolve().parents[1] / "assets").glob("*/*.xml"))
 
-def test_mass_matrix_and_inverse_dynamics_agree_with_mujoco(arm, rng):
-    """pinocchio's crba/rnea equal MuJoCo's mj_fullM/mj_inverse at random states (1)."""
-    m, d = arm.mj_model, mujoco.MjData(arm.mj_model)
-    data = arm.pin_model.createData()
+
+@pytest.mark.parametrize("path", ASSETS, ids=lambda p: p.stem)
+def test_mass_matrix_and_inverse_dynamics_agree_with_mujoco(path, rng):
+    """pinocchio's crba/rnea equal MuJoCo's mj_fullM/mj_inverse at random states (1), every asset.
+
+    Contacts and joint limits are switched off in MuJoCo: they are constraint forces, not (1)."""
+    robot = load_robot(path)
+    m = robot.mj_model
+    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_LIMIT
+    d, data, nv = mujoco.MjData(m), robot.pin_model.createData(), m.nv
     for _ in range(20):
-        q, v, a = rng.uniform(-1.5, 1.5, 2), rng.uniform(-5, 5, 2), rng.uniform(-20, 20, 2)
+        q, v, a = rng.uniform(-1.5, 1.5, nv), rng.uniform(-5, 5, nv), rng.uniform(-20, 20, nv)
         d.qpos[:], d.qvel[:] = q, v
         mujoco.mj_forward(m, d)
-        M = np.zeros((2, 2))
+        M = np.zeros((nv, nv))
         mujoco.mj_fullM(m, d, M)
         d.qacc[:] = a  # after mj_forward, which overwrites qacc
         mujoco.mj_inverse(m, d)
-        np.testing.assert_allclose(pin.crba(arm.pin_model, data, q), M, atol=1e-12, err_msg=f"M at q={q}")
+        np.testing.assert_allclose(pin.crba(robot.pin_model, data, q), M, atol=1e-11, err_msg=f"M at q={q}")
         np.testing.assert_allclose(
-            pin.rnea(arm.pin_model, data, q, v, a), d.qfrc_inverse, atol=1e-10, err_msg=f"rnea at q={q} v={v} a={a}"
+            pin.rnea(robot.pin_model, data, q, v, a), d.qfrc_inverse, atol=1e-9, err_msg=f"rnea at q={q} v={v} a={a}"
         )
+
+
+@pytest.mark.parametrize("path", ASSETS, ids=lambda p: p.stem)
+def test_rnea_derivatives_are_right_on_every_asset(path, rng):
+    """∂τ/∂q, ∂τ/∂q̇ from pinocchio equal central differences (composite joints split, DESIGN §8)."""
+    robot = load_robot(path)
+    model, data, nv = robot.pin_model, robot.pin_model.createData(), robot.pin_model.nv
+    assert not any("Composite" in j.shortname() for j in model.joints)
+    for _ in range(3):
+        q, v, a = rng.uniform(-1, 1, (3, nv))
+        dq, dv, _ = (x.copy() for x in pin.computeRNEADerivatives(model, data, q, v, a))
+        step, fq, fv = 1e-6, np.zeros((nv, nv)), np.zeros((nv, nv))
+        for i in range(nv):
+            e = np.zeros(nv)
+            e[i] = step
+            fq[:, i] = (pin.rnea(model, data, q + e, v, a) - pin.rnea(model, data, q - e, v, a)) / (2 * step)
+            fv[:, i] = (pin.rnea(model, data, q, v + e, a) - pin.rnea(model, data, q, v - e, a)) / (2 * step)
+        np.testing.assert_allclose(dq, fq, atol=1e-5)
+        np.testing.assert_allclose(dv, fv, atol=1e-5)
+
+
+def test_split_root_keeps_kinematics_and_names():
+    """The biped's planar root (slide x, slide z, pitch) becomes three joints named as in MJCF;
+    frames and dynamics are those of pinocchio's composite model."""
+    path = Path(__file__).resolve().parents[1] / "assets" / "planar_biped" / "planar_biped.xml"
+    robot = load_robot(path)
+    names = list(robot.pin_model.names)
+    assert names[1:4] == ["root_x", "root_z", "root_pitch"]
+    composite = pin.buildModelFromMJCF(str(path))
+    q = np.linspace(-0.4, 0.4, 9)
+    d1, d2 = robot.pin_model.createData(), composite.createData()
+    pin.framesForwardKinematics(robot.pin_model, d1, q)
+    pin.framesForwardKinematics(composite, d2, q)
+    for site in ("heel_l", "toe_l", "sole_r", "pelvis"):
+        np.testing.assert_allclose(
+            d1.oMf[robot.frame_id(site)].homogeneous,
+            d2.oMf[composite.getFrameId(site, pin.FrameType.OP_FRAME)].homogeneous,
+            atol=1e-14,
+        )
+    np.testing.assert_allclose(pin.crba(robot.pin_model, d1, q), pin.crba(composite, d2, q), atol=1e-12)
 
 
 def test_arm_numbers_are_those_of_the_design_brief(arm):
