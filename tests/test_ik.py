@@ -1,4 +1,6 @@
-"""Inverse geometric model of the arm (19), both branches, and its derivatives (21)-(22)."""
+"""Inverse geometric models (19): the arm (both branches), the planar leg, their derivatives (21)-(22)."""
+
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -6,6 +8,8 @@ import pytest
 
 from mjtraj.errors import OutOfDomainError
 from mjtraj.ik import PlanarTwoLink
+from mjtraj.ik.planar_leg import PlanarLeg
+from mjtraj.model import load_robot
 from mjtraj.phases.line_path import planar_chain
 
 
@@ -84,3 +88,60 @@ def test_path_boundary_is_reachable_and_inside_the_joint_limits(arm_path, arm):
     for q in (arm_path.q_start, arm_path.q_end):
         assert np.all(q >= arm.q_lower) and np.all(q <= arm.q_upper)
     assert arm_path.z_max == pytest.approx(np.sqrt(0.25 - 0.363**2))
+
+
+BIPED = Path(__file__).resolve().parents[1] / "assets" / "planar_biped" / "planar_biped.xml"
+
+
+def _biped_leg_state(robot, q, side):
+    """Hip (x, z), ankle (x, z) and foot pitch of one leg from pinocchio's kinematics."""
+    data = robot.pin_model.createData()
+    pin.forwardKinematics(robot.pin_model, data, q)
+    ankle = data.oMi[robot.pin_model.getJointId(f"ankle_{side}")]
+    hip = data.oMi[robot.pin_model.getJointId(f"hip_{side}")]
+    R = ankle.rotation
+    return hip.translation[[0, 2]], ankle.translation[[0, 2]], np.arctan2(R[2, 0], R[0, 0])
+
+
+def test_planar_leg_round_trip_against_pinocchio(rng):
+    """Angles → pinocchio FK → PlanarLeg.inverse returns the angles (knee bent backwards)."""
+    robot = load_robot(BIPED)
+    leg = PlanarLeg(0.3, 0.3)
+    for _ in range(20):
+        q = np.zeros(9)
+        q[:3] = rng.uniform(-0.3, 0.3, 3)
+        q[3:6] = [rng.uniform(-0.8, 1.5), rng.uniform(-2.0, -0.1), rng.uniform(-0.7, 0.7)]
+        hip, ankle, psi = _biped_leg_state(robot, q, "l")
+        p_fwd, psi_fwd = leg.forward(np.array([q[2]]), q[None, 3:6])
+        np.testing.assert_allclose(p_fwd[0], ankle - hip, atol=1e-12)
+        assert np.angle(np.exp(1j * (psi_fwd[0] - psi))) == pytest.approx(0.0, abs=1e-12)
+        back = leg.inverse((ankle - hip)[None], np.array([q[2]]), np.array([q[2] + q[3:6].sum()]))[0]
+        np.testing.assert_allclose(back, q[3:6], atol=1e-10)
+
+
+def test_planar_leg_motion_jacobians_match_finite_differences(rng):
+    """Pelvis (x, z, θ) and swing ankle (x, z, ψ) as task coordinates: d(q, q̇, q̈)/d(z, ż, z̈)."""
+    leg = PlanarLeg(0.3, 0.3)
+    Y = np.array([[-1.0, 0, 0, 1, 0, 0], [0, -1.0, 0, 0, 1, 0]])
+    y0 = np.zeros(2)
+    z = np.array([[0.02, 0.60, 0.05, 0.15, 0.08, 0.1]])
+    zd, zdd = rng.uniform(-1, 1, (1, 6)), rng.uniform(-3, 3, (1, 6))
+
+    def motion(z, zd, zdd):
+        return leg.motion(z, zd, zdd, y0, Y, pitch_row=2, foot_pitch_row=5)
+
+    m = motion(z, zd, zdd)
+    step = 1e-6
+    for j in range(6):
+        e = np.zeros((1, 6))
+        e[0, j] = step
+        for which, (a, b, c) in {"z": (e, 0 * e, 0 * e), "zd": (0 * e, e, 0 * e), "zdd": (0 * e, 0 * e, e)}.items():
+            plus, minus = motion(z + a, zd + b, zdd + c), motion(z - a, zd - b, zdd - c)
+            fd = [(getattr(plus, k) - getattr(minus, k))[0] / (2 * step) for k in ("q", "qd", "qdd")]
+            expect = {
+                "z": (m.dq_dz, m.dqd_dz, m.dqdd_dz),
+                "zd": (0 * m.dq_dz, m.dq_dz, m.dqdd_dzd),
+                "zdd": (0 * m.dq_dz, 0 * m.dq_dz, m.dq_dz),
+            }[which]
+            for k in range(3):
+                np.testing.assert_allclose(expect[k][0, :, j], fd[k], atol=2e-6, err_msg=f"{k} / d{which}[{j}]")

@@ -28,11 +28,11 @@
       <geom type="box" pos="0 0 0.25" size="0.1 0.15 0.25" mass="0"/>
       <site name="pelvis" pos="0 0 0" size="0.02"/>
       <body name="thigh_l" pos="0 0.1 0">
-        <joint name="hip_l" type="hinge" axis="0 -1 0" range="-2.0 1.2"/>
+        <joint name="hip_l" type="hinge" axis="0 -1 0" range="-1.2 2.0"/>
         <inertial pos="0 0 -0.15" mass="7" diaginertia="0.055 0.055 0.01"/>
         <geom type="capsule" fromto="0 0 0 0 0 -0.3" size="0.05" mass="0"/>
         <body name="shank_l" pos="0 0 -0.3">
-          <joint name="knee_l" type="hinge" axis="0 -1 0" range="0.0 2.4"/>
+          <joint name="knee_l" type="hinge" axis="0 -1 0" range="-2.4 0.0"/>
           <inertial pos="0 0 -0.15" mass="3.5" diaginertia="0.027 0.027 0.004"/>
           <geom type="capsule" fromto="0 0 0 0 0 -0.3" size="0.04" mass="0"/>
           <body name="foot_l" pos="0 0 -0.3">
@@ -46,11 +46,11 @@
         </body>
       </body>
       <body name="thigh_r" pos="0 -0.1 0">
-        <joint name="hip_r" type="hinge" axis="0 -1 0" range="-2.0 1.2"/>
+        <joint name="hip_r" type="hinge" axis="0 -1 0" range="-1.2 2.0"/>
         <inertial pos="0 0 -0.15" mass="7" diaginertia="0.055 0.055 0.01"/>
         <geom type="capsule" fromto="0 0 0 0 0 -0.3" size="0.05" mass="0"/>
         <body name="shank_r" pos="0 0 -0.3">
-          <joint name="knee_r" type="hinge" axis="0 -1 0" range="0.0 2.4"/>
+          <joint name="knee_r" type="hinge" axis="0 -1 0" range="-2.4 0.0"/>
           <inertial pos="0 0 -0.15" mass="3.5" diaginertia="0.027 0.027 0.004"/>
           <geom type="capsule" fromto="0 0 0 0 0 -0.3" size="0.04" mass="0"/>
           <body name="foot_r" pos="0 0 -0.3">
