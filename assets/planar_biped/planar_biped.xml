@@ -19,7 +19,8 @@
   </default>
   <worldbody>
     <geom name="floor" type="plane" size="5 1 0.1" contype="1" conaffinity="1" friction="0.8 0.005 0.0001" rgba="0.85 0.85 0.85 1"/>
-    <body name="torso" pos="0 0 0.66">
+    <!-- at the origin, so that the root coordinates (x, z, pitch) are the hip axis's pose -->
+    <body name="torso" pos="0 0 0">
       <joint name="root_x" type="slide" axis="1 0 0"/>
       <joint name="root_z" type="slide" axis="0 0 1"/>
       <joint name="root_pitch" type="hinge" axis="0 -1 0"/>
@@ -65,6 +66,10 @@
       </body>
     </body>
   </worldbody>
+  <keyframe>
+    <!-- standing in double support, hips 0.62 m high, ankles 0.05 m behind and ahead -->
+    <key name="stand" qpos="0.000000 0.620000 0.000000 0.267673 -0.713446 0.445773 0.445773 -0.713446 0.267673"/>
+  </keyframe>
   <actuator>
     <motor name="hip_l" joint="hip_l" ctrlrange="-150 150"/>
     <motor name="knee_l" joint="knee_l" ctrlrange="-150 150"/>

@@ -58,8 +58,6 @@ class PlanarLeg:
         the foot pitch is z[:, foot_pitch_row], or the constant ``foot_pitch`` (a foot on the ground).
         """
         p = y0 + z @ Y.T
-        theta = z[:, pitch_row]
-        psi = z[:, foot_pitch_row] if foot_pitch_row is not None else np.full(z.shape[0], foot_pitch)
         c = self.chain.inverse(p)
         _, F1, F2, F3 = self.chain.derivatives(c, order=3)
         m = joint_motion(c, F1, F2, F3, Y, z, zd, zdd)
@@ -71,7 +69,7 @@ class PlanarLeg:
         q[:, 0] += np.pi / 2
         q[:, 2] -= np.pi / 2
         if foot_pitch_row is None:
-            q[:, 2] += psi
+            q[:, 2] += foot_pitch
         return TaskMotion(
             q=q,
             qd=m.qd @ L_CHAIN.T + zd @ L_z.T,

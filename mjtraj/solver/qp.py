@@ -25,15 +25,15 @@ def check_backend(name: str) -> None:
         raise SolverError(f'QP solver "{name}" is not installed; available: {", ".join(qpsolvers.available_solvers)}')
 
 
-def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, backend: str = "piqp") -> QPSolution:
-    """min ½ xᵀPx + qᵀx  s.t.  Gx ≤ h, Ax = b, lb ≤ x ≤ ub."""
+def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, backend: str = "piqp", **settings) -> QPSolution:
+    """min ½ xᵀPx + qᵀx  s.t.  Gx ≤ h, Ax = b, lb ≤ x ≤ ub (``settings`` go to the backend)."""
     if G is not None and G.shape[0] == 0:
         G = h = None
     if A is not None and A.shape[0] == 0:
         A = b = None
     problem = qpsolvers.Problem(P, q, G, h, A, b, lb, ub)
     try:
-        sol = qpsolvers.solve_problem(problem, solver=backend)
+        sol = qpsolvers.solve_problem(problem, solver=backend, **settings)
     except qpsolvers.SolverError as exc:  # wrap, do not leak the backend's exception
         raise SolverError(f"QP backend {backend} failed: {exc}") from None
     if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):

@@ -1,0 +1,241 @@
+"""Contact dynamics of fixed-contact phases: (1) with contact forces, QP (14), friction (6).
+
+Contact points (sites) are held fixed on the floor and push with planar forces f_i = (f_x, f_z)
+in the world frame. With τ = RNEA(q, q̇, q̈), the unactuated root rows balance the contact forces,
+τ_root = J_rootᵀ f, and the motors supply u = τ_act - J_actᵀ f (1). Where several points touch
+(double support, or heel and toe of one foot), f is not unique; at every sample QP (14) picks
+
+    min_f  Σ_j R_j u_j² / K_j² + u_j θ̇_j  + ρ ‖f‖²
+    s.t.   J_rootᵀ f = τ_root,   f_z ≥ f_min,   |f_x| ≤ μ f_z (the exact cone in 2D),
+           ±u_j / u_max ± θ̇_j / θ̇_max ≤ 1 (25),
+
+the Joule + mechanical-power part of (28) (the max(·, 0) is left to the criterion; ρ = 1e-6
+W/N² makes the split between points of one foot unique). Its solution's derivatives with
+respect to (q, q̇, q̈) come from the KKT system on the active set. Whether (14) is feasible at
+all is measured by the margin LP
+
+    t* = min_{f, t} t   s.t.   J_rootᵀ f = τ_root,   (G f - h) / w ≤ t,
+
+with rows w in units of m g for forces and 1 for (25), and t ≥ -1 (a margin of a full m g, or
+of the whole envelope, says nothing more): t* ≤ 0 iff (14) is feasible, and its
+gradient is the envelope theorem's zᵀ ∂((G f - h)/w) + yᵀ ∂(J_rootᵀ f - τ_root). The optimizer
+keeps t* ≤ 0 at every sample; where it fails (step 2), u comes from (14) without inequalities.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from mjtraj.kinematics import PlanarPoint
+from mjtraj.model import Robot
+from mjtraj.solver.qp import solve_qp
+
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class ContactSolution:
+    """Per sample: forces f (S, 2P), motor torques u (S, nu), margin t* (S,); derivatives with
+    respect to (q, q̇, q̈) stacked as 3 nv columns: df (S, 2P, 3nv), du (S, nu, 3nv), dt (S, 3nv)."""
+
+    f: np.ndarray
+    u: np.ndarray
+    margin: np.ndarray
+    df: np.ndarray | None = None
+    du: np.ndarray | None = None
+    dmargin: np.ndarray | None = None
+
+
+@dataclass
+class ContactDynamics:
+    """Planar point contacts at ``sites``, friction μ, unilateral f_min (N), QP (14) per sample."""
+
+    robot: Robot
+    sites: tuple[str, ...]
+    mu: float
+    f_min: float = 0.0
+    regularization: float = 1e-6  # ρ, W/N²
+    backend: str = "piqp"
+    # tight tolerances: along a foot's heel-toe squeeze only ρ fixes f, so piqp's default 1e-8
+    # would leave f uncertain by 1e-8 / ρ = 1e-2 N
+    settings: dict = field(default_factory=lambda: {"eps_abs": 1e-10, "eps_rel": 1e-10})
+    points: list[PlanarPoint] = field(init=False)
+
+    def __post_init__(self):
+        model = self.robot.pin_model
+        self.points = [PlanarPoint.from_model(model, self.robot.frame_id(s)) for s in self.sites]
+        self._data = model.createData()
+        nv = model.nv
+        act = self.robot.actuated_v_index
+        self.root = np.setdiff1d(np.arange(nv), act)
+        self.act = act
+        m = self.robot.motors
+        self.W = m.resistance / m.kem**2
+        P = len(self.sites)
+        weight = self.robot.total_mass * GRAVITY
+        # constant rows on f: unilateral -f_z ≤ -f_min, friction ±f_x - μ f_z ≤ 0 (per point)
+        rows = []
+        for i in range(P):
+            for coef in ((0.0, -1.0), (1.0, -self.mu), (-1.0, -self.mu)):
+                r = np.zeros(2 * P)
+                r[2 * i : 2 * i + 2] = coef
+                rows.append(r)
+        self.G_force = np.array(rows)
+        self.h_force = np.tile([-self.f_min, 0.0, 0.0], P)
+        self.w_force = np.full(3 * P, weight)
+        self.signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
+        self.f_bound = 10.0 * weight
+
+    @property
+    def n_forces(self) -> int:
+        return 2 * len(self.sites)
+
+    def jacobians(self, q: np.ndarray, order: int = 1):
+        """Stacked contact positions (S, 2P), Jacobians (S, 2P, nv) and, for order 2, dJ/dq."""
+        parts = [pt.derivatives(q, order) for pt in self.points]
+        p = np.concatenate([d[0] for d in parts], axis=1)
+        J = np.concatenate([d[1] for d in parts], axis=1)
+        if order < 2:
+            return p, J, None
+        return p, J, np.concatenate([d[2] for d in parts], axis=1)
+
+    def solve(self, q, v, a, derivatives: bool = True) -> ContactSolution:
+        """QP (14) and the margin LP at every sample, with their derivatives if asked."""
+        model, data = self.robot.pin_model, self._data
+        S, nv = q.shape
+        _, J, dJ = self.jacobians(q, order=2 if derivatives else 1)
+        f_all = np.zeros((S, self.n_forces))
+        u_all = np.zeros((S, self.act.size))
+        t_all = np.zeros(S)
+        if derivatives:
+            df_all = np.zeros((S, self.n_forces, 3 * nv))
+            du_all = np.zeros((S, self.act.size, 3 * nv))
+            dt_all = np.zeros((S, 3 * nv))
+        for i in range(S):
+            if derivatives:
+                dtq, dtv, M = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
+                tau = data.tau.copy()
+                M = np.triu(M) + np.triu(M, 1).T
+                dtau = np.hstack([dtq, dtv, M])  # (nv, 3nv)
+                dJi = np.zeros((self.n_forces, nv, 3 * nv))
+                dJi[:, :, :nv] = dJ[i]
+                dva = np.zeros((self.act.size, 3 * nv))
+                dva[np.arange(self.act.size), nv + self.act] = 1.0
+            else:
+                tau = pin.rnea(model, data, q[i], v[i], a[i])
+                dtau = dJi = dva = None
+            out = self._sample(tau, J[i], v[i, self.act], dtau, dJi, dva)
+            f_all[i], u_all[i], t_all[i] = out[0], out[1], out[2]
+            if derivatives:
+                df_all[i], du_all[i], dt_all[i] = out[3], out[4], out[5]
+        if not derivatives:
+            return ContactSolution(f_all, u_all, t_all)
+        return ContactSolution(f_all, u_all, t_all, df_all, du_all, dt_all)
+
+    # --- one sample --------------------------------------------------------------------------
+    def _rows(self, tau_a, J_a, v_a):
+        """All inequality rows G f ≤ h with their scales w (forces, then the envelope)."""
+        m = self.robot.motors
+        s1, s2 = self.signs[:, :1], self.signs[:, 1:]
+        G_env = (-(s1 / m.torque_max)[:, :, None] * J_a.T[None]).reshape(-1, self.n_forces)  # (4·nu, 2P)
+        h_env = (1.0 - s2 * v_a / m.speed_max - s1 * tau_a / m.torque_max).ravel()
+        G = np.vstack([self.G_force, G_env])
+        h = np.concatenate([self.h_force, h_env])
+        w = np.concatenate([self.w_force, np.ones(h_env.size)])
+        return G, h, w
+
+    def _sample(self, tau, J, v_a, dtau, dJ, dva):
+        nf = self.n_forces
+        J_r, J_a = J[:, self.root], J[:, self.act]
+        tau_r, tau_a = tau[self.root], tau[self.act]
+        E, e = J_r.T, tau_r
+        G, h, w = self._rows(tau_a, J_a, v_a)
+        P = 2.0 * (J_a * self.W) @ J_a.T + 2.0 * self.regularization * np.eye(nf)
+        c = -2.0 * (J_a * self.W) @ tau_a - J_a @ v_a
+        box = np.full(nf, self.f_bound)
+        # margin LP in units of m g (x = (f / m g, t)), with a small quadratic term that keeps
+        # piqp's interior point well posed (it stalls on the bare, degenerate LP)
+        weight = self.w_force[0]
+        P_lp = 1e-5 * np.eye(nf + 1)  # shifts t* by < 1e-5 (1e-7 stalls piqp on some samples)
+        q_lp = np.zeros(nf + 1)
+        q_lp[-1] = 1.0
+        G_lp = np.hstack([G * (weight / w)[:, None], -np.ones((G.shape[0], 1))])
+        lp = solve_qp(
+            P_lp,
+            q_lp,
+            G_lp,
+            h / w,
+            np.hstack([E, np.zeros((E.shape[0], 1))]),
+            e / weight,
+            np.append(-box / weight, -1.0),
+            np.append(box / weight, np.inf),
+            backend=self.backend,
+            **self.settings,
+        )
+        if not lp.found:
+            raise RuntimeError("margin LP failed")  # cannot happen: t absorbs every inequality
+        f_lp, t = lp.x[:nf] * weight, float(lp.x[-1])
+        if t <= 0.0:
+            qp = solve_qp(P, c, G, h, E, e, -box, box, backend=self.backend, **self.settings)
+            active_guess = qp.found
+        else:
+            qp, active_guess = None, False
+        if not active_guess:  # infeasible (14): the balance alone, for a finite u
+            qp = solve_qp(P, c, None, None, E, e, -box, box, backend=self.backend, **self.settings)
+            active = np.zeros(G.shape[0], dtype=bool)
+        else:
+            active = qp.z > 1e-9 * max(1.0, float(np.max(qp.z, initial=0.0)))
+        G_act, z_act = G[active], qp.z[active] if active.any() else np.zeros(0)
+        f = qp.x
+        u = tau_a - J_a.T @ f
+        if dtau is None:
+            return f, u, t
+        # --- derivatives: directions are the 3nv columns of dtau, dJ, dva -----------------
+        dJ_r, dJ_a = dJ[:, self.root, :], dJ[:, self.act, :]  # (2P, ·, D)
+        dtau_r, dtau_a = dtau[self.root], dtau[self.act]
+        JW = J_a * self.W
+        dP_f = 2.0 * (np.einsum("fjd,j,j->fd", dJ_a, self.W, J_a.T @ f) + np.einsum("fj,gjd,g->fd", JW, dJ_a, f))
+        dc = (
+            -2.0 * (np.einsum("fjd,j,j->fd", dJ_a, self.W, tau_a) + JW @ dtau_a)
+            - np.einsum("fjd,j->fd", dJ_a, v_a)
+            - J_a @ dva
+        )
+        dE_y = np.einsum("fjd,j->fd", dJ_r, qp.y)  # dEᵀ y
+        r1 = dP_f + dc + dE_y
+        r2 = -(np.einsum("fjd,f->jd", dJ_r, f) - dtau_r)  # de - dE f
+        m = self.robot.motors
+        dG_all, dh_all = self._row_derivatives(dJ_a, dtau_a, dva, m)
+        dG_act, dh_act = dG_all[active], dh_all[active]
+        r1 = r1 + np.einsum("afd,a->fd", dG_act, z_act)
+        r3 = dh_act - np.einsum("afd,f->ad", dG_act, f)
+        ne, na = E.shape[0], G_act.shape[0]
+        K = np.zeros((nf + ne + na, nf + ne + na))
+        K[:nf, :nf] = P
+        K[:nf, nf : nf + ne] = E.T
+        K[nf : nf + ne, :nf] = E
+        if na:
+            K[:nf, nf + ne :] = G_act.T
+            K[nf + ne :, :nf] = G_act
+        rhs = np.vstack([-r1, r2, r3])
+        sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+        df = sol[:nf]
+        du = dtau_a - np.einsum("fjd,f->jd", dJ_a, f) - J_a.T @ df
+        # margin gradient (envelope theorem at the LP solution)
+        z_lp = lp.z[: G.shape[0]]
+        dt = np.einsum("i,i,ifd,f->d", z_lp, 1.0 / w, dG_all, f_lp) - np.einsum("i,i,id->d", z_lp, 1.0 / w, dh_all)
+        dt += lp.y @ (np.einsum("fjd,f->jd", dJ_r, f_lp) - dtau_r) / weight  # balance rows were in units of m g
+        return f, u, t, df, du, dt
+
+    def _row_derivatives(self, dJ_a, dtau_a, dva, m):
+        """d G / d(direction) (rows, 2P, D) and d h (rows, D); only the envelope rows move."""
+        nu, D = dtau_a.shape
+        s1, s2 = self.signs[:, :1], self.signs[:, 1:]
+        dG_env = -(s1 / m.torque_max)[:, :, None, None] * np.transpose(dJ_a, (1, 0, 2))[None]  # (4, nu, 2P, D)
+        dh_env = -(s2 / m.speed_max)[:, :, None] * dva[None] - (s1 / m.torque_max)[:, :, None] * dtau_a[None]
+        n_force_rows = self.G_force.shape[0]
+        dG = np.concatenate([np.zeros((n_force_rows, self.n_forces, D)), dG_env.reshape(4 * nu, self.n_forces, D)])
+        dh = np.concatenate([np.zeros((n_force_rows, D)), dh_env.reshape(4 * nu, D)])
+        return dG, dh

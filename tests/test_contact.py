@@ -1,0 +1,106 @@
+"""Contact dynamics of the planar biped: QP (14), the margin LP, physics and derivatives."""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mjtraj.contact import GRAVITY, ContactDynamics
+from mjtraj.ik.planar_leg import PlanarLeg
+from mjtraj.model import load_robot
+
+BIPED = Path(__file__).resolve().parents[1] / "assets" / "planar_biped" / "planar_biped.xml"
+FEET = ("heel_l", "toe_l", "heel_r", "toe_r")
+
+
+@pytest.fixture(scope="module")
+def biped():
+    return load_robot(BIPED)
+
+
+def standing(pelvis=(0.05, 0.62, 0.05), ankles=((0.0, 0.06), (0.25, 0.06))):
+    """A double-support posture with both feet flat on the floor (soles at z = 0)."""
+    leg = PlanarLeg(0.3, 0.3)
+    x, z, theta = pelvis
+    q = np.zeros(9)
+    q[:3] = pelvis
+    for k, ankle in enumerate(ankles):
+        p = np.array([ankle]) - np.array([[x, z]])
+        q[3 + 3 * k : 6 + 3 * k] = leg.inverse(p, np.array([theta]), np.array([0.0]))[0]
+    return q
+
+
+def test_static_double_support_carries_the_weight(biped):
+    """At rest the vertical forces sum to m g (1e-9 relative) and the horizontal ones to zero."""
+    contact = ContactDynamics(biped, FEET, mu=0.8)
+    q = standing()
+    sol = contact.solve(q[None], np.zeros((1, 9)), np.zeros((1, 9)), derivatives=False)
+    f = sol.f[0].reshape(4, 2)
+    weight = biped.total_mass * GRAVITY
+    assert f[:, 1].sum() == pytest.approx(weight, rel=1e-9)
+    assert abs(f[:, 0].sum()) < 1e-9 * weight
+    assert sol.margin[0] < 0 and np.all(f[:, 1] >= -1e-9)
+    p, _, _ = contact.jacobians(q[None])
+    np.testing.assert_allclose(p[0].reshape(4, 2)[:, 1], 0.0, atol=1e-12)  # every point on the floor
+
+
+def test_net_contact_force_is_mass_times_com_acceleration_minus_gravity(biped, rng):
+    """In motion: Σ f = m (a_com - g), with a_com from pinocchio's centre-of-mass dynamics."""
+    contact = ContactDynamics(biped, FEET, mu=0.8)
+    q = standing()
+    # a motion that keeps both feet fixed: pelvis velocity/acceleration through the leg IK
+    v, a = np.zeros(9), np.zeros(9)
+    _, J, _ = contact.jacobians(q[None])
+    null = np.linalg.svd(J[0])[2][-3:]  # velocities that move no contact point
+    v, a = null.T @ rng.normal(0, 0.3, 3), null.T @ rng.normal(0, 1.0, 3)
+    sol = contact.solve(q[None], v[None], a[None], derivatives=False)
+    model, data = biped.pin_model, biped.pin_model.createData()
+    pin.centerOfMass(model, data, q, v, a)
+    f = sol.f[0].reshape(4, 2).sum(axis=0)
+    m = biped.total_mass
+    # the feet's own accelerations are nonzero only through J̇ v, so compare with the exact rate
+    # of the total momentum: Σ f + m g = m a_com
+    np.testing.assert_allclose(f, m * (data.acom[0][[0, 2]] - np.array([0.0, -GRAVITY])), rtol=1e-8, atol=1e-7)
+
+
+def test_derivatives_match_central_differences(biped, rng):
+    """df, du and dt*/d(q, q̇, q̈) against central differences at a state where (14) is feasible.
+
+    The QPs run at 1e-12 here so that the differences resolve f along a foot's heel-toe squeeze."""
+    contact = ContactDynamics(biped, FEET, mu=0.8, f_min=5.0, settings={"eps_abs": 1e-12, "eps_rel": 1e-12})
+    q = standing()
+    v, a = rng.normal(0, 0.2, 9), rng.normal(0, 0.5, 9)
+    sol = contact.solve(q[None], v[None], a[None])
+    assert sol.margin[0] < 0
+    x = np.concatenate([q, v, a])
+    step = 1e-6
+    fd = {"f": np.zeros((8, 27)), "u": np.zeros((6, 27)), "t": np.zeros(27)}
+    for k in range(27):
+        e = np.zeros(27)
+        e[k] = step
+        plus = contact.solve(*(x + e).reshape(3, 1, 9), derivatives=False)
+        minus = contact.solve(*(x - e).reshape(3, 1, 9), derivatives=False)
+        fd["f"][:, k] = (plus.f[0] - minus.f[0]) / (2 * step)
+        fd["u"][:, k] = (plus.u[0] - minus.u[0]) / (2 * step)
+        fd["t"][k] = (plus.margin[0] - minus.margin[0]) / (2 * step)
+    scale = biped.total_mass * GRAVITY
+    # f along a foot's heel-toe squeeze is fixed by ρ alone: the differences carry the QP's
+    # tolerance / ρ there, hence the looser check on f than on u
+    np.testing.assert_allclose(sol.df[0], fd["f"], atol=5e-4 * scale)
+    np.testing.assert_allclose(sol.du[0], fd["u"], atol=2e-7 * scale)
+    # t* comes from the LP with a 1e-5 quadratic term: the envelope theorem is exact to that
+    np.testing.assert_allclose(sol.dmargin[0], fd["t"], atol=1e-3)
+
+
+def test_infeasible_friction_is_a_positive_margin_not_a_crash(biped):
+    """With μ = 0.01 a leaning posture cannot be held: t* > 0, and u is still finite."""
+    contact = ContactDynamics(biped, FEET, mu=0.01)
+    q = standing(pelvis=(0.05, 0.62, 0.0))
+    a = np.zeros(9)
+    a[0] = 3.0  # a horizontal push needs friction
+    _, J, _ = contact.jacobians(q[None])
+    null = np.linalg.svd(J[0])[2][-3:]
+    a = null.T @ (null @ a)
+    sol = contact.solve(q[None], np.zeros((1, 9)), a[None])
+    assert sol.margin[0] > 0 and np.all(np.isfinite(sol.u))
