@@ -1,12 +1,14 @@
 """Inverse dynamics (1), u = A(q) q̈ + H(q, q̇) - Jᵀ F_c, with pinocchio's RNEA and its derivatives.
 
 Batched over samples: a Python loop over pinocchio calls (about 1.4 µs each here), results
-stacked. This module handles the fully actuated case (no contact forces), as in section III.
+stacked. ``inverse_dynamics`` is the fully actuated case (no contact forces, section III);
+phases with contacts get their torques from ``mjtraj.contact``. Either way a phase hands the
+formulation a ``PhaseDynamics``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -39,3 +41,27 @@ def inverse_dynamics(model: pin.Model, data: pin.Data, q, v, a, derivatives: boo
         u[i] = data.tau
     mass = np.triu(mass) + np.swapaxes(np.triu(mass, 1), 1, 2)  # pinocchio fills the upper triangle
     return InverseDynamics(u, du_dq, du_dv, mass)
+
+
+@dataclass(frozen=True)
+class PhaseDynamics:
+    """What a phase's dynamics give the formulation, per sample.
+
+    u (S, nu): motor torques; du (S, nu, 3 nv): their derivatives with respect to (q, q̇, q̈)
+    stacked; extra: further inequality rows ≤ 0 by name, (S, k) each, with derivatives
+    (S, k, 3 nv) in dextra; forces (S, 2P): contact forces, if any (for reports).
+    """
+
+    u: np.ndarray
+    du: np.ndarray | None = None
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    dextra: dict[str, np.ndarray] = field(default_factory=dict)
+    forces: np.ndarray | None = None
+
+
+def fully_actuated(model: pin.Model, data: pin.Data, q, v, a, derivatives: bool = True) -> PhaseDynamics:
+    """u = RNEA(q, q̇, q̈) when every joint has a motor (the arm)."""
+    dyn = inverse_dynamics(model, data, q, v, a, derivatives)
+    if not derivatives:
+        return PhaseDynamics(dyn.u)
+    return PhaseDynamics(dyn.u, np.concatenate([dyn.du_dq, dyn.du_dv, dyn.du_da], axis=2))

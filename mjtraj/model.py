@@ -48,15 +48,16 @@ class Robot:
     @property
     def q_lower(self) -> np.ndarray:
         """Lower joint limits (2) of the actuated joints, in rad."""
-        return self.pin_model.lowerPositionLimit[self._q_index]
+        return self.pin_model.lowerPositionLimit[self.actuated_q_index]
 
     @property
     def q_upper(self) -> np.ndarray:
         """Upper joint limits (2) of the actuated joints, in rad."""
-        return self.pin_model.upperPositionLimit[self._q_index]
+        return self.pin_model.upperPositionLimit[self.actuated_q_index]
 
     @property
-    def _q_index(self) -> np.ndarray:
+    def actuated_q_index(self) -> np.ndarray:
+        """Index in pinocchio's q of each actuated joint."""
         m = self.pin_model
         return np.array([m.joints[m.getJointId(j)].idx_q for j in self.actuated_joints])
 

@@ -15,10 +15,9 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
-import pinocchio as pin
 
 from mjtraj import constraints, criteria
-from mjtraj.dynamics import inverse_dynamics
+from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import OutOfDomainError
 from mjtraj.spline import Grid, SplineTrajectory
 
@@ -119,15 +118,8 @@ class TrajectoryFormulation(ABC):
         return np.zeros(0), np.zeros((0, p.size)) if jacobian else None
 
     def path_violation(self, p: np.ndarray, grid: Grid) -> float:
-        """max |x_e(q(t)) - x_path| on a grid, from pinocchio's frame placement (independent)."""
-        s = self.joint_samples(p, grid, jacobian=False)
-        model, data = self.robot.pin_model, self._data
-        frame = self.robot.frame_id(self.phase.site)
-        worst = 0.0
-        for q in s.q:
-            pin.framesForwardKinematics(model, data, q)
-            worst = max(worst, abs(data.oMf[frame].translation[0] - self.phase.x_path))
-        return worst
+        """Worst error of the phase's constraint (5) on a grid, from pinocchio (independent), m."""
+        return self.phase.path_violation(self.joint_samples(p, grid, jacobian=False).q)
 
     # --- shared machinery -------------------------------------------------------------------
     @property
@@ -143,8 +135,14 @@ class TrajectoryFormulation(ABC):
         return hi
 
     def _constraint_kinds(self, grid: Grid) -> list[tuple[str, slice]]:
-        n, size = self.robot.pin_model.nv, grid.size
-        return [("joint_limits", slice(0, 2 * n * size)), ("envelope", slice(2 * n * size, 6 * n * size))]
+        nu, size = self.robot.actuated_v_index.size, grid.size
+        kinds = [("joint_limits", 2 * nu * size), ("envelope", 4 * nu * size)]
+        kinds += [(name, k * size) for name, k in getattr(self.phase, "extra_rows", {}).items()]
+        out, start = [], 0
+        for name, count in kinds:
+            out.append((name, slice(start, start + count)))
+            start += count
+        return out
 
     def evaluate(self, p: np.ndarray, jacobian: bool = True) -> Evaluation:
         """Criterion, inequalities and equalities at p, with their Jacobians if asked."""
@@ -158,28 +156,37 @@ class TrajectoryFormulation(ABC):
     def _criterion_and_inequalities(self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True):
         robot = self.robot
         motors = robot.motors
-        dyn = inverse_dynamics(robot.pin_model, self._data, s.q, s.v, s.a, derivatives=jacobian)
-        u, v = dyn.u, s.v
+        qa, va = robot.actuated_q_index, robot.actuated_v_index
+        dyn = self.phase.dynamics(s.q, s.v, s.a, jacobian)
+        u, v = dyn.u, s.v[:, va]
         h = p[-1] / self.n_phases
         density, d_du, d_dv = criteria.energy_density(u, v, motors.resistance, motors.kem, delta)
         f = h * float(grid.weights @ density)
-        limits = constraints.joint_limits(s.q, robot.q_lower, robot.q_upper)
+        limits = constraints.joint_limits(s.q[:, qa], robot.q_lower, robot.q_upper)
         env = constraints.envelope(u, v, motors.torque_max, motors.speed_max)
-        c = np.concatenate([limits.ravel(), env.ravel()])
+        c = np.concatenate([limits.ravel(), env.ravel()] + [dyn.extra[name].ravel() for name in dyn.extra])
         if not jacobian:
             return f, None, c, None
-        du = (
-            np.einsum("sij,sjp->sip", dyn.du_dq, s.dq)
-            + np.einsum("sij,sjp->sip", dyn.du_dv, s.dv)
-            + np.einsum("sij,sjp->sip", dyn.du_da, s.da)
-        )
+        du = self._chain(dyn.du, s)
+        dv = s.dv[:, va]
         df = h * np.einsum("s,si,sip->p", grid.weights, d_du, du)
-        df += h * np.einsum("s,si,sip->p", grid.weights, d_dv, s.dv)
+        df += h * np.einsum("s,si,sip->p", grid.weights, d_dv, dv)
         df[-1] += f / p[-1]
-        dlimits = np.concatenate([s.dq, -s.dq], axis=1)  # (S, 2n, P)
-        denv = constraints.envelope_jacobian(du, s.dv, robot.motors.torque_max, robot.motors.speed_max)
-        dc = np.concatenate([dlimits.reshape(-1, p.size), denv.reshape(-1, p.size)])
-        return f, df, c, dc
+        dq = s.dq[:, qa]
+        dlimits = np.concatenate([dq, -dq], axis=1)  # (S, 2nu, P)
+        denv = constraints.envelope_jacobian(du, dv, motors.torque_max, motors.speed_max)
+        parts = [dlimits.reshape(-1, p.size), denv.reshape(-1, p.size)]
+        parts += [self._chain(dyn.dextra[name], s).reshape(-1, p.size) for name in dyn.extra]
+        return f, df, c, np.concatenate(parts)
+
+    def _chain(self, d_qva: np.ndarray, s: JointSamples) -> np.ndarray:
+        """d/dp of a per-sample quantity from its derivatives with respect to (q, q̇, q̈) stacked."""
+        nv = self.robot.pin_model.nv
+        return (
+            np.einsum("sij,sjp->sip", d_qva[:, :, :nv], s.dq)
+            + np.einsum("sij,sjp->sip", d_qva[:, :, nv : 2 * nv], s.dv)
+            + np.einsum("sij,sjp->sip", d_qva[:, :, 2 * nv :], s.da)
+        )
 
     def hessian_colors(self) -> tuple[np.ndarray, np.ndarray]:
         """Column groups and sparsity of ∇²L, for the solver's finite-difference Hessian."""
@@ -193,15 +200,13 @@ class TrajectoryFormulation(ABC):
         """
         s = self.joint_samples(p, self.grid, jacobian=True)
         motors = self.robot.motors
-        dyn = inverse_dynamics(self.robot.pin_model, self._data, s.q, s.v, s.a, derivatives=True)
-        du = (
-            np.einsum("sij,sjp->sip", dyn.du_dq, s.dq)
-            + np.einsum("sij,sjp->sip", dyn.du_dv, s.dv)
-            + np.einsum("sij,sjp->sip", dyn.du_da, s.da)
-        )
-        power = criteria.joint_power(dyn.u, s.v, motors.resistance, motors.kem)
+        va = self.robot.actuated_v_index
+        dyn = self.phase.dynamics(s.q, s.v, s.a, True)
+        du = self._chain(dyn.du, s)
+        u, v, dv = dyn.u, s.v[:, va], s.dv[:, va]
+        power = criteria.joint_power(u, v, motors.resistance, motors.kem)
         slope, bend = criteria.smooth_max0_derivatives(power, self.smoothing)
-        dP = (2.0 * motors.resistance * dyn.u / motors.kem**2 + s.v)[..., None] * du + dyn.u[..., None] * s.dv
+        dP = (2.0 * motors.resistance * u / motors.kem**2 + v)[..., None] * du + u[..., None] * dv
         h = p[-1] / self.n_phases
         w = h * self.grid.weights[:, None]
         joule = w * slope * 2.0 * motors.resistance / motors.kem**2
@@ -243,8 +248,7 @@ class TrajectoryFormulation(ABC):
     def times(self, p: np.ndarray, grid: Grid | None = None) -> np.ndarray:
         return (grid or self.grid).times(p[-1])
 
-    def torques(self, p: np.ndarray, grid: Grid) -> tuple[JointSamples, np.ndarray]:
-        """Joint samples and the torques (1) on a grid."""
+    def torques(self, p: np.ndarray, grid: Grid) -> tuple[JointSamples, PhaseDynamics]:
+        """Joint samples and the phase's dynamics (torques (1), contact forces) on a grid."""
         s = self.joint_samples(p, grid, jacobian=False)
-        dyn = inverse_dynamics(self.robot.pin_model, self._data, s.q, s.v, s.a, derivatives=False)
-        return s, dyn.u
+        return s, self.phase.dynamics(s.q, s.v, s.a, False)

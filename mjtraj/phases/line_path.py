@@ -13,7 +13,9 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import pinocchio as pin
 
+from mjtraj.dynamics import PhaseDynamics, fully_actuated
 from mjtraj.errors import ModelError, TaskError
 from mjtraj.ik import PlanarTwoLink, TaskMotion, joint_motion
 from mjtraj.model import Robot
@@ -123,6 +125,20 @@ class LinePath:
         jac[:, 2, n : 2 * n], jac[:, 2, 2 * n :] = 2.0 * G2v, G
         return values, jac
 
-    def path_error(self, q: np.ndarray) -> np.ndarray:
-        """Position error of the held point from the line, x_e(q) - x_path, in m (Fig. 4)."""
-        return self.chain.forward(q)[:, 0] - self.x_path
+    def dynamics(self, q, v, a, derivatives: bool = True) -> PhaseDynamics:
+        """Fully actuated: u = RNEA (1) with no contact force."""
+        return fully_actuated(self.robot.pin_model, self._data, q, v, a, derivatives)
+
+    @cached_property
+    def _data(self):
+        return self.robot.pin_model.createData()
+
+    def path_violation(self, q: np.ndarray) -> float:
+        """max |x_e(q) - x_path| over samples, from pinocchio's placement of the site (Fig. 4)."""
+        model, data = self.robot.pin_model, self._data
+        frame = self.robot.frame_id(self.site)
+        worst = 0.0
+        for qi in q:
+            pin.framesForwardKinematics(model, data, qi)
+            worst = max(worst, abs(data.oMf[frame].translation[0] - self.x_path))
+        return worst
