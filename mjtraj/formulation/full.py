@@ -78,10 +78,14 @@ def _quintic_guess(layout: KnotLayout, t_f: float) -> np.ndarray:
     return layout.params(knots, t_f)
 
 
-def _knot_scale(layout: KnotLayout, t_f: float) -> np.ndarray:
-    """Scale of a knot value of order r: span of its coordinate times (N / t_f)^r; t_f: t_f0."""
+def _knot_scale(layout: KnotLayout, t_f: float, typical=None) -> np.ndarray:
+    """Scale of a knot value of order r: span of its coordinate times (N / t_f)^r; t_f: t_f0.
+
+    The span is the distance between the rest states, at least ``typical`` (a magnitude per
+    coordinate for those that do not move between them; 1 where none is given)."""
     span = np.abs(layout.fixed[-1, 0] - layout.fixed[0, 0])
-    span = np.where(span > 1e-9, span, 1.0)
+    floor = np.ones_like(span) if typical is None else np.asarray(typical, dtype=float)
+    span = np.maximum(span, floor) if typical is not None else np.where(span > 1e-9, span, 1.0)
     per_order = (layout.n_phases / t_f) ** np.arange(3)
     scale = span[None, None, :] * per_order[None, :, None] * np.ones(layout.fixed.shape)
     return np.append(scale[layout.free], t_f)

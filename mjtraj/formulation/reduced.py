@@ -17,6 +17,10 @@ from mjtraj.formulation.base import JointSamples, TrajectoryFormulation
 from mjtraj.formulation.full import _knot_scale, _quintic_guess
 from mjtraj.spline import Grid, KnotLayout
 
+# (23) counts as holding up to this (the solver's inequality tolerance); the inverse model itself
+# exists up to ε = 1e-3 m beyond
+DOMAIN_TOLERANCE = 1e-10
+
 
 @dataclass
 class ReducedFormulation(TrajectoryFormulation):
@@ -25,7 +29,9 @@ class ReducedFormulation(TrajectoryFormulation):
 
     @cached_property
     def layout(self) -> KnotLayout:
-        return KnotLayout.rest_to_rest(np.array([self.phase.z_start]), np.array([self.phase.z_end]), self.n_phases)
+        return KnotLayout.rest_to_rest(
+            np.atleast_1d(self.phase.z_start), np.atleast_1d(self.phase.z_end), self.n_phases
+        )
 
     @property
     def n_params(self) -> int:
@@ -36,7 +42,7 @@ class ReducedFormulation(TrajectoryFormulation):
         return _quintic_guess(self.layout, self.t_f0)
 
     def scale(self) -> np.ndarray:
-        return _knot_scale(self.layout, self.t_f0)
+        return _knot_scale(self.layout, self.t_f0, getattr(self.phase, "z_typical", None))
 
     def _z_samples(self, p, grid, jacobian):
         return self.spline(grid).evaluate(p, jacobian)
@@ -56,7 +62,7 @@ class ReducedFormulation(TrajectoryFormulation):
     def joint_samples(self, p: np.ndarray, grid: Grid, jacobian: bool) -> JointSamples:
         Z, dZ = self._z_samples(p, grid, jacobian)
         z, zd, zdd = Z
-        if grid is self.grid and np.max(self.phase.domain(z)[0]) > 0.0:
+        if grid is self.grid and np.max(self.phase.domain(z)[0]) > DOMAIN_TOLERANCE:
             self.counters.out_of_domain += 1
             if self.strict:
                 raise OutOfDomainError("robot function evaluated outside the existence domain (23)")

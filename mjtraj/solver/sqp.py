@@ -40,6 +40,7 @@ class SQPOptions:
     tolerance: float = 1e-9  # optimality: |∇f·δ| ≤ tolerance (1 + |f|)
     step_tolerance: float = 1e-10  # ‖δ‖∞ below which the iterate is stationary
     feasibility_tolerance: float = 1e-9  # max |h| accepted as feasible (infeasible-start mode)
+    inequality_tolerance: float = 1e-10  # a row c ≤ this holds (rows that are 0 by construction)
     trust_radius: float = 0.1  # initial bound on ‖δ‖∞
     working_set_reach: float = 3.0  # rows that a step this many times the last would activate enter the QP
     working_set_near: float = 0.02  # rows this close to active always enter the QP
@@ -158,6 +159,7 @@ class SQP:
         self.accepted: list[np.ndarray] = []
         self.step_ends: dict[int, np.ndarray] = {}
         self.radius = self.options.trust_radius
+        self.tol_c = self.options.inequality_tolerance
         self.last_delta: np.ndarray | None = None  # the last accepted step (sets the working set's reach)
         self.forced: set[tuple[str, int]] = set()
 
@@ -217,7 +219,7 @@ class SQP:
                 e[members] = sign * step
                 y = np.clip(pt.y + e, self.lower, self.upper)
                 trial = self._domain(y)
-                if np.max(trial.d, initial=-1.0) <= 0.0:
+                if np.max(trial.d, initial=-1.0) <= self.tol_c:
                     break
             else:
                 continue  # both sides leave the domain: this group keeps a zero block (ridge later)
@@ -328,14 +330,14 @@ class SQP:
 
     # --- feasible mode -------------------------------------------------------------------------
     def _feasible(self, pt: _Point):
-        if np.max(pt.d, initial=-1.0) > 0.0:
+        if np.max(pt.d, initial=-1.0) > self.tol_c:
             ok, message, pt = self._minimax(pt, step=1)
             if not ok:
                 return message, STATUSES.get(message, message), pt
         self.step_ends[1] = self._x(pt.y)
         if not pt.evaluated:
             pt = self._evaluate(pt)
-        if np.max(pt.c, initial=-1.0) > 0.0:
+        if np.max(pt.c, initial=-1.0) > self.tol_c:
             ok, message, pt = self._minimax(pt, step=2)
             if not ok:
                 return message, STATUSES.get(message, message), pt
@@ -349,7 +351,7 @@ class SQP:
         trial = self._domain(y)
         if step == 1:
             return trial, trial.d
-        bad = np.nonzero(trial.d > 0.0)[0]
+        bad = np.nonzero(trial.d > self.tol_c)[0]
         if bad.size:
             return None, bad
         self._evaluate(trial, jacobian=False)
@@ -363,7 +365,7 @@ class SQP:
         while True:
             T, TJ = (pt.d, pt.D) if step == 1 else (pt.c, pt.C)
             phi = float(np.max(T))
-            if phi <= 0.0:
+            if phi <= self.tol_c:
                 return True, "", pt
             if self._out_of_iterations():
                 return False, "iteration_limit", pt
@@ -500,10 +502,10 @@ class SQP:
         for _ in range(opts.max_backtracks):
             trial = self._domain(pt.y + alpha * delta)
             values, base, jac, name = trial.d, pt.d, pt.D, "d"
-            if np.max(values, initial=-1.0) <= 0.0:
+            if np.max(values, initial=-1.0) <= self.tol_c:
                 self._evaluate(trial, jacobian=False)
                 values, base, jac, name = trial.c, pt.c, pt.C, "c"
-            bad = np.nonzero(values > 0.0)[0]
+            bad = np.nonzero(values > self.tol_c)[0]
             if bad.size:
                 err = values[bad] - base[bad] - alpha * (jac[bad] @ delta)
                 kappa[name][bad] = np.maximum(kappa[name][bad], np.maximum(err, 0.0) / (alpha**2 * norm2))
