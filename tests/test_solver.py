@@ -21,18 +21,21 @@ def test_reaches_the_published_optimum(make):
 
 @pytest.mark.parametrize("make", problems.FEASIBLE, ids=lambda f: f.__name__)
 def test_feasible_mode_never_accepts_an_infeasible_iterate(make):
-    """After steps 1 and 2, every accepted iterate satisfies every inequality (step 3 keeps them)."""
+    """After steps 1 and 2, every accepted iterate satisfies every inequality (step 3 keeps them),
+    up to the solver's inequality tolerance (1e-10)."""
     prob = make()
-    result = solve(prob, "sqp", SQPOptions(mode="feasible"))
+    options = SQPOptions(mode="feasible")
+    tol = options.inequality_tolerance
+    result = solve(prob, "sqp", options)
     step3 = [x for x, it in zip(result.accepted, result.history, strict=True) if it.step == 3]
     assert step3, "no step-3 iterations"
     for x in step3:
         e = prob.evaluate(x)
-        assert np.max(e.c, initial=-1) <= 0.0
-        assert np.max(prob.domain(x)[0], initial=-1) <= 0.0
+        assert np.max(e.c, initial=-1) <= tol
+        assert np.max(prob.domain(x)[0], initial=-1) <= tol
     kept = [x for x, it in zip(result.accepted, result.history, strict=True) if it.step == 2]
     for x in kept:
-        assert np.max(prob.domain(x)[0], initial=-1) <= 0.0, "step 2 must keep the domain"
+        assert np.max(prob.domain(x)[0], initial=-1) <= tol, "step 2 must keep the domain"
 
 
 def test_domain_restored_before_any_evaluation():
