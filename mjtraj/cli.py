@@ -1,4 +1,4 @@
-"""Command line: ``mjtraj compare TASK.toml --phases 4-10 [--json F] [--plot F.png]``.
+"""Command line: ``mjtraj run TASK.toml [-o RUN_DIR] [--force]``, ``mjtraj compare TASK.toml --phases 4-10``.
 
 A user's mistake (bad task file, unknown name, bad option) prints one line and exits with 2.
 """
@@ -68,6 +68,36 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from mjtraj.run import run_task
+    from mjtraj.task import load_task
+
+    task = load_task(args.task)
+    out = Path(args.output) if args.output else Path("runs") / task.name
+    if out.exists() and not args.force:
+        raise MjtrajError(f"run directory {out} exists; pass --force to replace it")
+    if args.output is None:
+        out.parent.mkdir(exist_ok=True)
+
+    def progress(it):
+        if not args.quiet:
+            print(
+                f"  iteration {it.iteration:4d}  step {it.step}  objective {it.objective:12.6g}  "
+                f"violation {it.violation:9.2e}",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    report = run_task(task, out, force=args.force, callback=progress)
+    o = report["optimization"]
+    print(
+        f"{task.name}: {o['status']} in {o['iterations']} iterations, {o['seconds']:.2f} s; "
+        f"energy {o['energy']:.6g} J, t_f {o['final_time']:.4f} s, constraint violation "
+        f"{o['constraint_violation']:.3g}, placement violation {o['path_violation']:.3g} m -> {out}"
+    )
+    return 0 if o["status"] == "converged" else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mjtraj", description="Trajectory optimization of fixed-contact phases (reduced-parameter method)."
@@ -88,6 +118,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", choices=("sqp", "slsqp"), help="override the task's solver")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=cmd_compare)
+    p = sub.add_parser(
+        "run",
+        help="optimize a task and write its run directory",
+        description="Optimize a task and write RUN_DIR: task.toml, trajectory.npz, report.json, "
+        "report.md, solver.log. Exit code 0 if the optimization converged, 1 if not.",
+    )
+    p.add_argument("task", help="task file (TOML)")
+    p.add_argument("-o", "--output", help="run directory (default: runs/TASK_NAME)")
+    p.add_argument("--force", action="store_true", help="replace an existing run directory")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=cmd_run)
     return parser
 
 

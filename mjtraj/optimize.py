@@ -10,8 +10,30 @@ from mjtraj.errors import TaskError
 from mjtraj.formulation import FORMULATIONS, TrajectoryFormulation, Verification
 from mjtraj.model import Robot, load_robot
 from mjtraj.phases import LinePath
+from mjtraj.phases.double_support import DoubleSupport
+from mjtraj.phases.single_support import SingleSupport
 from mjtraj.solver import SolverResult, SQPOptions, solve
 from mjtraj.task import Task
+
+
+def build_phase(task: Task, robot: Robot):
+    """The phase a task describes (its constraints (5), reduced coordinates and dynamics)."""
+    if task.phase == "line_path":
+        spec = task.path
+        robot.frame_id(spec.site)  # a clear error if the site does not exist
+        elbow = 1 if spec.elbow == "positive" else -1
+        return LinePath(robot, spec.site, spec.x, spec.z_start, spec.z_end, elbow=elbow, epsilon=spec.epsilon)
+    for site in ("heel_l", "toe_l", "heel_r", "toe_r", "sole_l", "sole_r"):
+        robot.frame_id(site)  # the planar phases need them: a clear error if one is missing
+    c = task.contacts
+    mu = float(robot.numeric("friction")[0]) if c.mu == -1.0 else c.mu
+    common = dict(robot=robot, mu=mu, f_min=c.f_min, epsilon=c.epsilon, start=task.pelvis.start, end=task.pelvis.end)
+    if task.phase == "double_support":
+        return DoubleSupport(ankle_x=(task.feet.left_x, task.feet.right_x), **common)
+    s = task.swing
+    return SingleSupport(
+        stance=task.stance.foot, stance_x=task.stance.x, swing_x=s.start_x, step=s.step, clearance=s.clearance, **common
+    )
 
 
 def build_formulation(
@@ -19,20 +41,12 @@ def build_formulation(
 ) -> TrajectoryFormulation:
     """The formulation a task describes, optionally with another method or number of phases."""
     robot = robot or load_robot(task.model)
-    spec = task.path
-    robot.frame_id(spec.site)  # a clear error if the site does not exist
-    phase = LinePath(
-        robot,
-        spec.site,
-        spec.x,
-        spec.z_start,
-        spec.z_end,
-        elbow=1 if spec.elbow == "positive" else -1,
-        epsilon=spec.epsilon,
-    )
+    phase = build_phase(task, robot)
     method = method or task.optimization.formulation
     if method not in FORMULATIONS:
         raise TaskError(f"formulation {method!r} is unknown; formulations: {', '.join(FORMULATIONS)}")
+    if method == "full" and not hasattr(phase, "equalities"):
+        raise TaskError(f"the full formulation of a {task.phase} phase is not implemented yet; use reduced")
     disc = task.discretization
     return FORMULATIONS[method](
         phase,

@@ -3,8 +3,17 @@
 A task names a model, a phase and how to discretize and solve it. Paths are relative to the task
 file. Every error names the file, the key and what is wrong, in one line (TaskError).
 
-    [task]            name, model, phase ("line_path")
-    [path]            site, x (m), z_start (m), z_end (m), elbow ("positive" | "negative"), epsilon (m)
+    [task]            name, model, phase ("line_path" | "double_support" | "single_support")
+    line_path:
+      [path]          site, x (m), z_start (m), z_end (m), elbow ("positive" | "negative"), epsilon (m)
+    double_support, single_support:
+      [contacts]      mu (default: the model's numeric "friction"), f_min (N), epsilon (m, of (23))
+      [pelvis]        start, end: [x (m), z (m), pitch (rad)] of the hip axis, at rest
+    double_support:
+      [feet]          left_x, right_x: ankle x of each flat foot (m)
+    single_support:
+      [stance]        foot ("l" | "r"), x: its ankle x (m)
+      [swing]         start_x: swing ankle x at lift-off (m), step (m), clearance (m, obstacle (4))
     [discretization]  phases, samples_per_phase, final_time_initial (s), final_time_bounds ([s, s])
     [criterion]       kind ("energy"), smoothing (W)
     [optimization]    formulation ("reduced" | "full"), solver ("sqp" | "slsqp"), max_iterations, tolerance
@@ -19,7 +28,7 @@ from typing import Any
 
 from mjtraj.errors import TaskError
 
-PHASES = ("line_path",)
+PHASES = ("line_path", "double_support", "single_support")
 FORMULATIONS = ("reduced", "full")
 SOLVERS = ("sqp", "slsqp")
 
@@ -34,6 +43,40 @@ class LinePathSpec:
     z_end: float  # m
     elbow: str = "positive"  # sign of θ2 on the inverse geometric model's branch
     epsilon: float = 1e-3  # margin of (23), m
+
+
+@dataclass(frozen=True)
+class ContactSpec:
+    """Friction and unilaterality of the fixed feet (6); ε of the legs' existence (23)."""
+
+    mu: float = -1.0  # Coulomb μ; -1: the model's numeric "friction"
+    f_min: float = 10.0  # N, least normal force at a heel or toe in contact
+    epsilon: float = 1e-3  # m
+
+
+@dataclass(frozen=True)
+class PelvisSpec:
+    start: tuple[float, float, float]  # x (m), z (m), pitch (rad) at t = 0, at rest
+    end: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class FeetSpec:
+    left_x: float  # ankle x of the left foot, flat on the floor (m)
+    right_x: float
+
+
+@dataclass(frozen=True)
+class StanceSpec:
+    foot: str  # "l" or "r"
+    x: float  # its ankle x (m)
+
+
+@dataclass(frozen=True)
+class SwingSpec:
+    start_x: float  # swing ankle x at lift-off (m)
+    step: float  # m, forward
+    clearance: float = 0.05  # m, least height of heel and toe at mid-step (obstacle (4))
 
 
 @dataclass(frozen=True)
@@ -64,14 +107,33 @@ class Task:
     file: Path
     model: Path
     phase: str
-    path: LinePathSpec
     discretization: Discretization
     criterion: Criterion
     optimization: Optimization
+    path: LinePathSpec | None = None
+    contacts: ContactSpec | None = None
+    pelvis: PelvisSpec | None = None
+    feet: FeetSpec | None = None
+    stance: StanceSpec | None = None
+    swing: SwingSpec | None = None
+
+
+# the sections each phase reads (besides task, discretization, criterion, optimization)
+PHASE_SECTIONS = {
+    "line_path": {"path": LinePathSpec},
+    "double_support": {"contacts": ContactSpec, "pelvis": PelvisSpec, "feet": FeetSpec},
+    "single_support": {"contacts": ContactSpec, "pelvis": PelvisSpec, "stance": StanceSpec, "swing": SwingSpec},
+}
 
 
 def _type_name(t) -> str:
-    return {int: "an integer", float: "a number", str: "a string", tuple: "a list of two numbers"}.get(t, str(t))
+    return {
+        int: "an integer",
+        float: "a number",
+        str: "a string",
+        tuple: "a list of two numbers",
+        "tuple3": "a list of three numbers",
+    }.get(t, str(t))
 
 
 def _check(value: Any, kind: type, where: str):
@@ -81,20 +143,24 @@ def _check(value: Any, kind: type, where: str):
         return value
     if kind is str and isinstance(value, str):
         return value
-    if (
-        kind is tuple
-        and isinstance(value, list)
-        and len(value) == 2
-        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-    ):
-        return (float(value[0]), float(value[1]))
+    size = {tuple: 2, "tuple3": 3}.get(kind)
+    numbers = isinstance(value, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    if size and numbers and len(value) == size:
+        return tuple(float(v) for v in value)
     raise TaskError(f"{where}: must be {_type_name(kind)}, got {value!r}")
 
 
-_KINDS = {"float": float, "int": int, "str": str, "tuple[float, float]": tuple}
+_KINDS = {"float": float, "int": int, "str": str, "tuple[float, float]": tuple, "tuple[float, float, float]": "tuple3"}
 
 
-def _section(cls, table: Any, where: str, required: tuple[str, ...] = ()):
+def _required(cls) -> tuple[str, ...]:
+    from dataclasses import MISSING
+
+    return tuple(f.name for f in fields(cls) if f.default is MISSING)
+
+
+def _section(cls, table: Any, where: str, required: tuple[str, ...] | None = None):
+    required = _required(cls) if required is None else required
     if not isinstance(table, dict):
         raise TaskError(f"{where}: must be a table")
     names = [f.name for f in fields(cls)]
@@ -125,10 +191,6 @@ def load_task(path: str | Path) -> Task:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise TaskError(f"{path}: not valid TOML: {exc}") from None
-    allowed = {"task", "path", "discretization", "criterion", "optimization"}
-    for key in data:
-        if key not in allowed:
-            raise TaskError(f"{path}: [{key}]: unknown section; sections: {', '.join(sorted(allowed))}")
     head = data.get("task")
     if not isinstance(head, dict):
         raise TaskError(f"{path}: [task]: missing (name, model, phase)")
@@ -139,17 +201,25 @@ def load_task(path: str | Path) -> Task:
         if key not in head:
             raise TaskError(f"{path}: task.{key}: missing")
         _check(head[key], str, f"{path}: task.{key}")
-    if head["phase"] not in PHASES:
-        raise TaskError(f"{path}: task.phase: unknown phase {head['phase']!r}; phases: {', '.join(PHASES)}")
+    phase = head["phase"]
+    if phase not in PHASES:
+        raise TaskError(f"{path}: task.phase: unknown phase {phase!r}; phases: {', '.join(PHASES)}")
+    sections = PHASE_SECTIONS[phase]
+    allowed = {"task", "discretization", "criterion", "optimization", *sections}
+    for key in data:
+        if key not in allowed:
+            raise TaskError(
+                f"{path}: [{key}]: unknown section for phase {phase}; sections: {', '.join(sorted(allowed))}"
+            )
     model = (path.parent / head["model"]).resolve()
     if not model.is_file():
         raise TaskError(f"{path}: task.model: file {model} does not exist")
-    if "path" not in data:
-        raise TaskError(f"{path}: [path]: missing (a line_path phase needs site, x, z_start, z_end)")
-    spec = _section(LinePathSpec, data["path"], f"{path}: path", required=("site", "x", "z_start", "z_end"))
-    if spec.elbow not in ("positive", "negative"):
-        raise TaskError(f'{path}: path.elbow: must be "positive" or "negative", got {spec.elbow!r}')
-    _positive(spec.epsilon, f"{path}: path.epsilon")
+    specs = {}
+    for name, cls in sections.items():
+        if name not in data and _required(cls):
+            raise TaskError(f"{path}: [{name}]: missing (a {phase} phase needs {', '.join(_required(cls))})")
+        specs[name] = _section(cls, data.get(name, {}), f"{path}: {name}")
+    _check_specs(specs, path)
     disc = _section(Discretization, data.get("discretization", {}), f"{path}: discretization")
     if disc.phases < 1:
         raise TaskError(f"{path}: discretization.phases: must be at least 1, got {disc.phases}")
@@ -177,4 +247,29 @@ def load_task(path: str | Path) -> Task:
     if opt.max_iterations < 1:
         raise TaskError(f"{path}: optimization.max_iterations: must be at least 1, got {opt.max_iterations}")
     _positive(opt.tolerance, f"{path}: optimization.tolerance")
-    return Task(head["name"], path, model, head["phase"], spec, disc, crit, opt)
+    return Task(head["name"], path, model, phase, disc, crit, opt, **specs)
+
+
+def _check_specs(specs: dict, path: Path) -> None:
+    """Ranges of the phase sections' values (reachability is the phase's own check)."""
+    spec = specs.get("path")
+    if spec is not None:
+        if spec.elbow not in ("positive", "negative"):
+            raise TaskError(f'{path}: path.elbow: must be "positive" or "negative", got {spec.elbow!r}')
+        _positive(spec.epsilon, f"{path}: path.epsilon")
+    contacts = specs.get("contacts")
+    if contacts is not None:
+        if contacts.mu != -1.0 and contacts.mu <= 0:
+            raise TaskError(f"{path}: contacts.mu: must be positive, got {contacts.mu}")
+        if contacts.f_min < 0:
+            raise TaskError(f"{path}: contacts.f_min: must be ≥ 0 N, got {contacts.f_min}")
+        _positive(contacts.epsilon, f"{path}: contacts.epsilon")
+    stance = specs.get("stance")
+    if stance is not None and stance.foot not in ("l", "r"):
+        raise TaskError(f'{path}: stance.foot: must be "l" or "r", got {stance.foot!r}')
+    swing = specs.get("swing")
+    if swing is not None:
+        if swing.clearance < 0:
+            raise TaskError(f"{path}: swing.clearance: must be ≥ 0 m, got {swing.clearance}")
+        if swing.step == 0:
+            raise TaskError(f"{path}: swing.step: must not be 0 (a step goes somewhere)")
