@@ -28,10 +28,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+from scipy.optimize import linprog
 
+from mjtraj.errors import SolverError
 from mjtraj.kinematics import PlanarPoint
 from mjtraj.model import Robot
-from mjtraj.solver.qp import solve_qp
+from mjtraj.solver.qp import QPSolution, solve_qp
 
 GRAVITY = 9.81
 
@@ -156,27 +158,9 @@ class ContactDynamics:
         P = 2.0 * (J_a * self.W) @ J_a.T + 2.0 * self.regularization * np.eye(nf)
         c = -2.0 * (J_a * self.W) @ tau_a - J_a @ v_a
         box = np.full(nf, self.f_bound)
-        # margin LP in units of m g (x = (f / m g, t)), with a small quadratic term that keeps
-        # piqp's interior point well posed (it stalls on the bare, degenerate LP)
+        # margin LP in units of m g (x = (f / m g, t)); see _margin_lp
         weight = self.w_force[0]
-        P_lp = 1e-5 * np.eye(nf + 1)  # shifts t* by < 1e-5 (1e-7 stalls piqp on some samples)
-        q_lp = np.zeros(nf + 1)
-        q_lp[-1] = 1.0
-        G_lp = np.hstack([G * (weight / w)[:, None], -np.ones((G.shape[0], 1))])
-        lp = solve_qp(
-            P_lp,
-            q_lp,
-            G_lp,
-            h / w,
-            np.hstack([E, np.zeros((E.shape[0], 1))]),
-            e / weight,
-            np.append(-box / weight, -1.0),
-            np.append(box / weight, np.inf),
-            backend=self.backend,
-            **self.settings,
-        )
-        if not lp.found:
-            raise RuntimeError("margin LP failed")  # cannot happen: t absorbs every inequality
+        lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight, box / weight)
         f_lp, t = lp.x[:nf] * weight, float(lp.x[-1])
         if t <= 0.0:
             qp = solve_qp(P, c, G, h, E, e, -box, box, backend=self.backend, **self.settings)
@@ -228,6 +212,26 @@ class ContactDynamics:
         dt = np.einsum("i,i,ifd,f->d", z_lp, 1.0 / w, dG_all, f_lp) - np.einsum("i,i,id->d", z_lp, 1.0 / w, dh_all)
         dt += lp.y @ (np.einsum("fjd,f->jd", dJ_r, f_lp) - dtau_r) / weight  # balance rows were in units of m g
         return f, u, t, df, du, dt
+
+    def _margin_lp(self, G, h, A, b, box) -> QPSolution:
+        """min t s.t. G x - t ≤ h, A x = b, |x| ≤ box, t ≥ -1, for x = f / m g.
+
+        piqp takes it with a small quadratic term (it stalls on the bare, degenerate LP), raised
+        if it still fails; HiGHS (scipy) is the last resort. Duals in piqp's signs (z ≥ 0)."""
+        n = G.shape[1]
+        q = np.zeros(n + 1)
+        q[-1] = 1.0
+        G_lp = np.hstack([G, -np.ones((G.shape[0], 1))])
+        A_lp = np.hstack([A, np.zeros((A.shape[0], 1))])
+        lb, ub = np.append(-box, -1.0), np.append(box, np.inf)
+        for reg in (1e-5, 1e-3):  # shifts t* by < reg (1e-7 stalls piqp on some samples)
+            lp = solve_qp(reg * np.eye(n + 1), q, G_lp, h, A_lp, b, lb, ub, backend=self.backend, **self.settings)
+            if lp.found:
+                return lp
+        res = linprog(q, A_ub=G_lp, b_ub=h, A_eq=A_lp, b_eq=b, bounds=list(zip(lb, ub, strict=True)), method="highs")
+        if res.status != 0:
+            raise SolverError(f"contact margin LP failed in piqp and HiGHS: {res.message}")
+        return QPSolution(True, res.x, -res.ineqlin.marginals, -res.eqlin.marginals)
 
     def _row_derivatives(self, dJ_a, dtau_a, dva, m):
         """d G / d(direction) (rows, 2P, D) and d h (rows, D); only the envelope rows move."""

@@ -103,7 +103,9 @@ def optimize(
         result = solve(
             formulation,
             "sqp",
-            SQPOptions(max_iterations=opt.max_iterations, tolerance=opt.tolerance, callback=callback),
+            SQPOptions(
+                max_iterations=opt.max_iterations, tolerance=opt.tolerance, hessian=opt.hessian, callback=callback
+            ),
         )
     else:
         if formulation.method == "reduced":

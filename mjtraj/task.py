@@ -16,7 +16,8 @@ file. Every error names the file, the key and what is wrong, in one line (TaskEr
       [swing]         start_x: swing ankle x at lift-off (m), step (m), clearance (m, obstacle (4))
     [discretization]  phases, samples_per_phase, final_time_initial (s), final_time_bounds ([s, s])
     [criterion]       kind ("energy"), smoothing (W)
-    [optimization]    formulation ("reduced" | "full"), solver ("sqp" | "slsqp"), max_iterations, tolerance
+    [optimization]    formulation ("reduced" | "full"), solver ("sqp" | "slsqp"), max_iterations, tolerance,
+                      hessian ("auto" | "colored" | "bfgs")
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ class Optimization:
     solver: str = "sqp"
     max_iterations: int = 300
     tolerance: float = 1e-9
+    hessian: str = "auto"  # "colored", "bfgs" or "auto" (colored where the problem has knot colors)
 
 
 @dataclass(frozen=True)
@@ -244,6 +246,8 @@ def load_task(path: str | Path) -> Task:
         )
     if opt.solver not in SOLVERS:
         raise TaskError(f"{path}: optimization.solver: {opt.solver!r}; solvers: {', '.join(SOLVERS)}")
+    if opt.hessian not in ("auto", "colored", "bfgs"):
+        raise TaskError(f"{path}: optimization.hessian: {opt.hessian!r}; choices: auto, colored, bfgs")
     if opt.max_iterations < 1:
         raise TaskError(f"{path}: optimization.max_iterations: must be at least 1, got {opt.max_iterations}")
     _positive(opt.tolerance, f"{path}: optimization.tolerance")

@@ -48,6 +48,7 @@ class SQPOptions:
     armijo: float = 1e-4
     max_backtracks: int = 40
     max_corrections: int = 2  # QP re-solves with learnt margins per iteration (step 3)
+    max_restarts: int = 5  # Hessian restarts after a failed QP or line search (step 3)
     qp_backend: str = "piqp"
     hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored if the problem has colors, else bfgs)
     hessian_refresh: int = 10  # with a colored Hessian: recomputed every this many iterations, BFGS between
@@ -99,6 +100,14 @@ class _HessianModel:
         if self.colored and (self.age is None or self.age >= self.sqp.options.hessian_refresh):
             self.bfgs.B, self.bfgs.fresh, self.age = self.sqp._colored_hessian(pt, self.lam), False, 0
         return self.bfgs.B
+
+    def restart(self, pt: _Point) -> None:
+        """Forget the quasi-Newton updates: back to the problem's curvature (or the identity)."""
+        self.bfgs = _BFGS(pt.y.size, self.sqp._curvature(pt))
+        self.colored, self.age = False, None
+        self.restarts += 1
+
+    restarts = 0
 
     def accept(self, old: _Point, new: _Point, lam: dict[str, np.ndarray]) -> None:
         """Take the QP's multipliers (full-length per kind) and move to the new iterate."""
@@ -434,14 +443,15 @@ class SQP:
         while True:
             if self._out_of_iterations():
                 return "iteration_limit", pt
-            found = None
+            found, failure = None, None
             B = hessian.matrix(pt)
             for attempt in range(opts.max_corrections + 1):
                 dr = self._rows("d", pt.d, pt.D)
                 cr = self._rows("c", pt.c, pt.C)
                 sol = self._tilted_qp(B, pt, dr, cr, kappa, expected)
                 if sol is None:
-                    return "qp_failed", pt
+                    failure = "qp_failed"
+                    break
                 delta = sol.x
                 slope = float(pt.g @ delta)
                 norm = float(np.max(np.abs(delta)))
@@ -453,7 +463,11 @@ class SQP:
                     break
                 expected = norm  # blocked by curvature: retry with the margins just learnt
             if found is None:
-                return "line_search_failed", pt
+                failure = failure or "line_search_failed"
+                if hessian.restarts < opts.max_restarts:
+                    hessian.restart(pt)  # a spoilt quasi-Newton matrix is the usual cause: start afresh
+                    continue
+                return failure, pt
             alpha, trial = found
             self._complete(trial)
             lam = {
