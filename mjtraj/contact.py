@@ -89,7 +89,6 @@ class ContactDynamics:
         self.h_force = np.tile([-self.f_min, 0.0, 0.0], P)
         self.w_force = np.full(3 * P, weight)
         self.signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
-        self.f_bound = 10.0 * weight
 
     @property
     def n_forces(self) -> int:
@@ -157,7 +156,7 @@ class ContactDynamics:
         G, h, w = self._rows(tau_a, J_a, v_a)
         P = 2.0 * (J_a * self.W) @ J_a.T + 2.0 * self.regularization * np.eye(nf)
         c = -2.0 * (J_a * self.W) @ tau_a - J_a @ v_a
-        box = np.full(nf, self.f_bound)
+        box = np.full(nf, np.inf)  # no bound: t ≥ -1 bounds the LP, ρ makes (14) strictly convex
         # margin LP in units of m g (x = (f / m g, t)); see _margin_lp
         weight = self.w_force[0]
         lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight, box / weight)

@@ -18,6 +18,13 @@ from mjtraj.task import Task
 
 def build_phase(task: Task, robot: Robot):
     """The phase a task describes (its constraints (5), reduced coordinates and dynamics)."""
+    try:
+        return _build_phase(task, robot)
+    except TaskError as exc:  # the phase checks reachability: say which file
+        raise TaskError(f"{task.file}: {exc}") from None
+
+
+def _build_phase(task: Task, robot: Robot):
     if task.phase == "line_path":
         spec = task.path
         robot.frame_id(spec.site)  # a clear error if the site does not exist

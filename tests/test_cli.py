@@ -93,3 +93,83 @@ def test_bad_phases_and_missing_file_are_one_line_errors(tmp_path):
     ):
         proc = _run(*args)
         assert proc.returncode == 2 and expect in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+def _small_task(tmp_path, name="ds_small", phases=3, extra=""):
+    """The shipped double-support task with fewer phases, beside the shipped tasks (model path)."""
+    text = (ROOT / "tasks" / "planar_double_support.toml").read_text()
+    text = text.replace('name = "planar_double_support"', f'name = "{name}"').replace(
+        "phases = 10", f"phases = {phases}"
+    )
+    path = ROOT / "tasks" / f".{name}_{tmp_path.name}.toml"
+    path.write_text(text + extra)
+    return path
+
+
+def test_run_writes_the_run_directory(tmp_path):
+    """mjtraj run: task.toml, trajectory.npz, report.json, report.md, solver.log; no overwrite."""
+    task = _small_task(tmp_path)
+    out = tmp_path / "run"
+    try:
+        proc = _run("run", str(task), "-o", str(out), "-q")
+        assert proc.returncode == 0, proc.stderr
+        assert sorted(p.name for p in out.iterdir()) == [
+            "report.json",
+            "report.md",
+            "solver.log",
+            "task.toml",
+            "trajectory.npz",
+        ]
+        report = json.loads((out / "report.json").read_text())
+        keys = {
+            "status",
+            "iterations",
+            "evaluations",
+            "seconds",
+            "energy",
+            "final_time",
+            "n_params",
+            "constraint_violation",
+            "path_violation",
+        }
+        assert keys <= set(report["optimization"]) and report["optimization"]["status"] == "converged"
+        import numpy as np
+
+        traj = np.load(out / "trajectory.npz")
+        assert {"t", "q", "qd", "qdd", "u", "contact_forces", "contact_sites", "cop_x"} <= set(traj.files)
+        assert traj["q"].shape == (traj["t"].size, 9) and traj["contact_forces"].shape == (traj["t"].size, 4, 2)
+        assert not list(tmp_path.glob(".run.partial*")), "no partial directory left behind"
+        again = _run("run", str(task), "-o", str(out), "-q")
+        assert again.returncode == 2 and "exists; pass --force" in again.stderr
+        assert _run("run", str(task), "-o", str(out), "-q", "--force").returncode == 0
+    finally:
+        task.unlink()
+
+
+@pytest.mark.parametrize(
+    "extra,expect",
+    [
+        ('\n[path]\nsite = "tip"\n', "[path]: unknown section for phase double_support"),
+        ("\n[feet2]\nx = 1\n", "[feet2]: unknown section"),
+    ],
+)
+def test_bad_biped_task_sections(tmp_path, extra, expect):
+    task = _small_task(tmp_path, extra=extra)
+    try:
+        proc = _run("run", str(task), "-o", str(tmp_path / "r"), "-q")
+    finally:
+        task.unlink()
+    assert proc.returncode == 2 and expect in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_unreachable_pelvis_is_one_line(tmp_path):
+    task = _small_task(tmp_path)
+    task.write_text(task.read_text().replace("start = [-0.08, 0.60, 0.0]", "start = [-0.08, 0.70, 0.0]"))
+    try:
+        proc = _run("run", str(task), "-o", str(tmp_path / "r"), "-q")
+    finally:
+        task.unlink()
+    assert proc.returncode == 2, proc.stderr
+    assert f"{task}: pelvis.start = [-0.08, 0.7, 0.0]: leg r cannot reach its ankle" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
