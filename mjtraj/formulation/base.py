@@ -19,7 +19,7 @@ import numpy as np
 from mjtraj import constraints, criteria
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import OutOfDomainError
-from mjtraj.spline import Grid, SplineTrajectory
+from mjtraj.spline import Grid, KnotLayout, SplineTrajectory
 
 
 @dataclass(frozen=True)
@@ -97,17 +97,25 @@ class TrajectoryFormulation(ABC):
 
     @property
     @abstractmethod
-    def n_params(self) -> int: ...
-
-    @abstractmethod
-    def initial_guess(self) -> np.ndarray: ...
+    def layout(self) -> KnotLayout:
+        """Which knot values are parameters, and the fixed boundary knots (7)."""
 
     @abstractmethod
     def joint_samples(self, p: np.ndarray, grid: Grid, jacobian: bool) -> JointSamples: ...
 
-    @abstractmethod
+    typical = None  # magnitude per coordinate for those that do not move between the rest states
+
+    @property
+    def n_params(self) -> int:
+        return self.layout.n_params
+
+    def initial_guess(self) -> np.ndarray:
+        """One quintic from the initial to the final state over t_f0 (section III-B)."""
+        return _quintic_guess(self.layout, self.t_f0)
+
     def scale(self) -> np.ndarray:
         """Typical magnitude of each parameter; the solver works on p / scale."""
+        return _knot_scale(self.layout, self.t_f0, self.typical)
 
     def domain(self, p: np.ndarray, jacobian: bool = True):
         """(23) on the sampling grid: values ≤ 0 required, and their Jacobian; empty if none."""
@@ -252,3 +260,34 @@ class TrajectoryFormulation(ABC):
         """Joint samples and the phase's dynamics (torques (1), contact forces) on a grid."""
         s = self.joint_samples(p, grid, jacobian=False)
         return s, self.phase.dynamics(s.q, s.v, s.a, False)
+
+
+def _quintic_guess(layout: KnotLayout, t_f: float) -> np.ndarray:
+    """Knots sampled from x(τ) = x0 + (x_N - x0)(10τ³ - 15τ⁴ + 6τ⁵), rest to rest."""
+    n = layout.n_phases
+    start, end = layout.fixed[0, 0], layout.fixed[-1, 0]
+    tau = np.arange(n + 1) / n
+    shape = np.stack(
+        [
+            10 * tau**3 - 15 * tau**4 + 6 * tau**5,
+            (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / t_f,
+            (60 * tau - 180 * tau**2 + 120 * tau**3) / t_f**2,
+        ],
+        axis=1,
+    )
+    knots = shape[:, :, None] * (end - start)[None, None, :]
+    knots[:, 0] += start
+    return layout.params(knots, t_f)
+
+
+def _knot_scale(layout: KnotLayout, t_f: float, typical=None) -> np.ndarray:
+    """Scale of a knot value of order r: span of its coordinate times (N / t_f)^r; t_f: t_f0.
+
+    The span is the distance between the rest states, at least ``typical`` (a magnitude per
+    coordinate for those that do not move between them; 1 where none is given)."""
+    span = np.abs(layout.fixed[-1, 0] - layout.fixed[0, 0])
+    floor = np.ones_like(span) if typical is None else np.asarray(typical, dtype=float)
+    span = np.maximum(span, floor) if typical is not None else np.where(span > 1e-9, span, 1.0)
+    per_order = (layout.n_phases / t_f) ** np.arange(3)
+    scale = span[None, None, :] * per_order[None, :, None] * np.ones(layout.fixed.shape)
+    return np.append(scale[layout.free], t_f)

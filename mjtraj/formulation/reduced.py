@@ -14,7 +14,6 @@ import numpy as np
 
 from mjtraj.errors import OutOfDomainError
 from mjtraj.formulation.base import JointSamples, TrajectoryFormulation
-from mjtraj.formulation.full import _knot_scale, _quintic_guess
 from mjtraj.spline import Grid, KnotLayout
 
 # (23) counts as holding up to this (the solver's inequality tolerance); the inverse model itself
@@ -34,15 +33,8 @@ class ReducedFormulation(TrajectoryFormulation):
         )
 
     @property
-    def n_params(self) -> int:
-        return self.layout.n_params
-
-    def initial_guess(self) -> np.ndarray:
-        """One quintic in z_e from the initial to the final state over t_f0 (section III-B)."""
-        return _quintic_guess(self.layout, self.t_f0)
-
-    def scale(self) -> np.ndarray:
-        return _knot_scale(self.layout, self.t_f0, getattr(self.phase, "z_typical", None))
+    def typical(self):
+        return getattr(self.phase, "z_typical", None)
 
     def _z_samples(self, p, grid, jacobian):
         return self.spline(grid).evaluate(p, jacobian)
