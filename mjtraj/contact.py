@@ -65,6 +65,7 @@ class ContactDynamics:
     # would leave f uncertain by 1e-8 / ρ = 1e-2 N
     settings: dict = field(default_factory=lambda: {"eps_abs": 1e-10, "eps_rel": 1e-10})
     points: list[PlanarPoint] = field(init=False)
+    failures: int = field(init=False, default=0)  # samples where (14) was feasible but not solved
 
     def __post_init__(self):
         model = self.robot.pin_model
@@ -156,18 +157,16 @@ class ContactDynamics:
         G, h, w = self._rows(tau_a, J_a, v_a)
         P = 2.0 * (J_a * self.W) @ J_a.T + 2.0 * self.regularization * np.eye(nf)
         c = -2.0 * (J_a * self.W) @ tau_a - J_a @ v_a
-        box = np.full(nf, np.inf)  # no bound: t ≥ -1 bounds the LP, ρ makes (14) strictly convex
         # margin LP in units of m g (x = (f / m g, t)); see _margin_lp
         weight = self.w_force[0]
-        lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight, box / weight)
+        lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight)
         f_lp, t = lp.x[:nf] * weight, float(lp.x[-1])
-        if t <= 0.0:
-            qp = solve_qp(P, c, G, h, E, e, -box, box, backend=self.backend, **self.settings)
-            active_guess = qp.found
-        else:
-            qp, active_guess = None, False
+        qp = self._energy_qp(P, c, G, h, E, e) if t <= 0.0 else None
+        active_guess = qp is not None and qp.found
+        if t <= 0.0 and not active_guess:
+            self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
         if not active_guess:  # infeasible (14): the balance alone, for a finite u
-            qp = solve_qp(P, c, None, None, E, e, -box, box, backend=self.backend, **self.settings)
+            qp = solve_qp(P, c, None, None, E, e, backend=self.backend, **self.settings)
             active = np.zeros(G.shape[0], dtype=bool)
         else:
             active = qp.z > 1e-9 * max(1.0, float(np.max(qp.z, initial=0.0)))
@@ -212,8 +211,16 @@ class ContactDynamics:
         dt += lp.y @ (np.einsum("fjd,f->jd", dJ_r, f_lp) - dtau_r) / weight  # balance rows were in units of m g
         return f, u, t, df, du, dt
 
-    def _margin_lp(self, G, h, A, b, box) -> QPSolution:
-        """min t s.t. G x - t ≤ h, A x = b, |x| ≤ box, t ≥ -1, for x = f / m g.
+    def _energy_qp(self, P, c, G, h, E, e) -> QPSolution:
+        """QP (14); on a failure at the tight tolerance, piqp again at 1e-8, then 1e-6."""
+        for settings in (self.settings, {"eps_abs": 1e-8, "eps_rel": 1e-8}, {"eps_abs": 1e-6, "eps_rel": 1e-6}):
+            qp = solve_qp(P, c, G, h, E, e, backend=self.backend, **settings)
+            if qp.found:
+                return qp
+        return qp
+
+    def _margin_lp(self, G, h, A, b) -> QPSolution:
+        """min t s.t. G x - t ≤ h, A x = b, t ≥ -1 (which bounds it), for x = f / m g.
 
         piqp takes it with a small quadratic term (it stalls on the bare, degenerate LP), raised
         if it still fails; HiGHS (scipy) is the last resort. Duals in piqp's signs (z ≥ 0)."""
@@ -222,7 +229,7 @@ class ContactDynamics:
         q[-1] = 1.0
         G_lp = np.hstack([G, -np.ones((G.shape[0], 1))])
         A_lp = np.hstack([A, np.zeros((A.shape[0], 1))])
-        lb, ub = np.append(-box, -1.0), np.append(box, np.inf)
+        lb, ub = np.append(np.full(n, -np.inf), -1.0), np.full(n + 1, np.inf)
         for reg in (1e-5, 1e-3):  # shifts t* by < reg (1e-7 stalls piqp on some samples)
             lp = solve_qp(reg * np.eye(n + 1), q, G_lp, h, A_lp, b, lb, ub, backend=self.backend, **self.settings)
             if lp.found:

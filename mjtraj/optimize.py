@@ -88,6 +88,8 @@ class Optimization:
             "constraint_violation": v.constraint_violation,
             "path_violation": v.path_violation,
             "out_of_domain_evaluations": r.out_of_domain,
+            # samples where QP (14) was feasible but piqp solved it at no tolerance (0 expected)
+            "contact_qp_failures": getattr(getattr(self.formulation.phase, "contact", None), "failures", 0),
             "solver": r.solver,
             "method": self.formulation.method,
             "phases": self.formulation.n_phases,
