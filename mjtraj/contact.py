@@ -33,7 +33,7 @@ from scipy.optimize import linprog
 from mjtraj.errors import SolverError
 from mjtraj.kinematics import PlanarPoint
 from mjtraj.model import Robot
-from mjtraj.solver.qp import QPSolution, solve_qp
+from mjtraj.solver.qp import DenseQP, QPSolution, solve_qp
 
 GRAVITY = 9.81
 
@@ -71,6 +71,7 @@ class ContactDynamics:
         model = self.robot.pin_model
         self.points = [PlanarPoint.from_model(model, self.robot.frame_id(s)) for s in self.sites]
         self._data = model.createData()
+        self._solvers: dict[str, DenseQP] = {}
         nv = model.nv
         act = self.robot.actuated_v_index
         self.root = np.setdiff1d(np.arange(nv), act)
@@ -202,7 +203,10 @@ class ContactDynamics:
             K[:nf, nf + ne :] = G_act.T
             K[nf + ne :, :nf] = G_act
         rhs = np.vstack([-r1, r2, r3])
-        sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+        try:
+            sol = np.linalg.solve(K, rhs)
+        except np.linalg.LinAlgError:  # degenerate active set (dependent rows): least squares
+            sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
         df = sol[:nf]
         du = dtau_a - np.einsum("fjd,f->jd", dJ_a, f) - J_a.T @ df
         # margin gradient (envelope theorem at the LP solution)
@@ -213,11 +217,18 @@ class ContactDynamics:
 
     def _energy_qp(self, P, c, G, h, E, e) -> QPSolution:
         """QP (14); on a failure at the tight tolerance, piqp again at 1e-8, then 1e-6."""
-        for settings in (self.settings, {"eps_abs": 1e-8, "eps_rel": 1e-8}, {"eps_abs": 1e-6, "eps_rel": 1e-6}):
-            qp = solve_qp(P, c, G, h, E, e, backend=self.backend, **settings)
+        qp = self._dense("qp").solve(P, c, G, h, E, e)
+        for settings in ({"eps_abs": 1e-8, "eps_rel": 1e-8}, {"eps_abs": 1e-6, "eps_rel": 1e-6}):
             if qp.found:
-                return qp
+                break
+            qp = solve_qp(P, c, G, h, E, e, backend=self.backend, **settings)
         return qp
+
+    def _dense(self, name: str) -> DenseQP:
+        """A piqp dense solver per kind of subproblem, reused across samples (same shapes)."""
+        if name not in self._solvers:
+            self._solvers[name] = DenseQP(**self.settings)
+        return self._solvers[name]
 
     def _margin_lp(self, G, h, A, b) -> QPSolution:
         """min t s.t. G x - t ≤ h, A x = b, t ≥ -1 (which bounds it), for x = f / m g.
@@ -230,10 +241,12 @@ class ContactDynamics:
         G_lp = np.hstack([G, -np.ones((G.shape[0], 1))])
         A_lp = np.hstack([A, np.zeros((A.shape[0], 1))])
         lb, ub = np.append(np.full(n, -np.inf), -1.0), np.full(n + 1, np.inf)
-        for reg in (1e-5, 1e-3):  # shifts t* by < reg (1e-7 stalls piqp on some samples)
-            lp = solve_qp(reg * np.eye(n + 1), q, G_lp, h, A_lp, b, lb, ub, backend=self.backend, **self.settings)
-            if lp.found:
-                return lp
+        lp = self._dense("lp").solve(1e-5 * np.eye(n + 1), q, G_lp, h, A_lp, b, lb, ub)  # shifts t* by < 1e-5
+        if lp.found:
+            return lp
+        lp = solve_qp(1e-3 * np.eye(n + 1), q, G_lp, h, A_lp, b, lb, ub, backend=self.backend, **self.settings)
+        if lp.found:
+            return lp
         res = linprog(q, A_ub=G_lp, b_ub=h, A_eq=A_lp, b_eq=b, bounds=list(zip(lb, ub, strict=True)), method="highs")
         if res.status != 0:
             raise SolverError(f"contact margin LP failed in piqp and HiGHS: {res.message}")
