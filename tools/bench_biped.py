@@ -3,8 +3,8 @@
     python tools/bench_biped.py [--phases 4-12] [--tasks planar_double_support,planar_single_support]
 
 Target (issue 3): each task with N = 10 solved in ≤ 5 s on the 2-core machine, with zero
-out-of-domain evaluations. Only the reduced formulation exists for the biped so far; the full
-one is not implemented (the table says so rather than leaving it out).
+out-of-domain evaluations. The full formulation exists for double support only; for single
+support the table says "not implemented" rather than leaving the row out.
 """
 
 from __future__ import annotations
@@ -45,16 +45,19 @@ def main() -> None:
         task = load_task(ROOT / "tasks" / f"{name}.toml")
         robot = load_robot(task.model)
         for n in _phases(args.phases):
-            run = optimize(task, n_phases=n, robot=robot)
-            r, v = run.result, run.verification
-            worst = max(v.constraint_violation_by_kind, key=v.constraint_violation_by_kind.get)
-            print(
-                f"| {name} | {n} | reduced | {r.x.size} | {r.status} | {r.iterations} | {r.evaluations} "
-                f"| {r.out_of_domain} | {r.seconds:.2f} | {v.energy:.4f} | {v.energy_smoothed:.4f} | {r.x[-1]:.4f} "
-                f"| {v.path_violation:.1e} | {worst} {v.constraint_violation:.1e} |",
-                flush=True,
-            )
-            print(f"| {name} | {n} | full | – | not implemented | | | | | | | | | |", flush=True)
+            for method in ("reduced", "full"):
+                if method == "full" and task.phase != "double_support":
+                    print(f"| {name} | {n} | full | – | not implemented | | | | | | | | | |", flush=True)
+                    continue
+                run = optimize(task, method=method, n_phases=n, robot=robot)
+                r, v = run.result, run.verification
+                worst = max(v.constraint_violation_by_kind, key=v.constraint_violation_by_kind.get)
+                print(
+                    f"| {name} | {n} | {method} | {r.x.size} | {r.status} | {r.iterations} | {r.evaluations} "
+                    f"| {r.out_of_domain} | {r.seconds:.2f} | {v.energy:.4f} | {v.energy_smoothed:.4f} "
+                    f"| {r.x[-1]:.4f} | {v.path_violation:.1e} | {worst} {v.constraint_violation:.1e} |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

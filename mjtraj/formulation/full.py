@@ -41,7 +41,7 @@ class FullFormulation(TrajectoryFormulation):
         """
         k = self._knot_rows
         values, jac = self.phase.equalities(s.q[k], s.v[k], s.a[k])
-        units = (self.t_f0 / self.n_phases) ** np.arange(3)
+        units = (self.t_f0 / self.n_phases) ** np.asarray(self.phase.equality_orders)
         values = (values * units).ravel()
         if not jacobian:
             return values, None

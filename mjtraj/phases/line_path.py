@@ -104,6 +104,8 @@ class LinePath:
     def q_end(self) -> np.ndarray:
         return self.chain.inverse(np.array([[self.x_path, self.z_end]]))[0]
 
+    equality_orders = (0, 1, 2)  # time-derivative order of each row of (12)
+
     def equalities(self, q, v, a):
         """(12) for g(q) = x_e(q) - x_path: [g, G q̇, G q̈ + Ġ q̇] (S, 3) and d/d(q, q̇, q̈) (S, 3, 3n)."""
         p, F1, F2, F3 = self.chain.derivatives(q, order=3)
