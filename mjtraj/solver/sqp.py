@@ -496,12 +496,22 @@ class SQP:
         while True:
             sol = solve_qp(B, pt.g, G, base - margin, lb=lo, ub=hi, backend=self.options.qp_backend)
             if not margin.any():
-                return sol if sol.found else None
+                return sol if sol.found else self._regularized_qp(B, pt.g, G, base, lo, hi)
             if sol.found and float(pt.g @ sol.x) < 0.0:
                 return sol
             margin *= 0.25
             if np.max(margin) < 1e-14:
                 margin[:] = 0.0
+
+    def _regularized_qp(self, B, g, G, h, lo, hi) -> QPSolution | None:
+        """The QP again with B + μI, μ growing: an ill-conditioned B (cond ~1e13 seen) stalls piqp."""
+        mu = 1e-8 * max(float(np.trace(B)) / B.shape[0], 1e-12)
+        for _ in range(4):
+            sol = solve_qp(B + mu * np.eye(B.shape[0]), g, G, h, lb=lo, ub=hi, backend=self.options.qp_backend)
+            if sol.found:
+                return sol
+            mu *= 100.0
+        return None
 
     def _line_search_feasible(self, pt: _Point, delta, slope, kappa, may_correct: bool):
         """Backtrack until feasible and Armijo, learning the curvature of the rows that block.
