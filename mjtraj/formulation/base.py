@@ -253,9 +253,6 @@ class TrajectoryFormulation(ABC):
     def _domain_values(self, p: np.ndarray, grid: Grid) -> np.ndarray:
         return np.zeros(0)
 
-    def times(self, p: np.ndarray, grid: Grid | None = None) -> np.ndarray:
-        return (grid or self.grid).times(p[-1])
-
     def torques(self, p: np.ndarray, grid: Grid) -> tuple[JointSamples, PhaseDynamics]:
         """Joint samples and the phase's dynamics (torques (1), contact forces) on a grid."""
         s = self.joint_samples(p, grid, jacobian=False)

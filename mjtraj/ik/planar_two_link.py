@@ -48,11 +48,6 @@ class PlanarTwoLink:
             out.append(tail[:, :, _MAX_INDEX[d]])
         return out
 
-    def reach_margin(self, p: np.ndarray) -> np.ndarray:
-        """Existence (20): |p| - (l1 + l2) ≤ 0 and |l1 - l2| - |p| ≤ 0, in m, shape (S, 2)."""
-        r = np.linalg.norm(np.atleast_2d(p), axis=1)
-        return np.stack([r - (self.l1 + self.l2), abs(self.l1 - self.l2) - r], axis=1)
-
     def inverse(self, p: np.ndarray) -> np.ndarray:
         """Joint angles (S, 2) reaching p (S, 2) on this elbow branch; raises outside (20)."""
         p = np.atleast_2d(p)
