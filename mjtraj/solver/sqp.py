@@ -611,6 +611,13 @@ class SQP:
         c_rows = c_const if shifted else c_const[cr]
         lo, hi = self._box(pt.y)
         sol = solve_qp(B, pt.g, pt.C[cr], -c_rows, pt.H, -h_const, lo, hi, backend=self.options.qp_backend)
+        mu = 1e-8 * max(float(np.trace(B)) / B.shape[0], 1e-12)
+        for _ in range(3):  # an ill-conditioned B stalls piqp: B + μI, μ growing
+            if sol.found:
+                return sol
+            B = B + mu * np.eye(B.shape[0])
+            mu *= 100.0
+            sol = solve_qp(B, pt.g, pt.C[cr], -c_rows, pt.H, -h_const, lo, hi, backend=self.options.qp_backend)
         if sol.found:
             return sol
         n, m = pt.y.size, h_const.size
