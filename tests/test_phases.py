@@ -8,7 +8,7 @@ import pytest
 
 from mjtraj.contact import GRAVITY
 from mjtraj.errors import TaskError
-from mjtraj.formulation import ReducedFormulation
+from mjtraj.formulation import FullFormulation, ReducedFormulation
 from mjtraj.model import load_robot
 from mjtraj.phases.double_support import DoubleSupport
 from mjtraj.phases.single_support import SingleSupport
@@ -53,23 +53,25 @@ def test_fixed_feet_stay_exactly_in_place(biped, make, rng):
     assert fm.path_violation(p, fm.grid.denser(10)) < 1e-12
 
 
+@pytest.mark.parametrize("cls", [ReducedFormulation, FullFormulation])
 @pytest.mark.parametrize("make", [double_support, single_support])
-def test_formulation_gradients_match_central_differences(biped, make, rng):
-    """∇f, ∂c/∂p (limits, envelope, contact margin, clearance) and ∂d/∂p against differences.
+def test_formulation_gradients_match_central_differences(biped, make, cls, rng):
+    """∇f, ∂c/∂p (limits, envelope, contact margin, clearance), ∂h/∂p (the feet's (12) in the
+    full formulation) and ∂d/∂p (the legs' (23) in the reduced one) against differences.
 
     QP (14) runs at 1e-12 here: at its default 1e-10 the differences carry the QP's tolerance
     (1e-3 relative on the envelope rows), not the derivatives' error (8e-6)."""
     phase = make(biped)
     phase.contact.settings = {"eps_abs": 1e-12, "eps_rel": 1e-12}
-    fm = ReducedFormulation(phase, n_phases=2, per_phase=2)
+    fm = cls(phase, n_phases=2, per_phase=2)
     p = fm.initial_guess() + 0.01 * rng.standard_normal(fm.n_params) * fm.scale()
     e = fm.evaluate(p)
     d, D = fm.domain(p)
-    analytic = np.vstack([e.df[None], e.dc, D])
+    analytic = np.vstack([e.df[None], e.dc, e.dh, D])
 
     def values(x):
         ev = fm.evaluate(x, jacobian=False)
-        return np.concatenate([[ev.f], ev.c, fm.domain(x, jacobian=False)[0]])
+        return np.concatenate([[ev.f], ev.c, ev.h, fm.domain(x, jacobian=False)[0]])
 
     fd = np.zeros_like(analytic)
     for i, s in enumerate(fm.scale()):

@@ -3,8 +3,7 @@
     python tools/bench_biped.py [--phases 4-12] [--tasks planar_double_support,planar_single_support]
 
 Target (issue 3): each task with N = 10 solved in ≤ 5 s on the 2-core machine, with zero
-out-of-domain evaluations. The full formulation exists for double support only; for single
-support the table says "not implemented" rather than leaving the row out.
+out-of-domain evaluations. Both formulations of both phases, side by side.
 """
 
 from __future__ import annotations
@@ -46,9 +45,6 @@ def main() -> None:
         robot = load_robot(task.model)
         for n in _phases(args.phases):
             for method in ("reduced", "full"):
-                if method == "full" and task.phase != "double_support":
-                    print(f"| {name} | {n} | full | – | not implemented | | | | | | | | | |", flush=True)
-                    continue
                 run = optimize(task, method=method, n_phases=n, robot=robot)
                 r, v = run.result, run.verification
                 worst = max(v.constraint_violation_by_kind, key=v.constraint_violation_by_kind.get)

@@ -17,7 +17,6 @@ import numpy as np
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
 from mjtraj.ik.inverse import TaskMotion
-from mjtraj.kinematics import PlanarPoint
 from mjtraj.phases.stance import SIDES, PlanarStance
 
 # ankle - hip as an affine function of the pelvis (x, z, pitch)
@@ -119,57 +118,12 @@ class DoubleSupport(PlanarStance):
         return self.placement_error(q, self.site_targets(dict(zip(SIDES, self.ankles, strict=True))))
 
     # --- full formulation (II-C) ----------------------------------------------------------------
-    @cached_property
-    def q_start(self) -> np.ndarray:
-        z = self.z_start[None]
-        return self.task_motion(z, 0 * z, 0 * z).q[0]
-
-    @cached_property
-    def q_end(self) -> np.ndarray:
-        z = self.z_end[None]
-        return self.task_motion(z, 0 * z, 0 * z).q[0]
-
-    @cached_property
-    def _soles(self):
-        """Each foot's sole point (as a planar chain), its target on the floor, its pitch row."""
-        out = []
-        for k, side in enumerate(SIDES):
-            point = PlanarPoint.from_model(self.robot.pin_model, self.robot.frame_id(f"sole_{side}"))
-            target = self.ankles[k] + self.robot.site_position_in_body(f"sole_{side}")[[0, 2]]
-            pitch = np.zeros(self.robot.pin_model.nv)
-            pitch[list(point.hinges)] = 1.0  # foot pitch = θ + hip + knee + ankle
-            out.append((point, target, pitch))
-        return out
-
     equality_orders = (0, 0, 0, 1, 1, 1, 2, 2, 2) * 2  # per foot: (x, z, pitch) × (g, G q̇, G q̈ + Ġ q̇)
 
+    @cached_property
+    def _fixed_feet(self):
+        return dict(zip(SIDES, self.ankles, strict=True))
+
     def equalities(self, q, v, a):
-        """(12) for both feet flat and fixed: g = (sole x, sole z, foot pitch) - target, G q̇,
-        G q̈ + Ġ q̇, per foot: (S, 18) and d/d(q, q̇, q̈) (S, 18, 3 nv)."""
-        S, nv = q.shape
-        values, jacs = [], []
-        for point, target, pitch in self._soles:
-            p, J, H, T = point.derivatives(q, order=3)
-            Hv = np.einsum("scij,sj->sci", H, v)
-            pos = [
-                p - target,
-                np.einsum("scj,sj->sc", J, v),
-                np.einsum("scj,sj->sc", J, a) + np.einsum("sci,si->sc", Hv, v),
-            ]
-            ang = [q @ pitch, v @ pitch, a @ pitch]
-            for order in range(3):
-                values += [pos[order], ang[order][:, None]]
-                jp = np.zeros((S, 2, 3 * nv))
-                if order == 0:
-                    jp[:, :, :nv] = J
-                elif order == 1:
-                    jp[:, :, :nv], jp[:, :, nv : 2 * nv] = Hv, J
-                else:
-                    jp[:, :, :nv] = np.einsum("scijk,sj,sk->sci", T, v, v) + np.einsum("scij,sj->sci", H, a)
-                    jp[:, :, nv : 2 * nv], jp[:, :, 2 * nv :] = 2.0 * Hv, J
-                ja = np.zeros((S, 1, 3 * nv))
-                ja[:, 0, order * nv : (order + 1) * nv] = pitch
-                jacs += [jp, ja]
-        values = np.concatenate(values, axis=1)
-        jacs = np.concatenate(jacs, axis=1)
-        return values, jacs
+        """(12) for both feet flat and fixed: (S, 18) and d/d(q, q̇, q̈) (S, 18, 3 nv)."""
+        return self.foot_equalities(q, v, a, self._fixed_feet)

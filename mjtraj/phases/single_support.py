@@ -153,3 +153,10 @@ class SingleSupport(PlanarStance):
     def path_violation(self, q: np.ndarray) -> float:
         """max distance of the stance heel or toe from its place on the floor, m."""
         return self.placement_error(q, self.site_targets({self.stance: self.stance_ankle}))
+
+    # --- full formulation (II-C) ----------------------------------------------------------------
+    equality_orders = (0, 0, 0, 1, 1, 1, 2, 2, 2)  # the stance foot: (x, z, pitch) × (g, G q̇, G q̈ + Ġ q̇)
+
+    def equalities(self, q, v, a):
+        """(12) for the stance foot flat and fixed: (S, 9) and d/d(q, q̇, q̈) (S, 9, 3 nv)."""
+        return self.foot_equalities(q, v, a, {self.stance: self.stance_ankle})

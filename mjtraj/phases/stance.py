@@ -18,6 +18,7 @@ from mjtraj.contact import ContactDynamics
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import ModelError
 from mjtraj.ik.planar_leg import PlanarLeg
+from mjtraj.kinematics import PlanarPoint
 from mjtraj.model import Robot
 
 SIDES = ("l", "r")
@@ -81,3 +82,49 @@ class PlanarStance:
             for fid, target in zip(ids, targets, strict=True):
                 worst = max(worst, float(np.linalg.norm(data.oMf[fid].translation[[0, 2]] - target)))
         return worst
+
+    # --- full formulation (II-C): the fixed feet as equalities (12) at the knots ------------------
+    @cached_property
+    def q_start(self) -> np.ndarray:
+        z = self.z_start[None]
+        return self.task_motion(z, 0 * z, 0 * z).q[0]
+
+    @cached_property
+    def q_end(self) -> np.ndarray:
+        z = self.z_end[None]
+        return self.task_motion(z, 0 * z, 0 * z).q[0]
+
+    def _sole(self, side: str, ankle: np.ndarray):
+        """A foot's sole point (as a planar chain), its target on the floor, its pitch row."""
+        point = PlanarPoint.from_model(self.robot.pin_model, self.robot.frame_id(f"sole_{side}"))
+        target = ankle + self.robot.site_position_in_body(f"sole_{side}")[[0, 2]]
+        pitch = np.zeros(self.robot.pin_model.nv)
+        pitch[list(point.hinges)] = 1.0  # foot pitch = θ + hip + knee + ankle
+        return point, target, pitch
+
+    def foot_equalities(self, q, v, a, ankles: dict[str, np.ndarray]):
+        """(12) for feet flat and fixed with their ankles at ``ankles``: per foot, g = (sole x,
+        sole z, foot pitch) - target, G q̇, G q̈ + Ġ q̇: (S, 9 per foot) and d/d(q, q̇, q̈)."""
+        S, nv = q.shape
+        values, jacs = [], []
+        for side, ankle in ankles.items():
+            point, target, pitch = self._sole(side, ankle)
+            p, J, H, T = point.derivatives(q, order=3)
+            Hv = np.einsum("scij,sj->sci", H, v)
+            acc = np.einsum("scj,sj->sc", J, a) + np.einsum("sci,si->sc", Hv, v)
+            pos = [p - target, np.einsum("scj,sj->sc", J, v), acc]
+            ang = [q @ pitch, v @ pitch, a @ pitch]
+            for order in range(3):
+                values += [pos[order], ang[order][:, None]]
+                jp = np.zeros((S, 2, 3 * nv))
+                if order == 0:
+                    jp[:, :, :nv] = J
+                elif order == 1:
+                    jp[:, :, :nv], jp[:, :, nv : 2 * nv] = Hv, J
+                else:
+                    jp[:, :, :nv] = np.einsum("scijk,sj,sk->sci", T, v, v) + np.einsum("scij,sj->sci", H, a)
+                    jp[:, :, nv : 2 * nv], jp[:, :, 2 * nv :] = 2.0 * Hv, J
+                ja = np.zeros((S, 1, 3 * nv))
+                ja[:, 0, order * nv : (order + 1) * nv] = pitch
+                jacs += [jp, ja]
+        return np.concatenate(values, axis=1), np.concatenate(jacs, axis=1)
