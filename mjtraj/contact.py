@@ -72,6 +72,10 @@ class ContactDynamics:
         self.points = [PlanarPoint.from_model(model, self.robot.frame_id(s)) for s in self.sites]
         self._data = model.createData()
         self._solvers: dict[str, DenseQP] = {}
+        # per-sample solutions of the last two calls by state: the Jacobians at an accepted trial
+        # point then reuse the QPs its values-only evaluation solved
+        self._previous: dict[bytes, tuple] = {}
+        self._current: dict[bytes, tuple] = {}
         nv = model.nv
         act = self.robot.actuated_v_index
         self.root = np.setdiff1d(np.arange(nv), act)
@@ -130,10 +134,12 @@ class ContactDynamics:
             else:
                 tau = pin.rnea(model, data, q[i], v[i], a[i])
                 dtau = dJi = dva = None
-            out = self._sample(tau, J[i], v[i, self.act], dtau, dJi, dva)
+            key = q[i].tobytes() + v[i].tobytes() + a[i].tobytes()
+            out = self._sample(tau, J[i], v[i, self.act], dtau, dJi, dva, key)
             f_all[i], u_all[i], t_all[i] = out[0], out[1], out[2]
             if derivatives:
                 df_all[i], du_all[i], dt_all[i] = out[3], out[4], out[5]
+        self._previous, self._current = self._current, {}
         if not derivatives:
             return ContactSolution(f_all, u_all, t_all)
         return ContactSolution(f_all, u_all, t_all, df_all, du_all, dt_all)
@@ -150,7 +156,7 @@ class ContactDynamics:
         w = np.concatenate([self.w_force, np.ones(h_env.size)])
         return G, h, w
 
-    def _sample(self, tau, J, v_a, dtau, dJ, dva):
+    def _sample(self, tau, J, v_a, dtau, dJ, dva, key: bytes):
         nf = self.n_forces
         J_r, J_a = J[:, self.root], J[:, self.act]
         tau_r, tau_a = tau[self.root], tau[self.act]
@@ -158,19 +164,13 @@ class ContactDynamics:
         G, h, w = self._rows(tau_a, J_a, v_a)
         P = 2.0 * (J_a * self.W) @ J_a.T + 2.0 * self.regularization * np.eye(nf)
         c = -2.0 * (J_a * self.W) @ tau_a - J_a @ v_a
-        # margin LP in units of m g (x = (f / m g, t)); see _margin_lp
         weight = self.w_force[0]
-        lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight)
-        f_lp, t = lp.x[:nf] * weight, float(lp.x[-1])
-        qp = self._energy_qp(P, c, G, h, E, e) if t <= 0.0 else None
-        active_guess = qp is not None and qp.found
-        if t <= 0.0 and not active_guess:
-            self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
-        if not active_guess:  # infeasible (14): the balance alone, for a finite u
-            qp = solve_qp(P, c, None, None, E, e, backend=self.backend, **self.settings)
-            active = np.zeros(G.shape[0], dtype=bool)
+        if key in self._previous:  # solved at this very state by the last call (a line-search trial)
+            lp, qp, active = self._previous[key]
         else:
-            active = qp.z > 1e-9 * max(1.0, float(np.max(qp.z, initial=0.0)))
+            lp, qp, active = self._solve_sample(P, c, G, h, w, E, e)
+        self._current[key] = (lp, qp, active)
+        f_lp, t = lp.x[:nf] * weight, float(lp.x[-1])
         G_act, z_act = G[active], qp.z[active] if active.any() else np.zeros(0)
         f = qp.x
         u = tau_a - J_a.T @ f
@@ -214,6 +214,20 @@ class ContactDynamics:
         dt = np.einsum("i,i,ifd,f->d", z_lp, 1.0 / w, dG_all, f_lp) - np.einsum("i,i,id->d", z_lp, 1.0 / w, dh_all)
         dt += lp.y @ (np.einsum("fjd,f->jd", dJ_r, f_lp) - dtau_r) / weight  # balance rows were in units of m g
         return f, u, t, df, du, dt
+
+    def _solve_sample(self, P, c, G, h, w, E, e):
+        """The margin LP (in units of m g: x = (f / m g, t)) and QP (14), and (14)'s active rows."""
+        weight = self.w_force[0]
+        lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight)
+        t = float(lp.x[-1])
+        qp = self._energy_qp(P, c, G, h, E, e) if t <= 0.0 else None
+        solved = qp is not None and qp.found
+        if t <= 0.0 and not solved:
+            self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
+        if not solved:  # infeasible (14): the balance alone, for a finite u
+            qp = solve_qp(P, c, None, None, E, e, backend=self.backend, **self.settings)
+            return lp, qp, np.zeros(G.shape[0], dtype=bool)
+        return lp, qp, qp.z > 1e-9 * max(1.0, float(np.max(qp.z, initial=0.0)))
 
     def _energy_qp(self, P, c, G, h, E, e) -> QPSolution:
         """QP (14); on a failure at the tight tolerance, piqp again at 1e-8, then 1e-6."""
