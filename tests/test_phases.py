@@ -144,3 +144,21 @@ def test_single_support_optimization_reaches_feasibility_with_clearance(biped):
     assert -heights[mid].max() >= -1e-10  # heel and toe above the bump at mid-step
     step3 = [it.objective for it in result.history if it.step == 3]
     assert len(step3) > 1 and step3[-1] < step3[0], "step 3 lowers the energy"
+
+
+@pytest.mark.parametrize("name", ["planar_double_support", "planar_single_support"])
+def test_shipped_tasks_hold_their_constraints_on_the_dense_grid(name):
+    """The shipped tasks as they are (N = 10): converged, no evaluation outside (23), the fixed
+    feet in place, and on the 10x grid friction and unilaterality (the contact margin, which also
+    keeps the CoP between heel and toe), the envelope and the clearance within 1e-3."""
+    from mjtraj.optimize import optimize
+    from mjtraj.task import load_task
+
+    run = optimize(load_task(Path(__file__).resolve().parents[1] / "tasks" / f"{name}.toml"))
+    assert run.result.status == "converged", run.result.log_lines()[-2:]
+    assert run.result.out_of_domain == 0
+    v = run.verification
+    assert v.path_violation < 1e-12
+    for kind in ("contact_margin", "envelope", "clearance", "joint_limits"):
+        assert v.constraint_violation_by_kind.get(kind, 0.0) <= 1e-3, (kind, v.constraint_violation_by_kind)
+    assert run.summary()["contact_qp_failures"] == 0
