@@ -15,9 +15,14 @@ Infeasible-start mode (problems with equalities, e.g. the full formulation): the
 min ∇fᵀδ + ½ δᵀBδ  s.t.  h + Hδ = 0, c + Cδ ≤ 0 (elastic if inconsistent), Armijo on the l1
 merit f + ν(‖h‖₁ + Σ max(c, 0)), one second-order correction against the Maratos effect.
 
-B is a damped-BFGS approximation of the Lagrangian's Hessian in scaled variables x / scale.
-Constraint rows far from active (c < -threshold) are left out of the QP; a row that blocks a
-trial step is taken in for the rest of that iteration.
+B approximates the Lagrangian's Hessian in scaled variables x / scale: for problems with knot
+structure, the colored finite-difference Hessian (3·(parameters per knot) + 1 gradient
+evaluations for any N), refreshed every ``hessian_refresh`` iterations and damped-BFGS-updated in
+between; otherwise damped BFGS from the problem's Gauss-Newton curvature. After a failed QP or
+line search, B restarts from that curvature (``max_restarts``); a QP piqp fails on is retried with
+B + μI. The working set holds the rows near active, the rows a step like the last would
+activate, and the rows that blocked a trial of the current iteration. Line-search trials are
+evaluated without Jacobians; an accepted point gets them once.
 """
 
 from __future__ import annotations
