@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from mjtraj.errors import TaskError
 from mjtraj.formulation import FORMULATIONS, TrajectoryFormulation, Verification
 from mjtraj.model import Robot, load_robot
@@ -120,5 +118,4 @@ def optimize(
         if formulation.method == "reduced":
             formulation.strict = False  # SLSQP may step outside (23): evaluated clamped, counted
         result = solve(formulation, solver, max_iterations=opt.max_iterations, tolerance=opt.tolerance)
-    verification = formulation.verify(result.x) if np.all(np.isfinite(result.x)) else None
-    return Optimization(formulation, result, verification)
+    return Optimization(formulation, result, formulation.verify(result.x))

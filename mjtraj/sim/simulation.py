@@ -37,8 +37,8 @@ class SimResult:
 
 
 def _interpolate(t, t_plan, values):
-    """Linear interpolation of planned samples (S, k) at time t, held at the ends."""
-    return np.array([np.interp(t, t_plan, values[:, j]) for j in range(values.shape[1])])
+    """Linear interpolation of planned samples (S, k) at times t (T,), held at the ends: (T, k)."""
+    return np.stack([np.interp(t, t_plan, values[:, j]) for j in range(values.shape[1])], axis=1)
 
 
 def simulate(
@@ -75,14 +75,16 @@ def simulate(
         limit = robot.motors.torque_max
         foot_ids = {name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name) for name in feet}
         site_ids = {name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name) for name in sites}
+        # the reference at every step, interpolated once rather than inside the step loop
+        times = t_plan[0] + timestep * np.arange(steps + 1)
+        q_refs, v_refs, u_ffs = (_interpolate(times, t_plan, x) for x in (q_plan, v_plan, u_plan))
         out_t, out_q, out_v, out_u, out_clip = [], [], [], [], []
         forces = {name: [] for name in feet}
         positions = {name: [] for name in sites}
         wrench = np.zeros(6)
-        for _ in range(steps + 1):
-            t = d.time + t_plan[0]
-            q_ref, v_ref = _interpolate(t, t_plan, q_plan), _interpolate(t, t_plan, v_plan)
-            u = _interpolate(t, t_plan, u_plan) + kp * (q_ref[qa] - d.qpos[qa]) + kd * (v_ref[va] - d.qvel[va])
+        for k, t in enumerate(times):
+            q_ref, v_ref = q_refs[k], v_refs[k]
+            u = u_ffs[k] + kp * (q_ref[qa] - d.qpos[qa]) + kd * (v_ref[va] - d.qvel[va])
             clipped = np.abs(u) > limit
             u = np.clip(u, -limit, limit)
             d.ctrl[:] = u
