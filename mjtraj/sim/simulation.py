@@ -1,119 +1,225 @@
-"""A plan played in MuJoCo with planned feedforward torques plus joint PD (controller (a), DESIGN §6).
+"""A plan played in MuJoCo by a torque controller, with what the floor does to the feet (DESIGN §6).
 
-The model is the robot's own MJCF (same masses, same floor); the sole and floor friction are set
-to the planner's μ, the step to ``timestep``. The simulation starts from the planned initial state.
-At every step the motors get u = u_plan(t) + K_p (q_plan - q) + K_d (q̇_plan - q̇) on the actuated
-joints, clipped to u_max (every clip is counted). Contact forces come from ``mj_contactForce``,
-turned into the world frame and summed per foot, as the force the floor exerts on the foot.
+The model is a copy of the robot's own MJCF model (same bodies, masses and floor). Contact is set
+to approximate the planner's rigid, Coulomb contacts:
+
+- Coulomb μ of every geom = the planner's μ (or another ``mu`` to test a plan against);
+- elliptic friction cones (the exact cone, as in QP (14)), ``impratio`` 10 so that sticking
+  contacts creep less (MuJoCo's friction is soft: a tangential load makes a contact drift a
+  little, which shows up as slip);
+- contact ``solref`` (time constant 4 ms = 4 steps, critically damped) instead of MuJoCo's
+  20 ms: a stiffer floor, a standing robot sinks ~1 mm instead of ~10 mm;
+- step ``timestep`` (1 ms), Euler integration, the controller called between ``mj_step1`` and
+  ``mj_step2`` so it sees the state it acts on.
+
+The simulation starts from the planned initial state (floating base and joints) and runs for the
+plan's duration plus ``hold`` seconds at the final reference. Motor torques are clipped to u_max
+and every clip is recorded. Per step it records q, q̇, the applied torques, the world-frame force
+the floor exerts on each body that touches it and at each contact point (the force
+``mj_contactForce`` gives, in the world frame), each body's centre of pressure, and the positions
+of the planned contact points.
 """
 
 from __future__ import annotations
 
+import copy
+import time
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
+from mjtraj.errors import ModelError
 from mjtraj.model import Robot
+from mjtraj.sim.controllers import FeedforwardPD, WholeBodyQP
+from mjtraj.sim.plan import Plan
+
+CONTROLLERS = {"qp": WholeBodyQP, "pd": FeedforwardPD}
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """How the plan is simulated (see the module docstring for the contact model)."""
+
+    controller: str = "qp"
+    timestep: float = 1e-3  # s
+    mu: float | None = None  # floor μ; None: the planner's
+    hold: float = 0.0  # s simulated after the plan's end, at its final reference
+    solref_timeconst: float = 0.004  # s
+    impratio: float = 10.0
+    margin: float = 5e-5  # m
 
 
 @dataclass(frozen=True)
 class SimResult:
-    """Simulated samples at every step: time (S,), q and q̇ (S, nq / nv), applied torques (S, nu),
-    clipped (S, nu) bool, foot forces {foot geom: (S, 3) world, N}, foot positions {site: (S, 3)}."""
+    """Simulated samples at every step k (time t_k, before the step).
+
+    q (T, nq), v (T, nv), u (T, nu) applied (clipped) torques, clipped (T, nu) bool;
+    per body touching the floor ``bodies``: force (T, B, 3) world frame, N, on the body;
+    cop_x (T, B) m (NaN without load); per contact point ``points`` (planned sites, then other
+    bodies): point_force (T, P, 3); site positions {planned contact site: (T, 3)}; wall time in
+    seconds; controller failures (steps where the QP fell back to feedforward + PD).
+    """
 
     t: np.ndarray
     q: np.ndarray
     v: np.ndarray
     u: np.ndarray
     clipped: np.ndarray
-    foot_forces: dict[str, np.ndarray]
+    bodies: tuple[str, ...]
+    force: np.ndarray
+    cop_x: np.ndarray
+    points: tuple[str, ...]
+    point_force: np.ndarray
     site_positions: dict[str, np.ndarray]
+    wall_seconds: float
+    controller: str
+    controller_failures: int
+    timestep: float
+    kkt_steps: int | None = None  # QP controller: steps its equality-only KKT solve settled (no piqp)
 
     def slip(self, site: str) -> float:
         """Largest horizontal distance a site moved from where it started, m."""
         p = self.site_positions[site]
         return float(np.max(np.linalg.norm(p[:, :2] - p[0, :2], axis=1)))
 
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return float(len(self.t) * self.timestep / self.wall_seconds)
 
-def _interpolate(t, t_plan, values):
-    """Linear interpolation of planned samples (S, k) at times t (T,), held at the ends: (T, k)."""
-    return np.stack([np.interp(t, t_plan, values[:, j]) for j in range(values.shape[1])], axis=1)
+
+def contact_model(robot: Robot, mu: float, options: SimOptions) -> mujoco.MjModel:
+    """A copy of the robot's MuJoCo model with the contact parameters of the module docstring."""
+    m = copy.deepcopy(robot.mj_model)
+    m.opt.timestep = options.timestep
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    m.opt.impratio = options.impratio
+    m.geom_friction[:, 0] = mu
+    m.geom_solref[:] = (options.solref_timeconst, 1.0)
+    m.geom_margin[:] = options.margin
+    # the motors' peak torque, applied by MuJoCo's own control clamp
+    m.actuator_ctrllimited[:] = 1
+    m.actuator_ctrlrange[:] = np.stack([-robot.motors.torque_max, robot.motors.torque_max], axis=1)
+    return m
 
 
-def simulate(
-    robot: Robot,
-    t_plan,
-    q_plan,
-    v_plan,
-    u_plan,
-    feet: tuple[str, ...],
-    sites: tuple[str, ...] = (),
-    mu: float | None = None,
-    timestep: float = 1e-3,
-    kp: float = 400.0,
-    kd: float = 20.0,
-    duration: float | None = None,
-) -> SimResult:
-    """Track a plan (t, q, q̇, u samples; u for the actuated joints) and record what happens.
+def _check_contacts(m: mujoco.MjModel) -> None:
+    """The recording reads each contact's force from efc_force as (normal, t1, t2): it needs
+    elliptic cones and condim 3 on every colliding geom (what ``mj_contactForce`` then returns)."""
+    dims = {int(m.geom_condim[g]) for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]}
+    if dims - {3}:
+        raise ModelError(f"colliding geoms have condim {sorted(dims)}; the simulation records condim 3 only")
 
-    ``feet`` are the geoms whose contact forces are summed (one entry per foot); ``sites`` are
-    recorded in the world frame (for slip). ``duration`` defaults to the plan's length.
-    """
-    m = robot.mj_model
-    saved = (m.opt.timestep, m.geom_friction.copy())
-    try:
-        m.opt.timestep = timestep
-        if mu is not None:
-            m.geom_friction[:, 0] = mu
-        d = mujoco.MjData(m)
-        d.qpos[:], d.qvel[:] = q_plan[0], v_plan[0]
-        mujoco.mj_forward(m, d)
-        steps = int(round((duration if duration is not None else t_plan[-1] - t_plan[0]) / timestep))
-        qa = robot.actuated_q_index
-        va = robot.actuated_v_index
-        limit = robot.motors.torque_max
-        foot_ids = {name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name) for name in feet}
-        site_ids = {name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name) for name in sites}
-        # the reference at every step, interpolated once rather than inside the step loop
-        times = t_plan[0] + timestep * np.arange(steps + 1)
-        q_refs, v_refs, u_ffs = (_interpolate(times, t_plan, x) for x in (q_plan, v_plan, u_plan))
-        out_t, out_q, out_v, out_u, out_clip = [], [], [], [], []
-        forces = {name: [] for name in feet}
-        positions = {name: [] for name in sites}
-        wrench = np.zeros(6)
-        for k, t in enumerate(times):
-            q_ref, v_ref = q_refs[k], v_refs[k]
-            u = u_ffs[k] + kp * (q_ref[qa] - d.qpos[qa]) + kd * (v_ref[va] - d.qvel[va])
-            clipped = np.abs(u) > limit
-            u = np.clip(u, -limit, limit)
-            d.ctrl[:] = u
-            per_foot = {name: np.zeros(3) for name in feet}
-            for i in range(d.ncon):
-                contact = d.contact[i]
-                for name, gid in foot_ids.items():
-                    if gid in (contact.geom1, contact.geom2):
-                        mujoco.mj_contactForce(m, d, i, wrench)
-                        world = contact.frame.reshape(3, 3).T @ wrench[:3]  # on geom2, from geom1
-                        per_foot[name] += world if contact.geom2 == gid else -world
-            for name in feet:
-                forces[name].append(per_foot[name])
-            for name, sid in site_ids.items():
-                positions[name].append(d.site_xpos[sid].copy())
-            out_t.append(t)
-            out_q.append(d.qpos.copy())
-            out_v.append(d.qvel.copy())
-            out_u.append(u)
-            out_clip.append(clipped)
-            mujoco.mj_step(m, d)
-        return SimResult(
-            np.array(out_t),
-            np.array(out_q),
-            np.array(out_v),
-            np.array(out_u),
-            np.array(out_clip),
-            {k: np.array(v) for k, v in forces.items()},
-            {k: np.array(v) for k, v in positions.items()},
-        )
-    finally:
-        m.opt.timestep, m.geom_friction[:] = saved[0], saved[1]
+
+def read_contacts(d: mujoco.MjData):
+    """Geoms (n, 2), positions (n, 3), frames (n, 9) and forces in the contact frame (n, 3: normal,
+    t1, t2) of the current contacts, as copies (the contact arrays are views that the next step
+    overwrites). With elliptic cones and condim 3 (``_check_contacts``), contact i's rows of
+    efc_force are its (normal, t1, t2) force, what ``mj_contactForce`` returns, and the contacts'
+    rows are contiguous."""
+    con, n = d.contact, d.ncon
+    first = con.efc_address[0]
+    forces = d.efc_force[first : first + 3 * n].reshape(n, 3).copy()
+    return con.geom.copy(), con.pos.copy(), con.frame.copy(), forces
+
+
+def _gather(records, T: int, body_ids: list[int], points: list[tuple[int, int]], m, sites_xpos, loaded: float):
+    """World forces on each body (T, B, 3) and at each contact point (T, P, 3), CoP x per body
+    (T, B). A MuJoCo contact counts for the point of its body nearest to it: a planned contact
+    site (the four corners of a box foot gather at its heel and toe, as in the plan) or, on a
+    body the plan does not put in contact, the body itself."""
+    force, moment_x = np.zeros((T, len(body_ids), 3)), np.zeros((T, len(body_ids)))
+    point_force = np.zeros((T, len(points), 3))
+    if records:
+        step = np.concatenate([np.full(len(r[1]), r[0]) for r in records])
+        geoms, pos, frames, local = (np.concatenate([r[i] for r in records]) for i in range(1, 5))
+        world = np.einsum("cji,cj->ci", frames.reshape(-1, 3, 3), local)  # on geom2, from geom1
+        column = np.full(m.nbody, -1)
+        column[body_ids] = np.arange(len(body_ids))
+        for side, sign in ((0, -1.0), (1, 1.0)):
+            j = column[m.geom_bodyid[geoms[:, side]]]
+            on = np.flatnonzero(j >= 0)
+            j = j[on]
+            np.add.at(force, (step[on], j), sign * world[on])
+            np.add.at(moment_x, (step[on], j), sign * world[on, 2] * pos[on, 0])
+            # nearest point of the same body
+            best, distance = np.full(len(on), -1), np.full(len(on), np.inf)
+            for p, (body, site) in enumerate(points):
+                mine = np.asarray(body_ids)[j] == body
+                if site < 0:
+                    dist = np.where(mine, 0.0, np.inf)
+                else:
+                    dist = np.where(mine, np.linalg.norm(pos[on] - sites_xpos[step[on], site], axis=1), np.inf)
+                closer = dist < distance
+                best[closer], distance[closer] = p, dist[closer]
+            np.add.at(point_force, (step[on], best), sign * world[on])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        carried = force[:, :, 2] > loaded
+        cop_x = np.where(carried, moment_x / np.where(carried, force[:, :, 2], 1.0), np.nan)
+    return force, point_force, cop_x
+
+
+def simulate(robot: Robot, plan: Plan, options: SimOptions = SimOptions()) -> SimResult:
+    """Track ``plan`` with the controller ``options.controller``."""
+    floor_mu = options.mu if options.mu is not None else plan.mu if plan.mu is not None else 1.0
+    m = contact_model(robot, floor_mu, options)
+    d = mujoco.MjData(m)
+    if plan.q.shape[1] != m.nq or plan.v.shape[1] != m.nv:
+        raise ValueError(f"plan has {plan.q.shape[1]} coordinates, the model {m.nq}")
+    d.qpos[:], d.qvel[:] = plan.q[0], plan.v[0]
+    mujoco.mj_forward(m, d)
+    _check_contacts(m)
+    steps = int(round((plan.duration + options.hold) / options.timestep))
+    times = plan.t[0] + options.timestep * np.arange(steps + 1)
+    controller = CONTROLLERS[options.controller]()
+    controller.reset(robot, m, d, plan, times)
+    limit = robot.motors.torque_max
+    weight = robot.total_mass * GRAVITY
+    # every body with a geom that collides, world excluded: the feet
+    body_ids = sorted({int(m.geom_bodyid[g]) for g in range(m.ngeom) if m.geom_contype[g] and m.geom_bodyid[g]})
+    site_ids = {s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s) for s in plan.sites}
+    T = len(times)
+    out_q, out_v = np.empty((T, m.nq)), np.empty((T, m.nv))
+    out_u = np.empty((T, m.nu))  # commanded, then clipped after the loop as MuJoCo did
+    out_sites = np.empty((T, m.nsite, 3))
+    records = []  # per step with contacts: (k, geoms, positions, frames, forces in the contact frame)
+    # the loop does only what must happen per step; everything else is vectorized after it
+    start = time.perf_counter()
+    for k in range(T):
+        mujoco.mj_step1(m, d)
+        out_q[k], out_v[k], out_sites[k] = d.qpos, d.qvel, d.site_xpos
+        d.ctrl[:] = out_u[k] = controller(m, d, k)  # MuJoCo clips it to ±u_max (contact_model)
+        mujoco.mj_step2(m, d)
+        if d.ncon:  # the contacts of the state at t_k, with the forces the step just solved for
+            records.append((k, *read_contacts(d)))
+    wall = time.perf_counter() - start
+    out_clip = np.abs(out_u) > limit
+    out_u = np.clip(out_u, -limit, limit)  # what the motors applied
+    # contact points: the planned sites, then every other body that touches the floor
+    points = [(int(m.site_bodyid[sid]), sid) for sid in site_ids.values()]
+    planned_bodies = {b for b, _ in points}
+    points += [(b, -1) for b in body_ids if b not in planned_bodies]
+    force, point_force, cop_x = _gather(records, T, body_ids, points, m, out_sites, 0.01 * weight)
+    point_names = list(site_ids) + [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b, s in points if s < 0]
+    positions = {s: out_sites[:, sid] for s, sid in site_ids.items()}
+    return SimResult(
+        times,
+        out_q,
+        out_v,
+        out_u,
+        out_clip,
+        tuple(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in body_ids),
+        force,
+        cop_x,
+        tuple(point_names),
+        point_force,
+        positions,
+        wall,
+        options.controller,
+        controller.failures,
+        options.timestep,
+        getattr(controller, "equality_steps", None),
+    )

@@ -1,0 +1,246 @@
+"""Torque controllers that track a plan in MuJoCo (DESIGN §6).
+
+Both are called once per step between ``mj_step1`` and ``mj_step2``, so the mass matrix, bias
+forces and Jacobians they read belong to the state they control. Each returns the motor torques
+it asks for, in actuator order; the simulation clips them to u_max and counts every clip.
+
+- ``FeedforwardPD`` (controller (a)): u = u_plan + K_p (q_plan - q) + K_d (q̇_plan - q̇) on the
+  actuated joints.
+- ``WholeBodyQP`` (controller (b), the default): inverse dynamics with contacts, one QP per step
+  (piqp) over the accelerations a and the contact forces f at the planned contact points,
+
+      min  ½ ‖a - a_des‖² + ½ w_f ‖f - f_plan‖²,
+           a_des = q̈_plan + K_p (q_plan ⊖ q) + K_d (q̇_plan - q̇)   (every dof, the floating base too)
+      s.t. M_root a + h_root = J_rootᵀ f                    (the unactuated rows of (1))
+           J_foot a + J̇_foot q̇ = -K_foot J_foot q̇          (stance feet do not accelerate; damped)
+           f_z ≥ f_min, |f_t| ≤ μ f_z                         (2D: the exact cone; 3D: inscribed pyramid)
+           u_lo ≤ M_act a + h_act - J_actᵀ f ≤ u_hi          (the envelope (25) at the current speed)
+
+  and applies u = M_act a + h_act - J_actᵀ f. μ and f_min are the planner's, not the floor's: a
+  floor more slippery than the plan assumed shows up as slip. The usual step has no inequality
+  active and is solved by the equalities' KKT system alone (3x faster than piqp); piqp solves
+  the others. Where the QP is not solved, the step falls
+  back to controller (a) and the failure is counted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+import piqp
+from scipy.linalg.lapack import dpotrf as _potrf
+from scipy.linalg.lapack import dpotrs as _potrs
+
+from mjtraj.model import Robot
+from mjtraj.sim.plan import Plan
+
+
+@dataclass(frozen=True)
+class References:
+    """The plan at every step k (interpolated once, before the loop): q (T, nq), q̇ and q̈ (T, nv),
+    u (T, nu) in actuator order, contact forces (T, P, k) or None."""
+
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    u: np.ndarray
+    f: np.ndarray | None
+
+    @classmethod
+    def of(cls, plan: Plan, times: np.ndarray) -> References:
+        f = plan.at(times, plan.forces) if plan.forces is not None else None
+        return cls(*(plan.at(times, x) for x in (plan.q, plan.v, plan.a, plan.u)), f)
+
+
+def _as_slice(index: np.ndarray):
+    """A slice for a run of consecutive indices (a view, no copy), else the index array."""
+    if len(index) and np.all(np.diff(index) == 1):
+        return slice(int(index[0]), int(index[-1]) + 1)
+    return index
+
+
+def _actuated(m: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """qpos and dof address of the joint each actuator drives (one joint per motor, gear 1)."""
+    joints = m.actuator_trnid[:, 0]
+    return m.jnt_qposadr[joints], m.jnt_dofadr[joints]
+
+
+@dataclass
+class FeedforwardPD:
+    """Planned torques plus joint PD on the actuated joints, gains in N·m/rad and N·m·s/rad."""
+
+    kp: float = 400.0
+    kd: float = 20.0
+    name: str = "pd"
+    failures: int = 0
+
+    def reset(self, robot: Robot, m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, times) -> None:
+        qa, va = _actuated(m)
+        ref = References.of(plan, times)
+        self._qa, self._va = _as_slice(qa), _as_slice(va)
+        # the feedforward part per step, u_plan + K_p q_plan + K_d q̇_plan, computed once
+        self._feedforward = ref.u + self.kp * ref.q[:, qa] + self.kd * ref.v[:, va]
+
+    def __call__(self, m: mujoco.MjModel, d: mujoco.MjData, k: int) -> np.ndarray:
+        return self._feedforward[k] - self.kp * d.qpos[self._qa] - self.kd * d.qvel[self._va]
+
+
+@dataclass
+class WholeBodyQP:
+    """Inverse-dynamics tracking with contact forces, one piqp QP per step (module docstring).
+
+    Gains in 1/s² and 1/s act on accelerations of every dof; ``force_weight`` w_f in (m/s²)²/N²
+    picks the internal forces of double support close to the plan's; ``foot_damping`` K_foot
+    (1/s) drives a stance foot's velocity back to zero.
+    """
+
+    kp: float = 400.0
+    kd: float = 40.0
+    force_weight: float = 1e-5
+    foot_damping: float = 20.0
+    name: str = "qp"
+    failures: int = 0
+    settings: dict = field(default_factory=dict)  # piqp settings
+    _solver: piqp.DenseSolver | None = field(default=None, repr=False)
+
+    def reset(self, robot: Robot, m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, times) -> None:
+        self._qa, self._va = _actuated(m)
+        self._ref = References.of(plan, times)
+        nv = m.nv
+        self._root = np.setdiff1d(np.arange(nv), self._va)
+        self._sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s) for s in plan.sites]
+        bodies = []
+        for sid in self._sites:
+            if m.site_bodyid[sid] not in bodies:
+                bodies.append(int(m.site_bodyid[sid]))
+        self._feet = bodies
+        k = plan.forces.shape[2] if plan.forces is not None else 2
+        # planar plans carry (f_x, f_z) and hold a foot's (x, z, pitch); 3D ones (f_x, f_y, f_z), all six
+        self._axes = slice(0, 3, 2) if k == 2 else slice(0, 3)
+        self._foot_rows = slice(0, 6, 2) if k == 2 else slice(0, 6)
+        self._k = k
+        mu = plan.mu if plan.mu is not None else 1.0
+        self._mu = mu if k == 2 else mu / np.sqrt(2.0)
+        self._torque_max = robot.motors.torque_max
+        self._speed_max = robot.motors.speed_max
+        n_f, n_root, n_act = len(self._sites) * k, len(self._root), len(self._va)
+        self._foot_dim = 3 if k == 2 else 6
+        n_foot = len(self._feet) * self._foot_dim
+        self._n = n = nv + n_f
+        self._M = np.zeros((nv, nv))
+        self._Jc = np.zeros((n_f, nv))
+        self._jacp = np.zeros((3, nv))
+        self._jac6 = np.zeros((6, nv))
+        self._jacdot6 = np.zeros((6, nv))
+        self._dq = np.zeros(nv)
+        self._P = np.asfortranarray(np.diag(np.concatenate([np.ones(nv), np.full(n_f, self.force_weight)])))
+        # A x = b: root rows [M_root, -J_rootᵀ], foot rows [J_foot, 0]; G x in [h_l, h_u]: torque
+        # rows [M_act, -J_actᵀ], then friction rows ±f_t - μ f_z ≤ 0 per tangential axis and point
+        self._A = np.zeros((n_root + n_foot, n), order="F")
+        self._b = np.zeros(n_root + n_foot)
+        friction = []
+        for i in range(len(self._sites)):
+            for t in range(k - 1):
+                for sign in (1.0, -1.0):
+                    row = np.zeros(n)
+                    row[nv + i * k + t] = sign
+                    row[nv + i * k + k - 1] = -self._mu
+                    friction.append(row)
+        n_fr = len(friction)
+        self._G = np.zeros((n_act + n_fr, n), order="F")
+        if n_fr:
+            self._G[n_act:] = friction
+        self._h_l = np.concatenate([np.zeros(n_act), np.full(n_fr, -np.inf)])
+        self._h_u = np.zeros(n_act + n_fr)
+        self._c = np.zeros(n)
+        self._x_l = np.full(n, -np.inf)
+        self._x_l[nv + k - 1 :: k] = plan.f_min  # f_z ≥ f_min, as planned
+        self._x_u = np.full(n, np.inf)
+        self._P_inv = 1.0 / np.diag(self._P)
+        self._n_root, self._n_act = n_root, n_act
+        self._root_s, self._va_s = _as_slice(self._root), _as_slice(self._va)
+        self.equality_steps = 0  # steps solved without piqp: no inequality active
+        self._solver = None
+        self.failures = 0
+        self._fallback = FeedforwardPD()
+        self._fallback.reset(robot, m, d, plan, times)
+
+    def __call__(self, m: mujoco.MjModel, d: mujoco.MjData, step: int) -> np.ndarray:
+        nv, va, root, k, ref = m.nv, self._va_s, self._root_s, self._k, self._ref
+        M, Jc, A, G, b = self._M, self._Jc, self._A, self._G, self._b
+        n_root, n_act = self._n_root, self._n_act
+        mujoco.mj_fullM(m, d, M)
+        h = d.qfrc_bias - d.qfrc_passive
+        v = d.qvel
+        jacp, jac6, jacdot6, axes, rows = self._jacp, self._jac6, self._jacdot6, self._axes, self._foot_rows
+        for i, sid in enumerate(self._sites):
+            mujoco.mj_jacSite(m, d, jacp, None, sid)
+            Jc[i * k : (i + 1) * k] = jacp[axes]
+        r, dim = n_root, self._foot_dim
+        for bid in self._feet:
+            mujoco.mj_jacBody(m, d, jac6[:3], jac6[3:], bid)
+            mujoco.mj_jacDot(m, d, jacdot6[:3], jacdot6[3:], d.xpos[bid], bid)
+            J = jac6[rows]
+            A[r : r + dim, :nv] = J
+            b[r : r + dim] = -(jacdot6[rows] @ v) - self.foot_damping * (J @ v)
+            r += dim
+        A[:n_root, :nv] = M[root]
+        A[:n_root, nv:] = -Jc[:, root].T
+        b[:n_root] = -h[root]
+        G[:n_act, :nv] = M[va]
+        G[:n_act, nv:] = -Jc[:, va].T
+        h_act = h[va]
+        width = self._torque_max * np.maximum(1.0 - np.abs(v[va]) / self._speed_max, 0.0)
+        self._h_l[:n_act] = -width - h_act
+        self._h_u[:n_act] = width - h_act
+        mujoco.mj_differentiatePos(m, self._dq, 1.0, d.qpos, ref.q[step])
+        c = self._c
+        c[:nv] = -(ref.a[step] + self.kp * self._dq + self.kd * (ref.v[step] - v))
+        if ref.f is not None:
+            c[nv:] = -self.force_weight * ref.f[step].ravel()
+        x = self._equality_only()
+        if x is None:
+            x = self._piqp()
+            if x is None:
+                self.failures += 1
+                return self._fallback(m, d, step)
+        return G[:n_act] @ x + h_act
+
+    def _equality_only(self) -> np.ndarray | None:
+        """The QP's solution when no inequality is active, kept if it satisfies every inequality
+        (the QP is convex, so it is then the optimum). P is diagonal: with the multipliers y of
+        A x = b, x = P⁻¹(Aᵀy - c) and (A P⁻¹ Aᵀ) y = b + A P⁻¹ c, a small SPD system."""
+        A, p_inv = self._A, self._P_inv
+        if A.shape[0]:
+            AP = A * p_inv
+            chol, info = _potrf(AP @ A.T, lower=True, overwrite_a=True, clean=False)
+            if info:
+                return None
+            y, info = _potrs(chol, self._b + AP @ self._c, lower=True)
+            x = p_inv * (A.T @ y - self._c)
+        else:
+            x = -p_inv * self._c
+        g = self._G @ x
+        slack = max((g - self._h_u).max(), (self._h_l - g).max(), (self._x_l - x).max())
+        if slack <= 1e-9:
+            self.equality_steps += 1
+            return x
+        return None
+
+    def _piqp(self) -> np.ndarray | None:
+        A, G = self._A, self._G
+        b = self._b
+        if A.shape[0] == 0:  # a fixed base without contacts: no equalities
+            A = b = None
+        if self._solver is None:
+            self._solver = piqp.DenseSolver()
+            for key, value in self.settings.items():
+                setattr(self._solver.settings, key, value)
+            self._solver.setup(self._P, self._c, A, b, G, self._h_l, self._h_u, self._x_l, self._x_u)
+        else:
+            self._solver.update(None, self._c, A, b, G, self._h_l, self._h_u, None, None)
+        if self._solver.solve() != piqp.PIQP_SOLVED:
+            return None
+        return np.asarray(self._solver.result.x)
