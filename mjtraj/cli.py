@@ -1,4 +1,5 @@
-"""Command line: ``mjtraj run TASK.toml [-o RUN_DIR] [--force]``, ``mjtraj compare TASK.toml --phases 4-10``.
+"""Command line: ``mjtraj run TASK.toml [-o RUN_DIR] [--force]``, ``mjtraj validate RUN_DIR``,
+``mjtraj compare TASK.toml --phases 4-10``.
 
 A user's mistake (bad task file, unknown name, bad option) prints one line and exits with 2.
 """
@@ -95,7 +96,55 @@ def cmd_run(args) -> int:
         f"energy {o['energy']:.6g} J, t_f {o['final_time']:.4f} s, constraint violation "
         f"{o['constraint_violation']:.3g}, placement violation {o['path_violation']:.3g} m -> {out}"
     )
-    return 0 if o["status"] == "converged" else 1
+    print(_validation_line(report["validation"]))
+    return 0 if o["status"] == "converged" and report["validation"]["passed"] else 1
+
+
+def _validation_line(v: dict) -> str:
+    if "error" in v:
+        return f"  validation: not simulated: {v['error']}"
+    verdict = "passed" if v["passed"] else "FAILED (" + ", ".join(v["failed"]) + ")"
+    parts = (
+        [f"contact force error {v['contact_force_rms_error']:.3g} m g"]
+        if v["contact_force_rms_error"] is not None
+        else []
+    )
+    if v["slip_max"] is not None:
+        parts.append(f"slip {v['slip_max'] * 1e3:.2f} mm")
+    parts += [f"tracking {v['tracking_rms']:.2g} rad", f"energy error {v['energy_relative_error']:.2%}"]
+    return f"  validation ({v['controller']}, {v['realtime_factor']:.0f}x real time): {verdict}; " + ", ".join(parts)
+
+
+def cmd_validate(args) -> int:
+    from mjtraj.run import validate_run
+
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        raise MjtrajError(f"run directory {run_dir} does not exist")
+    report = validate_run(run_dir, controller=args.controller, timestep=args.timestep, mu=args.mu, hold=args.hold)
+    print(f"{run_dir}:")
+    print(_validation_line(report["validation"]))
+    return 0 if report["validation"]["passed"] else 1
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text} must be positive")
+    return value
+
+
+def _nonnegative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text} must be ≥ 0")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -121,14 +170,28 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "run",
         help="optimize a task and write its run directory",
-        description="Optimize a task and write RUN_DIR: task.toml, trajectory.npz, report.json, "
-        "report.md, solver.log. Exit code 0 if the optimization converged, 1 if not.",
+        description="Optimize a task, validate the plan in MuJoCo and write RUN_DIR: task.toml, "
+        "trajectory.npz, simulation.npz, report.json, report.md, solver.log. Exit code 0 if the "
+        "optimization converged and the validation passed, 1 if not.",
     )
     p.add_argument("task", help="task file (TOML)")
     p.add_argument("-o", "--output", help="run directory (default: runs/TASK_NAME)")
     p.add_argument("--force", action="store_true", help="replace an existing run directory")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser(
+        "validate",
+        help="simulate the plan of a run directory again and replace its validation",
+        description="Track RUN_DIR's plan in MuJoCo again (by default as its task.toml says) and "
+        "replace the validation block of report.json, report.md and simulation.npz. Exit code 0 "
+        "if the validation passed, 1 if not.",
+    )
+    p.add_argument("run_dir", help="run directory written by mjtraj run")
+    p.add_argument("--controller", choices=("qp", "pd"), help="qp: whole-body QP; pd: planned torques + joint PD")
+    p.add_argument("--timestep", type=_positive_float, help="simulation step, s (default 0.001)")
+    p.add_argument("--mu", type=_positive_float, help="floor friction (default: the planner's)")
+    p.add_argument("--hold", type=_nonnegative_float, help="seconds simulated after the plan's end")
+    p.set_defaults(func=cmd_validate)
     return parser
 
 

@@ -1,9 +1,12 @@
-"""One run of a task: optimize, verify, and write the run directory.
+"""One run of a task: optimize, verify, validate in MuJoCo, and write the run directory.
 
 RUN_DIR holds ``task.toml`` (the task with every default filled in), ``trajectory.npz`` (the
-plan sampled on the 10x verification grid), ``report.json`` (DESIGN §7), ``report.md`` and
+plan sampled on the 10x verification grid), ``simulation.npz`` (what MuJoCo did with it),
+``report.json`` (DESIGN §7: ``optimization`` and ``validation`` blocks), ``report.md`` and
 ``solver.log``. The directory is assembled in a hidden sibling and renamed into place, so a run
 that is interrupted leaves no half-written directory; an existing one is replaced only when asked.
+``validate_run`` simulates a saved plan again (another controller, step or floor) and replaces
+the validation part of the directory, file by file, each written whole before it replaces the old.
 """
 
 from __future__ import annotations
@@ -17,8 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from mjtraj.errors import MjtrajError
+from mjtraj.model import Robot, load_robot
 from mjtraj.optimize import Optimization, optimize
-from mjtraj.task import Task
+from mjtraj.sim.plan import Plan
+from mjtraj.sim.simulation import SimOptions
+from mjtraj.sim.validation import Validation, validate
+from mjtraj.task import Task, ValidationSpec, load_task
 
 
 def _toml_value(value) -> str:
@@ -70,6 +77,7 @@ def trajectory_arrays(run: Optimization, factor: int = 10) -> dict[str, np.ndarr
         positions, _, _ = fm.phase.contact.jacobians(samples.q)
         positions = positions.reshape(len(grid.s), len(sites), 2)
         out["contact_sites"] = np.array(sites)
+        out["mu"], out["f_min"] = np.array(fm.phase.mu), np.array(fm.phase.f_min)
         out["contact_forces"] = forces  # (S, point, (f_x, f_z)) in world, N
         feet = sorted({s[-1] for s in sites})
         cop = []
@@ -110,25 +118,112 @@ def report_markdown(task: Task, summary: dict) -> str:
         + ".",
         "",
     ]
+    if "validation" in summary:
+        lines += validation_markdown(summary["validation"])
     return "\n".join(lines)
 
 
+def _format(value) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def validation_markdown(v: dict) -> list[str]:
+    if "error" in v:
+        return ["## Validation in MuJoCo", "", f"Not simulated: {v['error']}.", ""]
+    lines = [
+        "## Validation in MuJoCo",
+        "",
+        f"Controller `{v['controller']}`, step {v['timestep'] * 1e3:g} ms, floor μ {v['floor_mu']:g}, "
+        f"{v['duration']:.3f} s simulated at {v['realtime_factor']:.1f}x real time. "
+        f"**{'PASSED' if v['passed'] else 'FAILED'}**" + (f" ({', '.join(v['failed'])})." if v["failed"] else "."),
+        "",
+        "| metric | planned / simulated | bound | passed |",
+        "|---|---|---|---|",
+    ]
+    for name, bound in v["thresholds"].items():
+        verdict = v["verdicts"].get(name)
+        lines.append(
+            f"| {name} | {_format(v[name])} | {bound:g} | {_format(verdict) if verdict is not None else 'n/a'} |"
+        )
+    lines += [
+        f"| energy (28) planned / simulated | {v['energy_planned']:.5g} J / {v['energy_simulated']:.5g} J | | |",
+        f"| torque clips (step × motor) | {v['torque_clips']} | | |",
+        f"| controller fallbacks to feedforward + PD | {v['controller_failures']} | | |",
+        "",
+    ]
+    return lines
+
+
+def sim_options(spec: ValidationSpec, **overrides) -> tuple[SimOptions, ValidationSpec]:
+    """The simulation a task's [validation] section asks for, with command-line overrides."""
+    spec = dataclasses.replace(spec, **{k: v for k, v in overrides.items() if v is not None})
+    return SimOptions(
+        controller=spec.controller, timestep=spec.timestep, mu=None if spec.mu == -1.0 else spec.mu, hold=spec.hold
+    ), spec
+
+
+def validate_plan(robot: Robot, arrays: dict, spec: ValidationSpec, **overrides) -> tuple[dict, Validation | None]:
+    """The ``validation`` block for a plan (trajectory arrays), and the Validation behind it."""
+    if not all(np.all(np.isfinite(arrays[k])) for k in ("q", "qd", "qdd", "u")):
+        return {"passed": False, "error": "the plan is not finite (it leaves the inverse model's domain)"}, None
+    options, spec = sim_options(spec, **overrides)
+    plan = Plan.from_arrays(arrays)
+    result = validate(robot, plan, options, spec.thresholds)
+    floor_mu = options.mu if options.mu is not None else plan.mu
+    block = result.summary()
+    block = {"passed": block.pop("passed"), "floor_mu": floor_mu, "hold": options.hold, **block}
+    return block, result
+
+
+def simulation_arrays(result: Validation) -> dict[str, np.ndarray]:
+    """What MuJoCo did, per step: t, q, qd, u (applied), clipped, per body and per contact point
+    the world force on the robot, each body's centre of pressure, the planned sites' positions."""
+    sim = result.sim
+    return {
+        "t": sim.t,
+        "q": sim.q,
+        "qd": sim.v,
+        "u": sim.u,
+        "clipped": sim.clipped,
+        "bodies": np.array(sim.bodies),
+        "body_forces": sim.force,
+        "cop_x": sim.cop_x,
+        "points": np.array(sim.points),
+        "point_forces": sim.point_force,
+        "sites": np.array(list(sim.site_positions)),
+        "site_positions": np.stack(list(sim.site_positions.values()), axis=1)
+        if sim.site_positions
+        else np.zeros((len(sim.t), 0, 3)),
+    }
+
+
 def run_task(task: Task, out_dir: Path, force: bool = False, callback=None) -> dict:
-    """Optimize a task and write its run directory; returns the report."""
+    """Optimize a task, validate the plan in MuJoCo and write its run directory; returns the report."""
     out_dir = Path(out_dir)
     if out_dir.exists() and not force:
         raise MjtrajError(f"run directory {out_dir} exists; pass --force to replace it")
     if not out_dir.parent.is_dir():
         raise MjtrajError(f"folder {out_dir.parent} for the run directory does not exist")
-    run = optimize(task, callback=callback)
+    robot = load_robot(task.model)
+    run = optimize(task, robot=robot, callback=callback)
     summary = {"task": task.name, "phase": task.phase, "optimization": run.summary()}
     summary["optimization"]["constraint_violation_by_kind"] = run.verification.constraint_violation_by_kind
+    arrays = trajectory_arrays(run)
+    summary["validation"], result = validate_plan(robot, arrays, task.validation)
     tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     try:
         (tmp / "task.toml").write_text(resolved_toml(task))
-        np.savez(tmp / "trajectory.npz", **trajectory_arrays(run))
+        np.savez(tmp / "trajectory.npz", **arrays)
+        if result is not None:
+            np.savez(tmp / "simulation.npz", **simulation_arrays(result))
         (tmp / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
         (tmp / "report.md").write_text(report_markdown(task, summary))
         (tmp / "solver.log").write_text("\n".join(run.result.log_lines()) + "\n")
@@ -138,4 +233,42 @@ def run_task(task: Task, out_dir: Path, force: bool = False, callback=None) -> d
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    return summary
+
+
+def validate_run(run_dir: Path, **overrides) -> dict:
+    """Simulate the plan of a run directory again (``overrides``: controller, timestep, mu, hold)
+    and replace its validation: the report's block, report.md and simulation.npz."""
+    run_dir = Path(run_dir)
+    for name in ("task.toml", "trajectory.npz", "report.json"):
+        if not (run_dir / name).is_file():
+            raise MjtrajError(f"{run_dir} is not a run directory: {name} is missing")
+    task = load_task(run_dir / "task.toml")
+    try:
+        summary = json.loads((run_dir / "report.json").read_text())
+    except json.JSONDecodeError as exc:
+        raise MjtrajError(f"{run_dir / 'report.json'}: not valid JSON: {exc}") from None
+    try:
+        with np.load(run_dir / "trajectory.npz") as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError) as exc:
+        raise MjtrajError(f"{run_dir / 'trajectory.npz'}: cannot be read: {exc}") from None
+    summary["validation"], result = validate_plan(load_robot(task.model), arrays, task.validation, **overrides)
+    files = {"report.json": json.dumps(summary, indent=2) + "\n", "report.md": report_markdown(task, summary)}
+    written = []
+    try:
+        if result is not None:
+            path = run_dir / f".simulation.npz.partial-{os.getpid()}.npz"
+            np.savez(path, **simulation_arrays(result))
+            written.append((path, run_dir / "simulation.npz"))
+        for name, text in files.items():
+            path = run_dir / f".{name}.partial-{os.getpid()}"
+            path.write_text(text)
+            written.append((path, run_dir / name))
+    except BaseException:
+        for path, _ in written:
+            path.unlink(missing_ok=True)
+        raise
+    for path, target in written:
+        os.replace(path, target)
     return summary

@@ -18,6 +18,8 @@ file. Every error names the file, the key and what is wrong, in one line (TaskEr
     [criterion]       kind ("energy"), smoothing (W)
     [optimization]    formulation ("reduced" | "full"), solver ("sqp" | "slsqp"), max_iterations, tolerance,
                       hessian ("auto" | "colored" | "bfgs")
+    [validation]      controller ("qp" | "pd"), timestep (s), mu (floor μ; -1: the planner's), hold (s),
+                      and an upper bound for each metric of mjtraj.sim.validation (see ValidationSpec)
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from mjtraj.errors import TaskError
 PHASES = ("line_path", "double_support", "single_support")
 FORMULATIONS = ("reduced", "full")
 SOLVERS = ("sqp", "slsqp")
+CONTROLLERS = ("qp", "pd")
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,33 @@ class Optimization:
 
 
 @dataclass(frozen=True)
+class ValidationSpec:
+    """How the plan is checked in MuJoCo (DESIGN §6) and the bound each metric must stay under."""
+
+    controller: str = "qp"  # "qp": whole-body inverse-dynamics QP; "pd": planned torques + joint PD
+    timestep: float = 0.001  # s
+    mu: float = -1.0  # floor μ; -1: the planner's (another value tests the plan on another floor)
+    hold: float = 0.0  # s simulated after the plan's end, at its final reference
+    contact_force_rms_error: float = 0.05  # of m g
+    friction_usage_max_planned: float = 1.0
+    friction_usage_max_simulated: float = 1.0
+    cop_error_max: float = 0.03  # m
+    slip_max: float = 0.002  # m
+    unplanned_liftoff_time: float = 0.01  # s
+    unplanned_contact_time: float = 0.02  # s
+    energy_relative_error: float = 0.05
+    tracking_rms: float = 0.01  # rad
+    base_position_error_max: float = 0.01  # m
+    torque_saturation_fraction: float = 0.01
+
+    @property
+    def thresholds(self) -> dict[str, float]:
+        """Metric name → upper bound."""
+        options = ("controller", "timestep", "mu", "hold")
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in options}
+
+
+@dataclass(frozen=True)
 class Task:
     name: str
     file: Path
@@ -112,6 +142,7 @@ class Task:
     discretization: Discretization
     criterion: Criterion
     optimization: Optimization
+    validation: ValidationSpec = ValidationSpec()
     path: LinePathSpec | None = None
     contacts: ContactSpec | None = None
     pelvis: PelvisSpec | None = None
@@ -207,7 +238,7 @@ def load_task(path: str | Path) -> Task:
     if phase not in PHASES:
         raise TaskError(f"{path}: task.phase: unknown phase {phase!r}; phases: {', '.join(PHASES)}")
     sections = PHASE_SECTIONS[phase]
-    allowed = {"task", "discretization", "criterion", "optimization", *sections}
+    allowed = {"task", "discretization", "criterion", "optimization", "validation", *sections}
     for key in data:
         if key not in allowed:
             raise TaskError(
@@ -251,7 +282,18 @@ def load_task(path: str | Path) -> Task:
     if opt.max_iterations < 1:
         raise TaskError(f"{path}: optimization.max_iterations: must be at least 1, got {opt.max_iterations}")
     _positive(opt.tolerance, f"{path}: optimization.tolerance")
-    return Task(head["name"], path, model, phase, disc, crit, opt, **specs)
+    val = _section(ValidationSpec, data.get("validation", {}), f"{path}: validation")
+    if val.controller not in CONTROLLERS:
+        raise TaskError(f"{path}: validation.controller: {val.controller!r}; controllers: {', '.join(CONTROLLERS)}")
+    _positive(val.timestep, f"{path}: validation.timestep")
+    if val.mu != -1.0 and val.mu <= 0:
+        raise TaskError(f"{path}: validation.mu: must be positive (or -1 for the planner's), got {val.mu}")
+    if val.hold < 0:
+        raise TaskError(f"{path}: validation.hold: must be ≥ 0 s, got {val.hold}")
+    for name, bound in val.thresholds.items():
+        if bound < 0:
+            raise TaskError(f"{path}: validation.{name}: a bound must be ≥ 0, got {bound}")
+    return Task(head["name"], path, model, phase, disc, crit, opt, val, **specs)
 
 
 def _check_specs(specs: dict, path: Path) -> None:

@@ -35,3 +35,18 @@ def arm_task():
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261212)
+
+
+@pytest.fixture(scope="session")
+def shipped_run():
+    """The shipped task ``name`` optimized as it is, once per test session: shipped_run(name)."""
+    from mjtraj.optimize import optimize
+
+    runs = {}
+
+    def get(name: str):
+        if name not in runs:
+            runs[name] = optimize(load_task(ROOT / "tasks" / f"{name}.toml"))
+        return runs[name]
+
+    return get

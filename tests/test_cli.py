@@ -107,7 +107,9 @@ def _small_task(tmp_path, name="ds_small", phases=3, extra=""):
 
 
 def test_run_writes_the_run_directory(tmp_path):
-    """mjtraj run: task.toml, trajectory.npz, report.json, report.md, solver.log; no overwrite."""
+    """mjtraj run: task.toml, trajectory.npz, simulation.npz, report.json (optimization and
+    validation blocks), report.md, solver.log; no overwrite; mjtraj validate replaces the
+    validation with another controller or floor."""
     task = _small_task(tmp_path)
     out = tmp_path / "run"
     try:
@@ -116,11 +118,14 @@ def test_run_writes_the_run_directory(tmp_path):
         assert sorted(p.name for p in out.iterdir()) == [
             "report.json",
             "report.md",
+            "simulation.npz",
             "solver.log",
             "task.toml",
             "trajectory.npz",
         ]
         report = json.loads((out / "report.json").read_text())
+        import numpy as np
+
         keys = {
             "status",
             "iterations",
@@ -133,12 +138,39 @@ def test_run_writes_the_run_directory(tmp_path):
             "path_violation",
         }
         assert keys <= set(report["optimization"]) and report["optimization"]["status"] == "converged"
-        import numpy as np
 
         traj = np.load(out / "trajectory.npz")
         assert {"t", "q", "qd", "qdd", "u", "contact_forces", "contact_sites", "cop_x"} <= set(traj.files)
         assert traj["q"].shape == (traj["t"].size, 9) and traj["contact_forces"].shape == (traj["t"].size, 4, 2)
         assert not list(tmp_path.glob(".run.partial*")), "no partial directory left behind"
+        v = report["validation"]
+        metrics = {
+            "contact_force_rms_error",
+            "friction_usage_max_planned",
+            "friction_usage_max_simulated",
+            "cop_error_max",
+            "slip_max",
+            "energy_planned",
+            "energy_simulated",
+            "energy_relative_error",
+            "tracking_rms",
+            "base_position_error_max",
+            "torque_saturation_fraction",
+            "realtime_factor",
+        }
+        assert metrics <= set(v) and v["passed"] is True and v["controller"] == "qp"
+        assert set(v["verdicts"]) <= set(v["thresholds"]) and all(v["verdicts"].values())
+        assert "## Validation in MuJoCo" in (out / "report.md").read_text()
+        sim = np.load(out / "simulation.npz")
+        assert sim["body_forces"].shape == (sim["t"].size, 2, 3) and sim["q"].shape == (sim["t"].size, 9)
+        # validate again on a floor far more slippery than planned: it fails and says so
+        proc = _run("validate", str(out), "--mu", "0.15", "--controller", "pd")
+        assert proc.returncode == 1 and "FAILED" in proc.stdout and "slip_max" in proc.stdout, proc.stdout
+        again = json.loads((out / "report.json").read_text())
+        assert again["validation"]["floor_mu"] == 0.15 and again["validation"]["controller"] == "pd"
+        assert again["optimization"] == report["optimization"]
+        assert not list(out.glob(".*partial*"))
+        assert _run("validate", str(out)).returncode == 0
         again = _run("run", str(task), "-o", str(out), "-q")
         assert again.returncode == 2 and "exists; pass --force" in again.stderr
         assert _run("run", str(task), "-o", str(out), "-q", "--force").returncode == 0
@@ -173,3 +205,35 @@ def test_unreachable_pelvis_is_one_line(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert f"{task}: pelvis.start = [-0.08, 0.7, 0.0]: leg r cannot reach its ankle" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_validate_errors_are_one_line(tmp_path):
+    (tmp_path / "notarun").mkdir()
+    for args, expect in (
+        (["validate", str(tmp_path / "missing")], "does not exist"),
+        (["validate", str(tmp_path / "notarun")], "is not a run directory: task.toml is missing"),
+        (["validate", str(tmp_path / "notarun"), "--timestep", "-1"], "must be positive"),
+        (["validate", str(tmp_path / "notarun"), "--controller", "lqr"], "invalid choice"),
+    ):
+        proc = _run(*args)
+        assert proc.returncode == 2 and expect in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize(
+    "extra,expect",
+    [
+        ('\n[validation]\ncontroller = "lqr"\n', "validation.controller: 'lqr'; controllers: qp, pd"),
+        ("\n[validation]\nslip = 0.1\n", "validation.slip: unknown key"),
+        ("\n[validation]\ntimestep = 0\n", "validation.timestep: must be positive"),
+        ("\n[validation]\nslip_max = -1.0\n", "validation.slip_max: a bound must be ≥ 0"),
+        ('\n[validation]\ntracking_rms = "small"\n', "validation.tracking_rms: must be a number"),
+    ],
+)
+def test_bad_validation_section(tmp_path, extra, expect):
+    task = _small_task(tmp_path, name=f"val_{abs(hash(extra)) % 1000}", extra=extra)
+    try:
+        proc = _run("run", str(task), "-o", str(tmp_path / "r"), "-q")
+    finally:
+        task.unlink()
+    assert proc.returncode == 2 and expect in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "r").exists()

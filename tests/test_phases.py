@@ -147,14 +147,11 @@ def test_single_support_optimization_reaches_feasibility_with_clearance(biped):
 
 
 @pytest.mark.parametrize("name", ["planar_double_support", "planar_single_support"])
-def test_shipped_tasks_hold_their_constraints_on_the_dense_grid(name):
+def test_shipped_tasks_hold_their_constraints_on_the_dense_grid(name, shipped_run):
     """The shipped tasks as they are (N = 10): converged, no evaluation outside (23), the fixed
     feet in place, and on the 10x grid friction and unilaterality (the contact margin, which also
     keeps the CoP between heel and toe), the envelope and the clearance within 1e-3."""
-    from mjtraj.optimize import optimize
-    from mjtraj.task import load_task
-
-    run = optimize(load_task(Path(__file__).resolve().parents[1] / "tasks" / f"{name}.toml"))
+    run = shipped_run(name)
     assert run.result.status == "converged", run.result.log_lines()[-2:]
     assert run.result.out_of_domain == 0
     v = run.verification

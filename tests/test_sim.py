@@ -1,5 +1,7 @@
-"""MuJoCo check of plans: a static double-support posture carries m g in simulation too."""
+"""MuJoCo validation (DESIGN §6): the simulated contact forces are MuJoCo's, a standing robot
+carries m g, the shipped plans pass their thresholds, and a spoiled plan fails them."""
 
+import dataclasses
 from pathlib import Path
 
 import mujoco
@@ -8,56 +10,159 @@ import pytest
 
 from mjtraj.contact import GRAVITY, ContactDynamics
 from mjtraj.model import load_robot
-from mjtraj.sim import simulate
+from mjtraj.run import trajectory_arrays
+from mjtraj.sim.plan import Plan
+from mjtraj.sim.simulation import SimOptions, contact_model, read_contacts, simulate
+from mjtraj.sim.validation import validate
+from mjtraj.task import ValidationSpec
 
 BIPED = Path(__file__).resolve().parents[1] / "assets" / "planar_biped" / "planar_biped.xml"
+SITES = ("heel_l", "toe_l", "heel_r", "toe_r")
+THRESHOLDS = ValidationSpec().thresholds
 
 
-def test_static_double_support_held_for_one_second_carries_the_weight():
-    """Planned QP (14) torques + PD hold the standing keyframe for 1 s at 1 ms steps: the simulated
-    vertical contact force equals m g within 1 % (last 0.5 s), no foot slips 2 mm, no torque clips."""
-    robot = load_robot(BIPED)
+@pytest.fixture(scope="module")
+def biped():
+    return load_robot(BIPED)
+
+
+def standing_plan(robot, duration=1.0) -> Plan:
+    """The 'stand' keyframe held still, with the forces and torques of QP (14)."""
     q = np.array(robot.mj_model.key("stand").qpos)
-    plan_t = np.array([0.0, 1.0])
-    zero = np.zeros((1, 9))
-    u = (
-        ContactDynamics(robot, ("heel_l", "toe_l", "heel_r", "toe_r"), mu=0.8, f_min=10.0)
-        .solve(q[None], zero, zero, derivatives=False)
-        .u
-    )
-    result = simulate(
-        robot,
-        plan_t,
+    zero = np.zeros((1, robot.mj_model.nv))
+    sol = ContactDynamics(robot, SITES, mu=0.8, f_min=10.0).solve(q[None], zero, zero, derivatives=False)
+    f = sol.f.reshape(1, len(SITES), 2)
+    two = np.zeros((2, robot.mj_model.nv))
+    return Plan(
+        np.array([0.0, duration]),
         np.vstack([q, q]),
-        np.zeros((2, 9)),
-        np.vstack([u, u]),
-        feet=("sole_l", "sole_r"),
-        sites=("heel_l", "toe_r"),
-        mu=0.8,
+        two,
+        two,
+        np.vstack([sol.u, sol.u]),
+        SITES,
+        np.vstack([f, f]),
+        0.8,
+        10.0,
     )
+
+
+def test_recorded_contact_forces_are_mj_contactForce(biped):
+    """The forces read from efc_force are what mj_contactForce returns, contact by contact."""
+    m = contact_model(biped, 0.8, SimOptions())
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.key("stand").qpos
+    for _ in range(30):
+        mujoco.mj_step(m, d)
+    mujoco.mj_forward(m, d)
+    assert d.ncon >= 4
+    geoms, _, frames, forces = read_contacts(d)
+    wrench = np.zeros(6)
+    for i in range(d.ncon):
+        mujoco.mj_contactForce(m, d, i, wrench)
+        np.testing.assert_allclose(forces[i], wrench[:3], atol=1e-12)
+        np.testing.assert_array_equal(geoms[i], d.contact.geom[i])
+        np.testing.assert_array_equal(frames[i], d.contact.frame[i])
+
+
+@pytest.mark.parametrize("controller", ["qp", "pd"])
+def test_static_double_support_held_for_one_second_carries_the_weight(biped, controller):
+    """Both controllers hold the standing keyframe for 1 s at 1 ms steps: the simulated vertical
+    force is m g within 1 % (last 0.5 s), no foot slips 2 mm, no torque clips, posture held."""
+    plan = standing_plan(biped)
+    result = simulate(biped, plan, SimOptions(controller=controller))
     late = result.t >= 0.5
-    vertical = sum(f[late, 2] for f in result.foot_forces.values())
-    weight = robot.total_mass * GRAVITY
+    weight = biped.total_mass * GRAVITY
+    vertical = result.force[late, :, 2].sum(axis=1)
     assert np.mean(vertical) == pytest.approx(weight, rel=0.01)
-    assert result.slip("heel_l") < 2e-3 and result.slip("toe_r") < 2e-3
-    assert not result.clipped.any()
-    np.testing.assert_allclose(result.q[-1][3:], q[3:], atol=0.02)  # the posture is held
+    assert np.all(np.abs(vertical - weight) < 0.01 * weight)  # at every step, not only on average
+    assert abs(result.force[late, :, 0].sum(axis=1).mean()) < 1e-3 * weight  # no net horizontal force
+    assert max(result.slip(s) for s in SITES) < 2e-3
+    assert not result.clipped.any() and result.controller_failures == 0
+    np.testing.assert_allclose(result.q[-1][3:], plan.q[0][3:], atol=0.02)
 
 
-def test_simulation_leaves_the_model_as_it_found_it():
-    robot = load_robot(BIPED)
-    before = (robot.mj_model.opt.timestep, robot.mj_model.geom_friction.copy())
-    q = np.array(robot.mj_model.key("stand").qpos)
-    simulate(
-        robot,
-        np.array([0.0, 0.01]),
-        np.vstack([q, q]),
-        np.zeros((2, 9)),
-        np.zeros((2, 6)),
-        feet=("sole_l",),
-        mu=0.3,
-        timestep=2e-3,
-    )
-    assert robot.mj_model.opt.timestep == before[0]
-    np.testing.assert_array_equal(robot.mj_model.geom_friction, before[1])
-    assert mujoco.MjData(robot.mj_model).qpos.shape == (9,)
+def test_planned_and_simulated_forces_per_point_agree_when_standing(biped):
+    """The corners of each box foot gather at its heel and toe: the simulated heel/toe forces of a
+    still robot add up per foot to the planned ones within 2 % of m g."""
+    plan = standing_plan(biped)
+    result = validate(biped, plan, SimOptions(), THRESHOLDS)
+    assert result.sim.points == SITES
+    assert result.passed, result.summary()["failed"]
+    weight = biped.total_mass * GRAVITY
+    late = result.sim.t >= 0.5
+    for foot, idx in (("foot_l", [0, 1]), ("foot_r", [2, 3])):
+        sim = result.sim.point_force[late][:, idx].sum(axis=1)[:, [0, 2]].mean(axis=0)
+        planned = plan.forces[0, idx].sum(axis=0)
+        np.testing.assert_allclose(sim, planned, atol=0.02 * weight, err_msg=foot)
+
+
+def test_simulation_leaves_the_robot_model_as_it_found_it(biped):
+    before = (biped.mj_model.opt.timestep, biped.mj_model.geom_friction.copy(), biped.mj_model.geom_solref.copy())
+    simulate(biped, standing_plan(biped, 0.01), SimOptions(mu=0.3, timestep=2e-3))
+    assert biped.mj_model.opt.timestep == before[0]
+    np.testing.assert_array_equal(biped.mj_model.geom_friction, before[1])
+    np.testing.assert_array_equal(biped.mj_model.geom_solref, before[2])
+
+
+@pytest.mark.parametrize("name", ["planar_double_support", "planar_single_support"])
+def test_shipped_planar_tasks_pass_the_validation(name, shipped_run, biped):
+    """Each shipped task's plan tracked by the whole-body QP: the thresholds of issue 4 hold, and
+    every threshold of the task's [validation] section too."""
+    run = shipped_run(name)
+    plan = Plan.from_arrays(trajectory_arrays(run))
+    task_spec = ValidationSpec()  # the shipped tasks keep the defaults
+    result = validate(biped, plan, SimOptions(controller="qp"), task_spec.thresholds)
+    v = result.summary()
+    assert v["contact_force_rms_error"] <= 0.05
+    assert v["slip_max"] <= 2e-3
+    assert v["friction_usage_max_simulated"] <= 1 + 1e-9
+    assert v["energy_relative_error"] <= 0.05
+    assert v["tracking_rms"] <= 0.01
+    assert v["controller_failures"] == 0 and v["torque_clips"] == 0
+    assert result.passed, v["failed"]
+
+
+def test_a_plan_with_scaled_torques_fails(shipped_run, biped):
+    """Torques × 0.8: with feedforward + PD the robot is not where the plan says, and with either
+    controller the planned energy is no longer what the motors spend: the check fails."""
+    plan = Plan.from_arrays(trajectory_arrays(shipped_run("planar_double_support")))
+    spoiled = dataclasses.replace(plan, u=0.8 * plan.u)
+    for controller in ("pd", "qp"):
+        v = validate(biped, spoiled, SimOptions(controller=controller), THRESHOLDS).summary()
+        assert not v["passed"] and "energy_relative_error" in v["failed"], (controller, v["failed"])
+    v = validate(biped, spoiled, SimOptions(controller="pd"), THRESHOLDS).summary()
+    assert "contact_force_rms_error" in v["failed"]
+
+
+def test_a_floor_more_slippery_than_planned_fails(shipped_run, biped):
+    """The double-support plan leans on friction up to μ = 0.8; on a floor of μ = 0.15 the feet
+    slide and the validation fails on slip and forces, while μ = 0.8 itself passes."""
+    plan = Plan.from_arrays(trajectory_arrays(shipped_run("planar_double_support")))
+    v = validate(biped, plan, SimOptions(mu=0.15), THRESHOLDS).summary()
+    assert not v["passed"]
+    assert v["slip_max"] > 2e-3 and {"slip_max", "contact_force_rms_error"} <= set(v["failed"])
+    assert validate(biped, plan, SimOptions(mu=0.8), THRESHOLDS).passed
+
+
+def test_qp_controller_equality_solve_is_piqps_optimum(shipped_run, biped):
+    """Where no inequality is active, the controller's KKT shortcut gives the QP's solution: the
+    same as piqp's on the same problem, at states along the single-support plan."""
+    from mjtraj.sim.controllers import WholeBodyQP
+
+    plan = Plan.from_arrays(trajectory_arrays(shipped_run("planar_single_support")))
+    m = contact_model(biped, 0.8, SimOptions())
+    d = mujoco.MjData(m)
+    times = plan.t[::40]
+    controller = WholeBodyQP(settings={"eps_abs": 1e-10, "eps_rel": 1e-10})
+    controller.reset(biped, m, d, plan, times)
+    compared = 0
+    for k in range(len(times)):
+        d.qpos[:], d.qvel[:] = plan.q[40 * k] + 1e-3, plan.v[40 * k]  # a little off the plan
+        mujoco.mj_step1(m, d)
+        controller(m, d, k)  # fills the QP's matrices for this state
+        shortcut = controller._equality_only()
+        if shortcut is None:
+            continue
+        np.testing.assert_allclose(shortcut, controller._piqp(), atol=1e-6, rtol=1e-6)
+        compared += 1
+    assert compared >= len(times) // 2

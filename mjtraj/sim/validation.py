@@ -1,0 +1,192 @@
+"""Planned vs simulated: the metrics of DESIGN §6, each against its threshold from the task file.
+
+Metrics (``validation`` block of report.json), over the plan's span [0, t_f] (a ``hold`` after it
+only shows whether the robot stays put, and counts for tracking, slip and contacts):
+
+- ``contact_force_rms_error``: RMS over steps and bodies in contact of ‖f_sim - f_plan‖ (net world
+  force on each foot), divided by the weight m g;
+- ``friction_usage_max_planned`` / ``_simulated``: max ‖f_t‖ / (μ f_n) at the contact points
+  (heel, toe) that carry more than 1 % of m g; μ is the planner's in both, so a simulation that
+  leans on more friction than the plan allowed shows usage above 1;
+- ``cop_error_max`` (m): centre of pressure of each planned stance foot, simulated vs planned,
+  where both carry more than 1 % of m g;
+- ``slip_max`` (m): largest horizontal drift of a planned contact point from where it started;
+- ``unplanned_liftoff_time`` (s): time a planned stance foot carries less than 1 % of m g;
+- ``unplanned_contact_time`` (s): time a body the plan keeps off the floor carries more;
+- ``energy_planned``, ``energy_simulated`` (J): criterion (28), exact max(·, 0), trapezoid rule,
+  on the planned torques and joint speeds and on the simulated (applied) ones; their
+  ``energy_relative_error``;
+- ``tracking_rms`` (rad): RMS over steps and actuated joints of q_sim - q_plan;
+- ``base_position_error_max`` (m): the root body's position, simulated vs planned;
+- ``torque_saturation_fraction``: share of (step, motor) pairs where the command was clipped;
+- ``realtime_factor``: simulated seconds per wall second (reported, no threshold: it is the
+  machine's, not the plan's).
+
+A metric without meaning for the run (contacts of a fixed-base arm) is null and not judged. The
+thresholds come from the task's [validation] section (``mjtraj.task.ValidationSpec``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from mjtraj import criteria
+from mjtraj.model import Robot
+from mjtraj.sim.plan import Plan
+from mjtraj.sim.simulation import GRAVITY, SimOptions, SimResult, simulate
+
+TOLERANCE = 1e-9  # relative slack of a verdict: a contact sliding on its cone has usage 1 ± rounding
+
+
+@dataclass(frozen=True)
+class Validation:
+    """A plan, its simulation and the metrics."""
+
+    plan: Plan
+    sim: SimResult
+    metrics: dict
+    thresholds: dict
+
+    @property
+    def verdicts(self) -> dict[str, bool]:
+        out = {}
+        for name, limit in self.thresholds.items():
+            value = self.metrics.get(name)
+            if value is not None:
+                out[name] = bool(value <= limit * (1 + TOLERANCE) + TOLERANCE)
+        return out
+
+    @property
+    def passed(self) -> bool:
+        return all(self.verdicts.values())
+
+    def summary(self) -> dict:
+        """The ``validation`` block of report.json."""
+        verdicts = self.verdicts
+        return {
+            "passed": self.passed,
+            **self.metrics,
+            "thresholds": dict(self.thresholds),
+            "verdicts": verdicts,
+            "failed": [name for name, ok in verdicts.items() if not ok],
+        }
+
+
+def _kinematics(m: mujoco.MjModel, q: np.ndarray, site_ids, body_id: int):
+    """World positions of sites (S, n, 3) and of one body (S, 3) along configurations q (S, nq)."""
+    d = mujoco.MjData(m)
+    sites, body = np.empty((len(q), len(site_ids), 3)), np.empty((len(q), 3))
+    for i, qi in enumerate(q):
+        d.qpos[:] = qi
+        mujoco.mj_kinematics(m, d)
+        sites[i] = d.site_xpos[site_ids]
+        body[i] = d.xpos[body_id]
+    return sites, body
+
+
+def _energy(t, u, v, robot: Robot) -> float:
+    power = criteria.joint_power(u, v, robot.motors.resistance, robot.motors.kem)
+    return float(np.trapezoid(np.maximum(power, 0.0).sum(axis=1), t))
+
+
+def _time_where(mask: np.ndarray, dt: float) -> float:
+    return float(mask.sum() * dt)
+
+
+def metrics(robot: Robot, plan: Plan, sim: SimResult) -> dict:
+    """The metrics of the module docstring."""
+    mu = plan.mu
+    m = robot.mj_model
+    weight = robot.total_mass * GRAVITY
+    loaded = 0.01 * weight
+    t = sim.t
+    span = t <= plan.t[-1] + 1e-12
+    qa = m.jnt_qposadr[m.actuator_trnid[:, 0]]
+    va = m.jnt_dofadr[m.actuator_trnid[:, 0]]
+    root_body = 1  # the first body under the world carries the floating base (or the arm's root)
+    q_plan = plan.at(t, plan.q)
+    out = {
+        "controller": sim.controller,
+        "timestep": sim.timestep,
+        "duration": float(t[-1] - t[0]),
+        "controller_failures": sim.controller_failures,
+        "torque_clips": int(sim.clipped.sum()),
+        "torque_saturation_fraction": float(sim.clipped.mean()),
+        "tracking_rms": float(np.sqrt(np.mean((sim.q[:, qa] - q_plan[:, qa]) ** 2))),
+        "energy_planned": _energy(plan.t, plan.u, plan.v[:, va], robot),
+        "energy_simulated": _energy(t[span], sim.u[span], sim.v[span][:, va], robot),
+        "realtime_factor": sim.realtime_factor,
+    }
+    out["energy_relative_error"] = abs(out["energy_simulated"] - out["energy_planned"]) / max(
+        abs(out["energy_planned"]), 1e-12
+    )
+    site_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s) for s in plan.sites]
+    plan_sites, plan_base = _kinematics(m, plan.q, site_ids, root_body)
+    _, sim_base = _kinematics(m, sim.q, site_ids, root_body)
+    base_plan = np.stack([np.interp(t, plan.t, plan_base[:, j]) for j in range(3)], axis=1)
+    out["base_position_error_max"] = float(np.max(np.linalg.norm(sim_base - base_plan, axis=1)))
+    contact_keys = (
+        "contact_force_rms_error",
+        "friction_usage_max_planned",
+        "friction_usage_max_simulated",
+        "cop_error_max",
+        "slip_max",
+        "unplanned_liftoff_time",
+        "unplanned_contact_time",
+    )
+    if not plan.sites and not sim.bodies:
+        return out | dict.fromkeys(contact_keys)
+    # planned forces in 3D world coordinates: a planar plan carries (f_x, f_z)
+    f_plan = plan.forces if plan.forces is not None else np.zeros((len(plan.t), 0, 2))
+    if f_plan.shape[2] == 2:
+        f_plan = np.stack([f_plan[:, :, 0], np.zeros(f_plan.shape[:2]), f_plan[:, :, 1]], axis=2)
+    site_body = [int(m.site_bodyid[s]) for s in site_ids]
+    body_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in sim.bodies]
+    stance = [b for b in body_ids if b in site_body]
+    per_body_plan = np.zeros((len(plan.t), len(body_ids), 3))
+    cop_plan = np.full((len(plan.t), len(body_ids)), np.nan)
+    for j, b in enumerate(body_ids):
+        mine = [i for i, sb in enumerate(site_body) if sb == b]
+        if mine:
+            per_body_plan[:, j] = f_plan[:, mine].sum(axis=1)
+            fz = f_plan[:, mine, 2]
+            cop_plan[:, j] = (fz * plan_sites[:, mine, 0]).sum(axis=1) / np.maximum(fz.sum(axis=1), 1e-12)
+    f_plan_t = plan.at(t, per_body_plan)
+    err = np.linalg.norm(sim.force - f_plan_t, axis=2)[span]
+    out["contact_force_rms_error"] = float(np.sqrt(np.mean(err**2)) / weight)
+    fz_p, ft_p = f_plan[:, :, 2], np.linalg.norm(f_plan[:, :, :2], axis=2)
+    carrying = fz_p > loaded
+    out["friction_usage_max_planned"] = (
+        float(np.max(ft_p[carrying] / (mu * fz_p[carrying]))) if carrying.any() else None
+    )
+    fz_s, ft_s = sim.point_force[:, :, 2], np.linalg.norm(sim.point_force[:, :, :2], axis=2)
+    carrying = fz_s > loaded
+    out["friction_usage_max_simulated"] = (
+        float(np.max(ft_s[carrying] / (mu * fz_s[carrying]))) if carrying.any() else 0.0
+    )
+    cop_plan_t = plan.at(t, np.nan_to_num(cop_plan))
+    cop_errors = [
+        np.abs(sim.cop_x[:, j] - cop_plan_t[:, j])[span & (f_plan_t[:, j, 2] > loaded) & (sim.force[:, j, 2] > loaded)]
+        for j, b in enumerate(body_ids)
+        if b in stance
+    ]
+    cop_errors = np.concatenate(cop_errors) if cop_errors else np.zeros(0)
+    out["cop_error_max"] = float(cop_errors.max()) if cop_errors.size else None
+    out["slip_max"] = max((sim.slip(s) for s in plan.sites), default=0.0)
+    stance_cols = [j for j, b in enumerate(body_ids) if b in stance]
+    other_cols = [j for j, b in enumerate(body_ids) if b not in stance]
+    lifted = (sim.force[:, stance_cols, 2] < loaded).any(axis=1) if stance_cols else np.zeros(len(t), bool)
+    touching = (sim.force[:, other_cols, 2] > loaded).any(axis=1) if other_cols else np.zeros(len(t), bool)
+    out["unplanned_liftoff_time"] = _time_where(lifted, sim.timestep)
+    out["unplanned_contact_time"] = _time_where(touching, sim.timestep)
+    return out
+
+
+def validate(robot: Robot, plan: Plan, options: SimOptions, thresholds: dict[str, float]) -> Validation:
+    """Simulate a plan and judge it: each metric named in ``thresholds`` must stay under its bound
+    (the task's [validation] section: ``ValidationSpec.thresholds``)."""
+    sim = simulate(robot, plan, options)
+    return Validation(plan, sim, metrics(robot, plan, sim), dict(thresholds))
