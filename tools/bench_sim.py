@@ -1,0 +1,75 @@
+"""Real-time factor of each controller on each shipped task, side by side in one run.
+
+    python tools/bench_sim.py [--tasks arm2_vertical_line,planar_double_support,planar_single_support] [--repeat 3]
+
+Each task is optimized once (as shipped); its plan is then simulated at 1 ms steps with the
+whole-body QP controller and with feedforward + PD, ``--repeat`` times each, interleaved so that
+both see the same machine load. The table gives the best real-time factor (simulated seconds
+per wall second, recording included), the QP/PD ratio, and the validation verdict of each.
+Target (issue 4): ≥ 10x real time with the QP controller, ≥ 50x with feedforward + PD.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mjtraj.model import load_robot  # noqa: E402
+from mjtraj.optimize import optimize  # noqa: E402
+from mjtraj.run import sim_options, trajectory_arrays  # noqa: E402
+from mjtraj.sim.plan import Plan  # noqa: E402
+from mjtraj.sim.validation import validate  # noqa: E402
+from mjtraj.task import load_task  # noqa: E402
+
+CONTROLLERS = ("qp", "pd")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", default="arm2_vertical_line,planar_double_support,planar_single_support")
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    print(
+        f"# bench_sim: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
+        f"{time.strftime('%Y-%m-%d %H:%M')}"
+    )
+    print()
+    print(
+        "| task | simulated (s) | steps | QP: real-time factor | QP: steps without piqp | QP: validation "
+        "| PD: real-time factor | PD: validation | QP / PD |"
+    )
+    print("|" + "---|" * 9)
+    for name in args.tasks.split(","):
+        task = load_task(ROOT / "tasks" / f"{name}.toml")
+        robot = load_robot(task.model)
+        plan = Plan.from_arrays(trajectory_arrays(optimize(task, robot=robot)))
+        best = dict.fromkeys(CONTROLLERS, 0.0)
+        last = {}
+        for _ in range(args.repeat):
+            for controller in CONTROLLERS:
+                options, spec = sim_options(task.validation, controller=controller)
+                result = validate(robot, plan, options, spec.thresholds)
+                best[controller] = max(best[controller], result.sim.realtime_factor)
+                last[controller] = result
+        qp, pd = last["qp"], last["pd"]
+
+        def verdict(result):
+            return "passed" if result.passed else "FAILED: " + ", ".join(result.summary()["failed"])
+
+        print(
+            f"| {name} | {qp.sim.t[-1] - qp.sim.t[0]:.3f} | {len(qp.sim.t)} | {best['qp']:.1f}x "
+            f"| {qp.sim.kkt_steps} of {len(qp.sim.t)} | {verdict(qp)} | {best['pd']:.1f}x | {verdict(pd)} "
+            f"| {best['qp'] / best['pd']:.2f} |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
