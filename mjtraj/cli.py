@@ -1,5 +1,5 @@
 """Command line: ``mjtraj run TASK.toml [-o RUN_DIR] [--force]``, ``mjtraj validate RUN_DIR``,
-``mjtraj compare TASK.toml --phases 4-10``.
+``mjtraj view RUN_DIR``, ``mjtraj compare TASK.toml --phases 4-10``.
 
 A user's mistake (bad task file, unknown name, bad option) prints one line and exits with 2.
 """
@@ -127,6 +127,12 @@ def cmd_validate(args) -> int:
     return 0 if report["validation"]["passed"] else 1
 
 
+def cmd_view(args) -> int:
+    from mjtraj.view import view
+
+    return view(Path(args.run_dir), web=args.web, connect=args.connect)
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -192,6 +198,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mu", type=_positive_float, help="floor friction (default: the planner's)")
     p.add_argument("--hold", type=_nonnegative_float, help="seconds simulated after the plan's end")
     p.set_defaults(func=cmd_validate)
+    p = sub.add_parser(
+        "view",
+        help="open a run's recording in the Rerun viewer",
+        description="Open RUN_DIR/recording.rrd in the Rerun viewer, on the layout mjtraj wrote "
+        "(robot planned and simulated, contact forces and cones, plots, the report).",
+    )
+    p.add_argument("run_dir", help="run directory written by mjtraj run")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--web", action="store_true", help="serve a web viewer instead of the native one")
+    where.add_argument(
+        "--connect",
+        nargs="?",
+        const="rerun+http://127.0.0.1:9876/proxy",
+        metavar="URL",
+        help="send the recording to a viewer that is already running (default URL: %(const)s)",
+    )
+    p.set_defaults(func=cmd_view)
     return parser
 
 

@@ -2,9 +2,10 @@
 
 RUN_DIR holds ``task.toml`` (the task with every default filled in), ``trajectory.npz`` (the
 plan sampled on the 10x verification grid), ``simulation.npz`` (what MuJoCo did with it),
-``report.json`` (DESIGN §7: ``optimization`` and ``validation`` blocks), ``report.md`` and
-``solver.log``. The directory is assembled in a hidden sibling and renamed into place, so a run
-that is interrupted leaves no half-written directory; an existing one is replaced only when asked.
+``report.json`` (DESIGN §7: ``optimization`` and ``validation`` blocks), ``report.md``,
+``recording.rrd`` (Rerun: mjtraj.recording) and ``solver.log``. The directory is assembled in a
+hidden sibling and renamed into place, so a run that is interrupted leaves no half-written
+directory; an existing one is replaced only when asked.
 ``validate_run`` simulates a saved plan again (another controller, step or floor) and replaces
 the validation part of the directory, file by file, each written whole before it replaces the old.
 """
@@ -22,6 +23,7 @@ import numpy as np
 from mjtraj.errors import MjtrajError
 from mjtraj.model import Robot, load_robot
 from mjtraj.optimize import Optimization, optimize
+from mjtraj.recording import write_recording
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import SimOptions
 from mjtraj.sim.validation import Validation, validate
@@ -87,6 +89,34 @@ def trajectory_arrays(run: Optimization, factor: int = 10) -> dict[str, np.ndarr
             cop.append((fz * positions[:, idx, 0]).sum(axis=1) / np.maximum(fz.sum(axis=1), 1e-12))
         out["cop_feet"] = np.array(feet)
         out["cop_x"] = np.stack(cop, axis=1)  # (S, foot), m
+    return out
+
+
+def optimizer_arrays(run: Optimization, factor: int = 10) -> dict[str, np.ndarray]:
+    """The optimizer's story: per accepted iterate (iteration, step, objective, max violation),
+    and the joint trajectory at the end of each of the three steps (feasible mode) on the
+    verification grid: step numbers (K,), times (K, S), q (K, S, nq)."""
+    r, fm = run.result, run.formulation
+    out = {
+        "history": np.array(
+            [[it.iteration, it.step, it.objective, it.violation] for it in r.history], dtype=float
+        ).reshape(-1, 4)
+    }
+    grid = fm.grid.denser(factor)
+    steps, times, qs = [], [], []
+    for step, x in sorted(r.step_ends.items()):
+        try:
+            q = fm.joint_samples(x, grid, jacobian=False).q
+        except MjtrajError:  # outside the inverse model's domain: nothing to show
+            continue
+        if np.all(np.isfinite(q)):
+            steps.append(step)
+            times.append(grid.times(x[-1]))
+            qs.append(q)
+    nq = fm.robot.pin_model.nq
+    out["step_ends"] = np.array(steps, dtype=int)
+    out["step_end_t"] = np.array(times).reshape(len(steps), grid.size)
+    out["step_end_q"] = np.array(qs).reshape(len(steps), grid.size, nq)
     return out
 
 
@@ -203,19 +233,31 @@ def simulation_arrays(result: Validation) -> dict[str, np.ndarray]:
     }
 
 
-def run_task(task: Task, out_dir: Path, force: bool = False, callback=None) -> dict:
-    """Optimize a task, validate the plan in MuJoCo and write its run directory; returns the report."""
-    out_dir = Path(out_dir)
+def _check_out_dir(out_dir: Path, force: bool) -> None:
     if out_dir.exists() and not force:
         raise MjtrajError(f"run directory {out_dir} exists; pass --force to replace it")
     if not out_dir.parent.is_dir():
         raise MjtrajError(f"folder {out_dir.parent} for the run directory does not exist")
-    robot = load_robot(task.model)
-    run = optimize(task, robot=robot, callback=callback)
+
+
+def run_task(task: Task, out_dir: Path, force: bool = False, callback=None) -> dict:
+    """Optimize a task, validate the plan in MuJoCo and write its run directory; returns the report."""
+    out_dir = Path(out_dir)
+    _check_out_dir(out_dir, force)
+    run = optimize(task, robot=load_robot(task.model), callback=callback)
+    return write_run(task, run, out_dir, force=force)
+
+
+def write_run(task: Task, run: Optimization, out_dir: Path, force: bool = False) -> dict:
+    """Validate an optimized task in MuJoCo and write its run directory; returns the report."""
+    out_dir = Path(out_dir)
+    _check_out_dir(out_dir, force)
+    robot = run.formulation.robot
     summary = {"task": task.name, "phase": task.phase, "optimization": run.summary()}
     summary["optimization"]["constraint_violation_by_kind"] = run.verification.constraint_violation_by_kind
     arrays = trajectory_arrays(run)
     summary["validation"], result = validate_plan(robot, arrays, task.validation)
+    arrays |= optimizer_arrays(run)
     tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
@@ -227,6 +269,7 @@ def run_task(task: Task, out_dir: Path, force: bool = False, callback=None) -> d
         (tmp / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
         (tmp / "report.md").write_text(report_markdown(task, summary))
         (tmp / "solver.log").write_text("\n".join(run.result.log_lines()) + "\n")
+        write_recording(tmp)
         if out_dir.exists():
             shutil.rmtree(out_dir)
         os.replace(tmp, out_dir)
@@ -238,7 +281,7 @@ def run_task(task: Task, out_dir: Path, force: bool = False, callback=None) -> d
 
 def validate_run(run_dir: Path, **overrides) -> dict:
     """Simulate the plan of a run directory again (``overrides``: controller, timestep, mu, hold)
-    and replace its validation: the report's block, report.md and simulation.npz."""
+    and replace its validation: the report's block, report.md, simulation.npz and the recording."""
     run_dir = Path(run_dir)
     for name in ("task.toml", "trajectory.npz", "report.json"):
         if not (run_dir / name).is_file():
@@ -271,4 +314,5 @@ def validate_run(run_dir: Path, **overrides) -> dict:
         raise
     for path, target in written:
         os.replace(path, target)
+    write_recording(run_dir)
     return summary

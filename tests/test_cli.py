@@ -108,7 +108,7 @@ def _small_task(tmp_path, name="ds_small", phases=3, extra=""):
 
 def test_run_writes_the_run_directory(tmp_path):
     """mjtraj run: task.toml, trajectory.npz, simulation.npz, report.json (optimization and
-    validation blocks), report.md, solver.log; no overwrite; mjtraj validate replaces the
+    validation blocks), report.md, recording.rrd, solver.log; no overwrite; mjtraj validate replaces the
     validation with another controller or floor."""
     task = _small_task(tmp_path)
     out = tmp_path / "run"
@@ -116,6 +116,7 @@ def test_run_writes_the_run_directory(tmp_path):
         proc = _run("run", str(task), "-o", str(out), "-q")
         assert proc.returncode == 0, proc.stderr
         assert sorted(p.name for p in out.iterdir()) == [
+            "recording.rrd",
             "report.json",
             "report.md",
             "simulation.npz",
