@@ -1,5 +1,5 @@
-"""Command line: ``mjtraj run TASK.toml [-o RUN_DIR] [--force]``, ``mjtraj validate RUN_DIR``,
-``mjtraj view RUN_DIR``, ``mjtraj compare TASK.toml --phases 4-10``.
+"""Command line: ``mjtraj run TASK.toml... [-o DIR] [-j JOBS] [--force]``, ``mjtraj check TASK.toml...``,
+``mjtraj list``, ``mjtraj validate RUN_DIR``, ``mjtraj view RUN_DIR``, ``mjtraj compare TASK.toml``.
 
 A user's mistake (bad task file, unknown name, bad option) prints one line and exits with 2.
 """
@@ -7,6 +7,7 @@ A user's mistake (bad task file, unknown name, bad option) prints one line and e
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -69,16 +70,53 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _run_dirs(tasks, output: str | None) -> list[Path]:
+    """One task: -o is its run directory (default runs/NAME). Several: -o is the folder that gets
+    one run directory per task name (default runs)."""
+    if len(tasks) == 1:
+        return [Path(output) if output else Path("runs") / tasks[0].name]
+    names = [t.name for t in tasks]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise MjtrajError(f"several tasks are named {', '.join(twice)}: their run directories would collide")
+    folder = Path(output) if output else Path("runs")
+    return [folder / name for name in names]
+
+
 def cmd_run(args) -> int:
-    from mjtraj.run import run_task
     from mjtraj.task import load_task
 
-    task = load_task(args.task)
-    out = Path(args.output) if args.output else Path("runs") / task.name
-    if out.exists() and not args.force:
-        raise MjtrajError(f"run directory {out} exists; pass --force to replace it")
-    if args.output is None:
-        out.parent.mkdir(exist_ok=True)
+    tasks = [load_task(path) for path in args.tasks]  # every file checked before anything runs
+    outs = _run_dirs(tasks, args.output)
+    for out in outs:
+        if out.exists() and not args.force:
+            raise MjtrajError(f"run directory {out} exists; pass --force to replace it")
+    default_parent = Path("runs")
+    if any(out.parent == default_parent for out in outs):
+        default_parent.mkdir(exist_ok=True)
+    if len(args.tasks) > 1 and args.output and not Path(args.output).is_dir():
+        Path(args.output).mkdir(parents=False)
+    if len(tasks) == 1:
+        return _run_single(tasks[0], outs[0], args)
+    from mjtraj.batch import run_batch, summary_table
+
+    def finished(o):
+        state = "ok" if o.ok else "FAILED"
+        detail = o.error or f"{o.status}, {o.iterations} iterations, {o.seconds:.1f} s, validation {o.validation}"
+        print(f"  {state}: {o.task}: {detail}", file=sys.stderr, flush=True)
+
+    jobs = [(str(t.file), str(out)) for t, out in zip(tasks, outs, strict=True)]
+    print(f"running {len(jobs)} tasks, {min(args.jobs, len(jobs))} at a time", file=sys.stderr, flush=True)
+    outcomes = run_batch(jobs, args.jobs, args.force, args.quiet, report=finished)
+    print(summary_table(outcomes))
+    return 0 if all(o.ok for o in outcomes) else 1
+
+
+def _run_single(task, out: Path, args) -> int:
+    from mjtraj.run import run_task, stale_partials
+
+    for path in stale_partials(out):
+        print(f"mjtraj: an earlier run to {out} did not finish; removing what it left ({path.name})", file=sys.stderr)
 
     def progress(it):
         if not args.quiet:
@@ -89,7 +127,11 @@ def cmd_run(args) -> int:
                 flush=True,
             )
 
-    report = run_task(task, out, force=args.force, callback=progress)
+    def stage(text):
+        if not args.quiet:
+            print(f"  {text}", file=sys.stderr, flush=True)
+
+    report = run_task(task, out, force=args.force, callback=progress, stage=stage)
     o = report["optimization"]
     print(
         f"{task.name}: {o['status']} in {o['iterations']} iterations, {o['seconds']:.2f} s; "
@@ -98,6 +140,37 @@ def cmd_run(args) -> int:
     )
     print(_validation_line(report["validation"]))
     return 0 if o["status"] == "converged" and report["validation"]["passed"] else 1
+
+
+def cmd_check(args) -> int:
+    from mjtraj.optimize import build_formulation
+    from mjtraj.task import load_task
+
+    for path in args.tasks:
+        task = load_task(path)
+        fm = build_formulation(task)  # loads the model, checks names and the boundary conditions
+        d = task.discretization
+        print(
+            f"{path}: ok: {task.phase} of {task.model.name}, {fm.method} formulation, N = {d.phases} "
+            f"({fm.n_params} parameters), boundary states reachable, validation with the "
+            f"{task.validation.controller} controller"
+        )
+    return 0
+
+
+def cmd_list(args) -> int:
+    from mjtraj.task import load_task
+
+    folder = Path(__file__).resolve().parents[1] / "tasks"
+    files = sorted(p for p in folder.glob("*.toml") if not p.name.startswith(".")) if folder.is_dir() else []
+    if not files:
+        raise MjtrajError(f"no shipped tasks in {folder}")
+    tasks = [load_task(path) for path in files]
+    shown = [str(p.relative_to(Path.cwd())) if p.is_relative_to(Path.cwd()) else str(p) for p in files]
+    width = max(len(s) for s in shown)
+    for task, name in zip(tasks, shown, strict=True):
+        print(f"{name:<{width}}  {task.phase:<15s}  {task.description}")
+    return 0
 
 
 def _validation_line(v: dict) -> str:
@@ -131,6 +204,16 @@ def cmd_view(args) -> int:
     from mjtraj.view import view
 
     return view(Path(args.run_dir), web=args.web, connect=args.connect)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text} must be at least 1")
+    return value
 
 
 def _positive_float(text: str) -> float:
@@ -180,11 +263,26 @@ def build_parser() -> argparse.ArgumentParser:
         "trajectory.npz, simulation.npz, report.json, report.md, solver.log. Exit code 0 if the "
         "optimization converged and the validation passed, 1 if not.",
     )
-    p.add_argument("task", help="task file (TOML)")
-    p.add_argument("-o", "--output", help="run directory (default: runs/TASK_NAME)")
-    p.add_argument("--force", action="store_true", help="replace an existing run directory")
+    p.add_argument("tasks", nargs="+", metavar="TASK", help="task file(s) (TOML)")
+    p.add_argument(
+        "-o",
+        "--output",
+        help="run directory (default: runs/TASK_NAME); with several tasks, the folder of their run directories",
+    )
+    p.add_argument("-j", "--jobs", type=_positive_int, default=1, help="tasks run at once, one process each")
+    p.add_argument("--force", action="store_true", help="replace existing run directories")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser(
+        "check",
+        help="check task files without optimizing",
+        description="Read each task file, load its model, check the names it uses and that its "
+        "boundary conditions are reachable, without optimizing. Exit code 0 if all are fine.",
+    )
+    p.add_argument("tasks", nargs="+", metavar="TASK", help="task file(s) (TOML)")
+    p.set_defaults(func=cmd_check)
+    p = sub.add_parser("list", help="the shipped tasks, one line each", description="The shipped tasks, one line each.")
+    p.set_defaults(func=cmd_list)
     p = sub.add_parser(
         "validate",
         help="simulate the plan of a run directory again and replace its validation",
@@ -218,17 +316,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminated(signum, frame):
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminated)  # SIGTERM unwinds like Ctrl-C: cleanup runs
     try:
         return args.func(args)
     except MjtrajError as exc:
-        print(f"mjtraj: error: {exc}", file=sys.stderr)
+        print(f"mjtraj: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line, always
         return 2
     except KeyboardInterrupt:
-        print("mjtraj: interrupted", file=sys.stderr)
+        print("mjtraj: interrupted; the run did not finish and left no run directory", file=sys.stderr)
         return 130
+    except SystemExit as exc:
+        if exc.code == 128 + signal.SIGTERM:
+            print("mjtraj: terminated; the run did not finish and left no run directory", file=sys.stderr)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

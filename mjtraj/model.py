@@ -178,7 +178,7 @@ def load_robot(path: str | Path) -> Robot:
     try:
         mj_model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as exc:
-        raise ModelError(f"{path}: MuJoCo cannot load it: {str(exc).splitlines()[0]}") from None
+        raise ModelError(f"{path}: MuJoCo cannot load it: {' '.join(str(exc).split())}") from None
     try:
         pin_model = pin.buildModelFromMJCF(str(path))
     except Exception as exc:  # pinocchio raises bare RuntimeError/ValueError from C++

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mjtraj.errors import TaskError
+from mjtraj.errors import ModelError, TaskError
 from mjtraj.formulation import FORMULATIONS, TrajectoryFormulation, Verification
 from mjtraj.model import Robot, load_robot
 from mjtraj.phases import LinePath
@@ -22,14 +22,30 @@ def build_phase(task: Task, robot: Robot):
         raise TaskError(f"{task.file}: {exc}") from None
 
 
+def task_robot(task: Task) -> Robot:
+    """The task's model in both engines; a model that does not load is the task file's error."""
+    try:
+        return load_robot(task.model)
+    except ModelError as exc:
+        raise TaskError(f"{task.file}: task.model: {exc}") from None
+
+
 def _build_phase(task: Task, robot: Robot):
     if task.phase == "line_path":
         spec = task.path
-        robot.frame_id(spec.site)  # a clear error if the site does not exist
+        try:
+            robot.frame_id(spec.site)
+        except ModelError as exc:
+            raise TaskError(f"path.site: {exc}") from None
         elbow = 1 if spec.elbow == "positive" else -1
         return LinePath(robot, spec.site, spec.x, spec.z_start, spec.z_end, elbow=elbow, epsilon=spec.epsilon)
     for site in ("heel_l", "toe_l", "heel_r", "toe_r", "sole_l", "sole_r"):
-        robot.frame_id(site)  # the planar phases need them: a clear error if one is missing
+        try:
+            robot.frame_id(site)  # the planar phases need them
+        except ModelError as exc:
+            raise TaskError(
+                f"task.model: a {task.phase} phase needs the biped's heel, toe and sole sites: {exc}"
+            ) from None
     c = task.contacts
     mu = float(robot.numeric("friction")[0]) if c.mu == -1.0 else c.mu
     common = dict(robot=robot, mu=mu, f_min=c.f_min, epsilon=c.epsilon, start=task.pelvis.start, end=task.pelvis.end)
@@ -45,7 +61,7 @@ def build_formulation(
     task: Task, method: str | None = None, n_phases: int | None = None, robot: Robot | None = None
 ) -> TrajectoryFormulation:
     """The formulation a task describes, optionally with another method or number of phases."""
-    robot = robot or load_robot(task.model)
+    robot = robot or task_robot(task)
     phase = build_phase(task, robot)
     method = method or task.optimization.formulation
     if method not in FORMULATIONS:

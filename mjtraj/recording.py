@@ -146,8 +146,9 @@ def blueprint(joints: list[str], motors: list[str], feet: list[str], points: lis
     )
 
 
-def write_recording(run_dir: Path, path: Path | None = None) -> Path:
-    """Write the recording of a run directory (to RUN_DIR/recording.rrd unless ``path``)."""
+def write_recording(run_dir: Path, path: Path | None = None, stride: int = 1) -> Path:
+    """Write the recording of a run directory (to RUN_DIR/recording.rrd unless ``path``), with
+    every ``stride``-th simulated step."""
     run_dir = Path(run_dir)
     path = Path(path) if path is not None else run_dir / "recording.rrd"
     for name in ("task.toml", "trajectory.npz", "report.json"):
@@ -207,7 +208,7 @@ def write_recording(run_dir: Path, path: Path | None = None) -> Path:
         if sites:
             _planned_contacts(rec, m, plan, sites, mu, weight)
         if sim is not None:
-            _simulated(rec, m, robot, plan, sim, joints, motors, qa, va, sites, mu, weight)
+            _simulated(rec, m, robot, plan, sim, joints, motors, qa, va, sites, mu, weight, stride)
         _optimizer(rec, m, plan, joints)
         rec.flush()
         rec.disconnect()
@@ -262,7 +263,16 @@ def _planned_contacts(rec, m, plan, sites, mu, weight) -> None:
         _series(rec, f"plots/cop/{foot}/toe", t, xs.max(axis=1), (120, 120, 120), "toe edge", 1.0)
 
 
-def _simulated(rec, m, robot, plan, sim, joints, motors, qa, va, sites, mu, weight) -> None:
+PER_STEP = ("t", "q", "qd", "u", "clipped", "body_forces", "cop_x", "point_forces", "site_positions")
+
+
+def _simulated(rec, m, robot, plan, sim, joints, motors, qa, va, sites, mu, weight, stride: int = 1) -> None:
+    # energy at every step first (its last value is the report's), then every stride-th step kept
+    t_all = sim["t"]
+    span_all = t_all <= plan["t"][-1] + 1e-12
+    energy_all = _energy_cumulative(t_all[span_all], sim["u"][span_all], sim["qd"][span_all][:, va], robot)
+    keep = np.unique(np.r_[np.arange(0, len(t_all), stride), np.flatnonzero(span_all)[-1], len(t_all) - 1])
+    sim = {k: (v[keep] if k in PER_STEP else v) for k, v in sim.items()}
     t = sim["t"]
     _geoms(rec, m, "world/simulated", sim["q"], t, 255)
     for j, name in enumerate(joints):
@@ -275,8 +285,7 @@ def _simulated(rec, m, robot, plan, sim, joints, motors, qa, va, sites, mu, weig
         _series(rec, f"plots/torques/{name}/upper", t, width[:, i], (200, 60, 60), "limit (25)", 1.0)
         _series(rec, f"plots/torques/{name}/lower", t, -width[:, i], (200, 60, 60), "limit (25)", 1.0)
     span = t <= plan["t"][-1] + 1e-12
-    energy = _energy_cumulative(t[span], sim["u"][span], speed[span], robot)
-    _series(rec, "plots/energy/simulated", t[span], energy, SIMULATED, "simulated")
+    _series(rec, "plots/energy/simulated", t[span], energy_all[keep[span]], SIMULATED, "simulated")
     for b, foot in enumerate(str(x) for x in sim["bodies"]):
         force = sim["body_forces"][:, b]
         _series(rec, f"plots/contact_forces/{foot}/simulated_x", t, force[:, 0], SIMULATED, "simulated f_x", 1.0)

@@ -16,13 +16,14 @@ import dataclasses
 import json
 import os
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
 
 from mjtraj.errors import MjtrajError
 from mjtraj.model import Robot, load_robot
-from mjtraj.optimize import Optimization, optimize
+from mjtraj.optimize import Optimization, optimize, task_robot
 from mjtraj.recording import write_recording
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import SimOptions
@@ -49,6 +50,7 @@ def resolved_toml(task: Task) -> str:
         f"name = {_toml_value(task.name)}",
         f"model = {_toml_value(str(task.model))}",
         f"phase = {_toml_value(task.phase)}",
+        f"description = {_toml_value(task.description)}",
     ]
     for field in dataclasses.fields(task):
         value = getattr(task, field.name)
@@ -169,8 +171,9 @@ def validation_markdown(v: dict) -> list[str]:
     lines = [
         "## Validation in MuJoCo",
         "",
-        f"Controller `{v['controller']}`, step {v['timestep'] * 1e3:g} ms, floor μ {v['floor_mu']:g}, "
-        f"{v['duration']:.3f} s simulated at {v['realtime_factor']:.1f}x real time. "
+        f"Controller `{v['controller']}`, step {v['timestep'] * 1e3:g} ms, "
+        + (f"floor μ {v['floor_mu']:g}, " if v["floor_mu"] is not None else "no contacts, ")
+        + f"{v['duration']:.3f} s simulated at {v['realtime_factor']:.1f}x real time. "
         f"**{'PASSED' if v['passed'] else 'FAILED'}**" + (f" ({', '.join(v['failed'])})." if v["failed"] else "."),
         "",
         "| metric | planned / simulated | bound | passed |",
@@ -240,42 +243,98 @@ def _check_out_dir(out_dir: Path, force: bool) -> None:
         raise MjtrajError(f"folder {out_dir.parent} for the run directory does not exist")
 
 
-def run_task(task: Task, out_dir: Path, force: bool = False, callback=None) -> dict:
-    """Optimize a task, validate the plan in MuJoCo and write its run directory; returns the report."""
+UNFINISHED = "UNFINISHED"  # the marker file in a run directory being assembled
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def stale_partials(out_dir: Path) -> list[Path]:
+    """Hidden directories of earlier runs to ``out_dir`` that were killed before they finished."""
+    out = []
+    for path in out_dir.parent.glob(f".{out_dir.name}.partial-*"):
+        pid = path.name.rsplit("-", 1)[-1]
+        if path.is_dir() and (not pid.isdigit() or not _alive(int(pid))):
+            out.append(path)
+    return out
+
+
+def _begin(task: Task, out_dir: Path) -> Path:
+    """The hidden sibling a run is assembled in, with a marker that says it did not finish (what a
+    killed run leaves behind); earlier killed runs' siblings are removed."""
+    for path in stale_partials(out_dir):
+        shutil.rmtree(path, ignore_errors=True)
+    partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir()
+    (partial / UNFINISHED).write_text(
+        f"mjtraj run of {task.file} into {out_dir}, started {time.strftime('%Y-%m-%d %H:%M:%S')} by process "
+        f"{os.getpid()}, did not finish: this directory is what it left. Nothing in {out_dir} was changed.\n"
+    )
+    return partial
+
+
+def run_task(task: Task, out_dir: Path, force: bool = False, callback=None, stage=None) -> dict:
+    """Optimize a task, validate the plan in MuJoCo and write its run directory; returns the report.
+
+    The directory is assembled in a hidden sibling from the start and renamed into place at the
+    end; an interrupted run (KeyboardInterrupt, SIGTERM turned into SystemExit) removes it, a
+    killed one leaves it with an UNFINISHED marker, removed by the next run to the same place."""
     out_dir = Path(out_dir)
     _check_out_dir(out_dir, force)
-    run = optimize(task, robot=load_robot(task.model), callback=callback)
-    return write_run(task, run, out_dir, force=force)
+    partial = _begin(task, out_dir)
+    stage = stage or (lambda text: None)
+    try:
+        stage(f"optimizing {task.name} ({task.optimization.formulation}, N = {task.discretization.phases})")
+        run = optimize(task, robot=task_robot(task), callback=callback)
+        return _write(task, run, out_dir, partial, stage)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
 
 
 def write_run(task: Task, run: Optimization, out_dir: Path, force: bool = False) -> dict:
     """Validate an optimized task in MuJoCo and write its run directory; returns the report."""
     out_dir = Path(out_dir)
     _check_out_dir(out_dir, force)
+    partial = _begin(task, out_dir)
+    try:
+        return _write(task, run, out_dir, partial)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+
+
+def _write(task: Task, run: Optimization, out_dir: Path, tmp: Path, stage=None) -> dict:
+    stage = stage or (lambda text: None)
     robot = run.formulation.robot
     summary = {"task": task.name, "phase": task.phase, "optimization": run.summary()}
     summary["optimization"]["constraint_violation_by_kind"] = run.verification.constraint_violation_by_kind
     arrays = trajectory_arrays(run)
+    stage(f"simulating the plan in MuJoCo ({task.validation.controller} controller)")
     summary["validation"], result = validate_plan(robot, arrays, task.validation)
     arrays |= optimizer_arrays(run)
-    tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
-        (tmp / "task.toml").write_text(resolved_toml(task))
-        np.savez(tmp / "trajectory.npz", **arrays)
-        if result is not None:
-            np.savez(tmp / "simulation.npz", **simulation_arrays(result))
-        (tmp / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
-        (tmp / "report.md").write_text(report_markdown(task, summary))
-        (tmp / "solver.log").write_text("\n".join(run.result.log_lines()) + "\n")
-        write_recording(tmp)
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        os.replace(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    stage("writing the run directory" + (" and the Rerun recording" if task.recording.enabled else ""))
+    (tmp / "task.toml").write_text(resolved_toml(task))
+    np.savez(tmp / "trajectory.npz", **arrays)
+    if result is not None:
+        np.savez(tmp / "simulation.npz", **simulation_arrays(result))
+    (tmp / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (tmp / "report.md").write_text(report_markdown(task, summary))
+    (tmp / "solver.log").write_text("\n".join(run.result.log_lines()) + "\n")
+    if task.recording.enabled:
+        write_recording(tmp, stride=task.recording.stride)
+    (tmp / UNFINISHED).unlink()
+    if out_dir.exists():
+        shutil.rmtree(out_dir)
+    os.replace(tmp, out_dir)
     return summary
 
 
@@ -314,5 +373,6 @@ def validate_run(run_dir: Path, **overrides) -> dict:
         raise
     for path, target in written:
         os.replace(path, target)
-    write_recording(run_dir)
+    if task.recording.enabled:
+        write_recording(run_dir, stride=task.recording.stride)
     return summary

@@ -3,7 +3,7 @@
 A task names a model, a phase and how to discretize and solve it. Paths are relative to the task
 file. Every error names the file, the key and what is wrong, in one line (TaskError).
 
-    [task]            name, model, phase ("line_path" | "double_support" | "single_support")
+    [task]            name, model, phase ("line_path" | "double_support" | "single_support"), description
     line_path:
       [path]          site, x (m), z_start (m), z_end (m), elbow ("positive" | "negative"), epsilon (m)
     double_support, single_support:
@@ -20,6 +20,7 @@ file. Every error names the file, the key and what is wrong, in one line (TaskEr
                       hessian ("auto" | "colored" | "bfgs")
     [validation]      controller ("qp" | "pd"), timestep (s), mu (floor μ; -1: the planner's), hold (s),
                       and an upper bound for each metric of mjtraj.sim.validation (see ValidationSpec)
+    [recording]       enabled (true | false), stride (log every stride-th simulated step)
 """
 
 from __future__ import annotations
@@ -134,6 +135,14 @@ class ValidationSpec:
 
 
 @dataclass(frozen=True)
+class RecordingSpec:
+    """The Rerun recording of a run (recording.rrd)."""
+
+    enabled: bool = True
+    stride: int = 1  # log every stride-th simulated step (1: every step)
+
+
+@dataclass(frozen=True)
 class Task:
     name: str
     file: Path
@@ -143,6 +152,8 @@ class Task:
     criterion: Criterion
     optimization: Optimization
     validation: ValidationSpec = ValidationSpec()
+    recording: RecordingSpec = RecordingSpec()
+    description: str = ""  # one line, shown by mjtraj list
     path: LinePathSpec | None = None
     contacts: ContactSpec | None = None
     pelvis: PelvisSpec | None = None
@@ -164,6 +175,7 @@ def _type_name(t) -> str:
         int: "an integer",
         float: "a number",
         str: "a string",
+        bool: "true or false",
         tuple: "a list of two numbers",
         "tuple3": "a list of three numbers",
     }.get(t, str(t))
@@ -176,6 +188,8 @@ def _check(value: Any, kind: type, where: str):
         return value
     if kind is str and isinstance(value, str):
         return value
+    if kind is bool and isinstance(value, bool):
+        return value
     size = {tuple: 2, "tuple3": 3}.get(kind)
     numbers = isinstance(value, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
     if size and numbers and len(value) == size:
@@ -183,7 +197,14 @@ def _check(value: Any, kind: type, where: str):
     raise TaskError(f"{where}: must be {_type_name(kind)}, got {value!r}")
 
 
-_KINDS = {"float": float, "int": int, "str": str, "tuple[float, float]": tuple, "tuple[float, float, float]": "tuple3"}
+_KINDS = {
+    "float": float,
+    "int": int,
+    "str": str,
+    "bool": bool,
+    "tuple[float, float]": tuple,
+    "tuple[float, float, float]": "tuple3",
+}
 
 
 def _required(cls) -> tuple[str, ...]:
@@ -228,8 +249,9 @@ def load_task(path: str | Path) -> Task:
     if not isinstance(head, dict):
         raise TaskError(f"{path}: [task]: missing (name, model, phase)")
     for key in head:
-        if key not in ("name", "model", "phase"):
-            raise TaskError(f"{path}: task.{key}: unknown key; keys of [task]: name, model, phase")
+        if key not in ("name", "model", "phase", "description"):
+            raise TaskError(f"{path}: task.{key}: unknown key; keys of [task]: name, model, phase, description")
+    description = _check(head.get("description", ""), str, f"{path}: task.description")
     for key in ("name", "model", "phase"):
         if key not in head:
             raise TaskError(f"{path}: task.{key}: missing")
@@ -238,7 +260,7 @@ def load_task(path: str | Path) -> Task:
     if phase not in PHASES:
         raise TaskError(f"{path}: task.phase: unknown phase {phase!r}; phases: {', '.join(PHASES)}")
     sections = PHASE_SECTIONS[phase]
-    allowed = {"task", "discretization", "criterion", "optimization", "validation", *sections}
+    allowed = {"task", "discretization", "criterion", "optimization", "validation", "recording", *sections}
     for key in data:
         if key not in allowed:
             raise TaskError(
@@ -293,7 +315,10 @@ def load_task(path: str | Path) -> Task:
     for name, bound in val.thresholds.items():
         if bound < 0:
             raise TaskError(f"{path}: validation.{name}: a bound must be ≥ 0, got {bound}")
-    return Task(head["name"], path, model, phase, disc, crit, opt, val, **specs)
+    rec = _section(RecordingSpec, data.get("recording", {}), f"{path}: recording")
+    if rec.stride < 1:
+        raise TaskError(f"{path}: recording.stride: must be at least 1, got {rec.stride}")
+    return Task(head["name"], path, model, phase, disc, crit, opt, val, rec, description, **specs)
 
 
 def _check_specs(specs: dict, path: Path) -> None:

@@ -58,12 +58,19 @@ class DoubleSupport(PlanarStance):
     extra_rows = {"contact_margin": 1}
 
     def __post_init__(self):
+        gap, length = abs(self.ankle_x[1] - self.ankle_x[0]), self.foot_length
+        if gap < length:
+            raise TaskError(
+                f"feet.right_x = {self.ankle_x[1]}, feet.left_x = {self.ankle_x[0]}: the feet overlap "
+                f"(ankles {gap:.3g} m apart, a foot is {length:.3g} m long)"
+            )
         for key, pose in (("pelvis.start", self.start), ("pelvis.end", self.end)):
             margins = self.domain(np.array([pose]))[0][0]
             if np.any(margins > 0):
-                side = SIDES[int(np.argmax(margins))]
+                i = int(np.argmax(margins))
                 raise TaskError(
-                    f"{key} = {[float(x) for x in pose]}: leg {side} cannot reach its ankle "
+                    f"{key} = {[float(x) for x in pose]}: leg {SIDES[i]} cannot reach its ankle at "
+                    f"feet.{('left', 'right')[i]}_x = {self.ankle_x[i]} "
                     f"(hip-ankle distance exceeds thigh + shank - ε by {margins.max():.4g} m)"
                 )
 

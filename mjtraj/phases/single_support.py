@@ -50,6 +50,14 @@ class SingleSupport(PlanarStance):
             raise TaskError(f'stance.foot = "{self.stance}": must be "l" or "r"')
         if self.clearance < 0:
             raise TaskError(f"swing.clearance = {self.clearance}: must be ≥ 0 m")
+        length = self.foot_length
+        for key, x in (("swing.start_x", self.swing_x), ("swing.step", self.swing_x + self.step)):
+            if abs(x - self.stance_x) < length:
+                where = "lifts off from" if key == "swing.start_x" else "lands on"
+                raise TaskError(
+                    f"{key}: the swing foot {where} the stance foot (ankles {abs(x - self.stance_x):.3g} m apart at "
+                    f"x = {x:.3g} m, a foot is {length:.3g} m long)"
+                )
         for key, z in (("start", self.z_start), ("end", self.z_end)):
             margins = self.domain(z[None])[0][0]
             if np.any(margins > 0):

@@ -54,6 +54,11 @@ class PlanarStance:
         return planar_leg(self.robot, "l", self.epsilon)[1]
 
     @cached_property
+    def foot_length(self) -> float:
+        """Heel to toe, m (the feet are alike)."""
+        return float(self.robot.site_position_in_body("toe_l")[0] - self.robot.site_position_in_body("heel_l")[0])
+
+    @cached_property
     def contact(self) -> ContactDynamics:
         return ContactDynamics(self.robot, self.sites, self.mu, self.f_min)
 

@@ -1,0 +1,150 @@
+"""The task runner: malformed task files, check and list, batches, and runs that are killed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mjtraj.cli import main
+
+from .conftest import ROOT
+
+BAD = sorted((Path(__file__).parent / "bad_tasks").glob("*.toml"))
+
+
+def _expect(path: Path) -> str:
+    first = path.read_text().splitlines()[0]
+    assert first.startswith("# expect: "), path
+    return first.removeprefix("# expect: ")
+
+
+def test_the_corpus_is_large_enough():
+    assert len(BAD) >= 30
+
+
+@pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
+def test_a_malformed_task_is_one_line_naming_the_key(path, tmp_path, capsys):
+    """run and check: exit code 2, one line naming the key and the problem, no run directory."""
+    out = tmp_path / "run"
+    for argv in (["run", str(path), "-o", str(out), "-q"], ["check", str(path)]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("mjtraj: error: "), err
+        assert _expect(path) in lines[0], (lines[0], _expect(path))
+    assert list(tmp_path.iterdir()) == [], "nothing written, not even a partial directory"
+
+
+def test_a_malformed_task_has_no_traceback_from_the_command_line(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "mjtraj", "run", str(BAD[0]), "-o", str(tmp_path / "r")], capture_output=True, text=True
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and len(proc.stderr.splitlines()) == 1
+
+
+def test_check_and_list_the_shipped_tasks(capsys):
+    shipped = sorted((ROOT / "tasks").glob("*.toml"))
+    assert main(["check", *map(str, shipped)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == len(shipped) and all(": ok: " in line and "reachable" in line for line in lines)
+    assert main(["list"]) == 0
+    listed = capsys.readouterr().out.strip().splitlines()
+    assert len(listed) == len(shipped)
+    for path, line in zip(shipped, listed, strict=True):
+        assert path.name in line and len(line.split()) > 3  # name, phase, a description
+
+
+@pytest.mark.parametrize("command", ["run", "check", "list", "compare", "validate", "view"])
+def test_every_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([command, "--help"])
+    assert exit_info.value.code == 0 and "usage: mjtraj " + command in capsys.readouterr().out
+
+
+def _task(tmp_path: Path, name: str, extra: str = "", phases: int = 3) -> Path:
+    """The shipped double-support task, smaller, written beside the shipped ones (model path)."""
+    text = (ROOT / "tasks" / "planar_double_support.toml").read_text()
+    text = text.replace('name = "planar_double_support"', f'name = "{name}"').replace(
+        "phases = 10", f"phases = {phases}"
+    )
+    for key, value in (line.split(" = ", 1) for line in extra.splitlines() if line):
+        text = text.replace(f"{key} = ", f"{key} = {value}  # was ", 1)
+    path = ROOT / "tasks" / f".{name}_{tmp_path.name}.toml"
+    path.write_text(text)
+    return path
+
+
+def _mjtraj(*args, **kwargs):
+    return subprocess.run([sys.executable, "-m", "mjtraj", *args], capture_output=True, text=True, **kwargs)
+
+
+def test_a_batch_runs_in_parallel_and_one_failure_does_not_stop_the_others(tmp_path):
+    good = _task(tmp_path, "batch_good")
+    short = _task(tmp_path, "batch_short", extra="max_iterations = 2")
+    out = tmp_path / "runs"
+    try:
+        proc = _mjtraj("run", str(good), str(short), "-o", str(out), "-j", "2", "-q")
+        assert proc.returncode == 1, proc.stderr  # one did not converge
+        table = proc.stdout
+        assert "| batch_good | converged |" in table and "| batch_short | iteration_limit |" in table, table
+        assert "1 of 2 tasks converged and passed" in table
+        assert json.loads((out / "batch_good" / "report.json").read_text())["validation"]["passed"]
+        assert (out / "batch_short" / "report.json").is_file()  # written, and says it did not converge
+        assert not list(out.glob(".*partial*"))
+        # the no-overwrite rule holds for a batch too, before anything runs
+        before = (out / "batch_good" / "report.json").stat().st_mtime_ns
+        again = _mjtraj("run", str(good), str(short), "-o", str(out), "-j", "2", "-q")
+        assert again.returncode == 2 and "exists; pass --force" in again.stderr
+        assert (out / "batch_good" / "report.json").stat().st_mtime_ns == before
+    finally:
+        good.unlink()
+        short.unlink()
+
+
+def _start_and_wait_for_progress(task: Path, out: Path) -> subprocess.Popen:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mjtraj", "run", str(task), "-o", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 60
+    for line in proc.stderr:  # the optimizer is under way once it reports an iteration
+        if "iteration" in line or time.time() > deadline:
+            break
+    return proc
+
+
+def test_a_killed_run_leaves_a_marked_partial_directory_that_the_next_run_removes(tmp_path):
+    task = ROOT / "tasks" / "planar_double_support.toml"
+    out = tmp_path / "ds"
+    proc = _start_and_wait_for_progress(task, out)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert not out.exists()
+    (partial,) = list(tmp_path.glob(".ds.partial-*"))
+    assert "did not finish" in (partial / "UNFINISHED").read_text()
+    assert not (partial / "report.json").exists()
+    again = _mjtraj("run", str(task), "-o", str(out), "-q", timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert "did not finish; removing what it left" in again.stderr
+    assert not list(tmp_path.glob(".ds.partial-*")) and (out / "report.json").is_file()
+
+
+def test_a_terminated_run_cleans_up_and_says_so(tmp_path):
+    task = ROOT / "tasks" / "planar_double_support.toml"
+    out = tmp_path / "ds"
+    proc = _start_and_wait_for_progress(task, out)
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert "terminated; the run did not finish and left no run directory" in err
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
