@@ -148,3 +148,16 @@ def test_a_terminated_run_cleans_up_and_says_so(tmp_path):
     assert "terminated; the run did not finish and left no run directory" in err
     assert "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_every_shipped_task_runs_end_to_end_and_passes(tmp_path):
+    """mjtraj run tasks/*.toml -j 2: each converges, passes its validation, and has a recording."""
+    shipped = sorted(str(p) for p in (ROOT / "tasks").glob("*.toml") if not p.name.startswith("."))
+    proc = _mjtraj("run", *shipped, "-o", str(tmp_path), "-j", "2", "-q", timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert f"{len(shipped)} of {len(shipped)} tasks converged and passed" in proc.stdout
+    for path in shipped:
+        run = tmp_path / Path(path).stem
+        report = json.loads((run / "report.json").read_text())
+        assert report["optimization"]["status"] == "converged" and report["validation"]["passed"]
+        assert (run / "recording.rrd").stat().st_size > 0
