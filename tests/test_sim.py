@@ -163,6 +163,7 @@ def test_qp_controller_equality_solve_is_piqps_optimum(shipped_run, biped):
         shortcut = controller._equality_only()
         if shortcut is None:
             continue
-        np.testing.assert_allclose(shortcut, controller._piqp(), atol=1e-6, rtol=1e-6)
+        # the forces' weight w_f = 1e-5 is weak, so piqp's 1e-10 tolerance leaves f uncertain by ~1e-5 N
+        np.testing.assert_allclose(shortcut, controller._piqp(), atol=1e-4, rtol=1e-6)
         compared += 1
     assert compared >= len(times) // 2

@@ -293,6 +293,25 @@ class SQP:
         if self.options.callback is not None:
             self.options.callback(it)
 
+    def _stationary_without_box(self, B, pt: _Point, dr, cr, kappa) -> bool:
+        """The convergence test again with a box 100x wider: the QP's own step, not the box's."""
+        radius = self.radius
+        self.radius = radius * 100.0
+        try:
+            sol = self._tilted_qp(B, pt, dr, cr, kappa, radius)
+        finally:
+            self.radius = radius
+        if sol is None:
+            return False
+        return -float(pt.g @ sol.x) <= self.options.tolerance * (1.0 + abs(pt.f))
+
+    def _trust_bound(self, y, delta) -> bool:
+        """Whether the step is held by the box ‖δ‖∞ ≤ radius rather than by the bounds or the model."""
+        r = self.radius
+        held_low = (delta <= -0.99 * r) & (self.lower - y < -r)
+        held_high = (delta >= 0.99 * r) & (self.upper - y > r)
+        return bool(np.any(held_low | held_high))
+
     def _adapt_radius(self, alpha: float, step_norm: float) -> None:
         """The box ‖δ‖∞ ≤ radius is a safeguard, not the step control (the line search is)."""
         if alpha == 1.0 and step_norm >= 0.9 * self.radius:
@@ -410,7 +429,10 @@ class SQP:
                 return False, "qp_failed", pt
             delta, t_model = sol.x[:n], sol.x[n]
             predicted = phi - t_model
-            if predicted <= opts.tolerance * (1.0 + abs(phi)) or np.max(np.abs(delta)) <= opts.step_tolerance:
+            # a local minimum of the maximum above 0; a tiny predicted decrease is no verdict when the
+            # model reaches feasibility (t ≤ 0), as near a feasible point whose max is only a few 1e-9
+            stalled = predicted <= opts.tolerance * (1.0 + abs(phi)) or np.max(np.abs(delta)) <= opts.step_tolerance
+            if stalled and t_model > self.tol_c:
                 return False, "infeasible", pt
             alpha, trial = 1.0, None
             for _ in range(opts.max_backtracks):
@@ -448,7 +470,7 @@ class SQP:
         while True:
             if self._out_of_iterations():
                 return "iteration_limit", pt
-            found, failure = None, None
+            found, failure, boxed = None, None, False
             B = hessian.matrix(pt)
             for attempt in range(opts.max_corrections + 1):
                 dr = self._rows("d", pt.d, pt.D)
@@ -461,7 +483,11 @@ class SQP:
                 slope = float(pt.g @ delta)
                 norm = float(np.max(np.abs(delta)))
                 if -slope <= opts.tolerance * (1.0 + abs(pt.f)) or norm <= opts.step_tolerance:
-                    return "converged", pt
+                    if not self._trust_bound(pt.y, delta) or self._stationary_without_box(B, pt, dr, cr, kappa):
+                        return "converged", pt
+                    # small only because the box is small (shrunk after failures): no verdict
+                    failure, boxed = "line_search_failed", True
+                    break
                 may_correct = attempt < opts.max_corrections
                 found, blocked = self._line_search_feasible(pt, delta, slope, kappa, may_correct)
                 if found is not None or not blocked:
@@ -470,10 +496,14 @@ class SQP:
             if found is None:
                 failure = failure or "line_search_failed"
                 if hessian.restarts < opts.max_restarts:
-                    hessian.restart(pt)  # a spoilt quasi-Newton matrix is the usual cause: start afresh
+                    # a spoilt quasi-Newton matrix is the usual cause: start afresh; where QP (14)'s
+                    # value has a kink (its active set changes), only a shorter step gets past it
+                    hessian.restart(pt)
+                    self.radius *= 4.0 if boxed else 0.25
                     continue
                 return failure, pt
             alpha, trial = found
+            hessian.restarts = 0  # the budget is for failures in a row
             self._complete(trial)
             lam = {
                 "d": _full(pt.d.size, dr, sol.z[: dr.size]),
