@@ -1,7 +1,11 @@
 """One robot, two engines: an MJCF file read by MuJoCo (simulation) and pinocchio (planning).
 
-The MJCF file is the single source of truth. Motor constants live beside the bodies as MJCF
-``<custom><numeric>`` entries, one value per actuator in actuator order:
+The MJCF file is the single source of truth. Both engines put every joint's coordinates at the
+same addresses, but write a free joint differently: pinocchio's quaternion is xyzw and its
+linear velocity is in the body frame, MuJoCo's are wxyz and in the world frame
+(``Robot.to_mujoco`` / ``to_pinocchio`` convert; planning is in pinocchio's, simulation in
+MuJoCo's). Motor constants live beside the bodies as MJCF ``<custom><numeric>`` entries, one
+value per actuator in actuator order:
 
 - ``motor_resistance``: winding resistance R, in ohm (28);
 - ``motor_kem``: electro-mechanical constant K_em, in N·m/A (28);
@@ -33,6 +37,19 @@ class Motors:
     speed_max: np.ndarray  # θ̇_max at zero torque, rad/s (25)
 
 
+def _rotation_pin(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) in pinocchio's xyzw order."""
+    x, y, z, w = (quat[..., i] for i in range(4))
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
 @dataclass(frozen=True)
 class Robot:
     """A robot loaded in both engines, with the names that tie them together."""
@@ -60,6 +77,60 @@ class Robot:
         """Index in pinocchio's q of each actuated joint."""
         m = self.pin_model
         return np.array([m.joints[m.getJointId(j)].idx_q for j in self.actuated_joints])
+
+    @property
+    def free_joints(self) -> tuple[tuple[int, int], ...]:
+        """(qpos address, dof address) of every free joint: the only joints whose coordinates the
+        two engines write differently (module docstring)."""
+        m = self.mj_model
+        free = int(mujoco.mjtJoint.mjJNT_FREE)
+        return tuple((int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])) for j in range(m.njnt) if m.jnt_type[j] == free)
+
+    def velocity_map(self, q: np.ndarray) -> np.ndarray:
+        """T (nv, nv) with v_pinocchio = T v_mujoco at configuration q (pinocchio's, or MuJoCo's:
+        the rotation is the same): a free joint's linear velocity is R^T v_world in pinocchio."""
+        T = np.eye(self.mj_model.nv)
+        for qa, va in self.free_joints:
+            T[va : va + 3, va : va + 3] = _rotation_pin(q[qa + 3 : qa + 7]).T
+        return T
+
+    def to_mujoco(self, q, v=None, a=None):
+        """pinocchio (q, v, a) → MuJoCo (qpos, qvel, qacc), batched over a leading axis or not.
+
+        A free joint's quaternion is xyzw in pinocchio and wxyz in MuJoCo; its linear velocity is
+        local in pinocchio and world in MuJoCo, and so is its acceleration, where
+        a_world = R (a_local + ω × v_local)."""
+        q = np.array(q, dtype=float)
+        out_q = q.copy()
+        out_v = None if v is None else np.array(v, dtype=float)
+        out_a = None if a is None else np.array(a, dtype=float)
+        for qa, va in self.free_joints:
+            quat = q[..., qa + 3 : qa + 7]
+            out_q[..., qa + 3] = quat[..., 3]
+            out_q[..., qa + 4 : qa + 7] = quat[..., :3]
+            if v is None:
+                continue
+            R = _rotation_pin(quat)
+            lin, ang = np.asarray(v)[..., va : va + 3], np.asarray(v)[..., va + 3 : va + 6]
+            out_v[..., va : va + 3] = np.einsum("...ij,...j->...i", R, lin)
+            if a is not None:
+                acc = np.asarray(a)[..., va : va + 3] + np.cross(ang, lin)
+                out_a[..., va : va + 3] = np.einsum("...ij,...j->...i", R, acc)
+        return out_q if v is None else (out_q, out_v) if a is None else (out_q, out_v, out_a)
+
+    def to_pinocchio(self, qpos, qvel=None):
+        """MuJoCo (qpos, qvel) → pinocchio (q, v); the inverse of ``to_mujoco``."""
+        qpos = np.array(qpos, dtype=float)
+        q = qpos.copy()
+        v = None if qvel is None else np.array(qvel, dtype=float)
+        for qa, va in self.free_joints:
+            quat = qpos[..., qa + 3 : qa + 7]  # wxyz
+            q[..., qa + 3 : qa + 6] = quat[..., 1:]
+            q[..., qa + 6] = quat[..., 0]
+            if qvel is not None:
+                R = _rotation_pin(q[..., qa + 3 : qa + 7])
+                v[..., va : va + 3] = np.einsum("...ji,...j->...i", R, np.asarray(qvel)[..., va : va + 3])
+        return q if qvel is None else (q, v)
 
     @property
     def total_mass(self) -> float:
@@ -170,6 +241,24 @@ def split_composite_joints(model: pin.Model, mj_model: mujoco.MjModel) -> pin.Mo
     return new
 
 
+def _check_coordinates(mj_model: mujoco.MjModel, pin_model: pin.Model, path: Path) -> None:
+    """Both engines must put every joint's coordinates at the same addresses; free joints are the
+    one difference in how they are written (Robot.to_mujoco), ball joints are not supported."""
+    if mj_model.nq != pin_model.nq or mj_model.nv != pin_model.nv:
+        raise ModelError(
+            f"{path}: MuJoCo has nq, nv = {mj_model.nq}, {mj_model.nv}, pinocchio {pin_model.nq}, {pin_model.nv}"
+        )
+    for j in range(mj_model.njnt):
+        if mj_model.jnt_type[j] == int(mujoco.mjtJoint.mjJNT_BALL):
+            raise ModelError(f"{path}: joint {mj_model.joint(j).name} is a ball joint, which mjtraj does not support")
+        name = mj_model.joint(j).name
+        if not pin_model.existJointName(name):
+            continue  # an unnamed free joint: pinocchio names it otherwise; checked by its address below
+        pj = pin_model.joints[pin_model.getJointId(name)]
+        if (pj.idx_q, pj.idx_v) != (mj_model.jnt_qposadr[j], mj_model.jnt_dofadr[j]):
+            raise ModelError(f"{path}: joint {name} has other coordinates in pinocchio than in MuJoCo")
+
+
 def load_robot(path: str | Path) -> Robot:
     """Load an MJCF file into MuJoCo and pinocchio and check the two agree on the joints."""
     path = Path(path)
@@ -193,5 +282,6 @@ def load_robot(path: str | Path) -> Robot:
             raise ModelError(f"{path}: actuator {mj_model.actuator(i).name} does not drive a joint")
         joints.append(mj_model.joint(mj_model.actuator_trnid[i, 0]).name)
     v_index = np.array([pin_model.joints[pin_model.getJointId(j)].idx_v for j in joints])
+    _check_coordinates(mj_model, pin_model, path)
     name = mj_model.names[: mj_model.names.index(b"\0")].decode() or path.stem
     return Robot(path, name, mj_model, pin_model, motors, tuple(joints), v_index)

@@ -158,6 +158,10 @@ def write_recording(run_dir: Path, path: Path | None = None, stride: int = 1) ->
     robot = load_robot(task.model)
     m = robot.mj_model
     plan = _load(run_dir / "trajectory.npz")
+    # planned in pinocchio's coordinates, drawn with MuJoCo's kinematics (free joints differ)
+    plan["q"], plan["qd"] = robot.to_mujoco(plan["q"], plan["qd"])
+    if "step_end_q" in plan:
+        plan["step_end_q"] = robot.to_mujoco(plan["step_end_q"])
     sim = _load(run_dir / "simulation.npz") if (run_dir / "simulation.npz").is_file() else None
     report_md = (run_dir / "report.md").read_text() if (run_dir / "report.md").is_file() else ""
     mu = float(plan["mu"]) if "mu" in plan else None

@@ -13,9 +13,20 @@ from mjtraj.model import load_robot
 ASSETS = sorted((Path(__file__).resolve().parents[1] / "assets").glob("*/*.xml"))
 
 
+def random_state(robot, rng, spread=1.5):
+    """A random configuration (unit quaternions for free joints), velocity and acceleration."""
+    nv = robot.pin_model.nv
+    q = rng.uniform(-spread, spread, robot.pin_model.nq)
+    for qa, _ in robot.free_joints:
+        quat = rng.normal(size=4)
+        q[qa + 3 : qa + 7] = quat / np.linalg.norm(quat)
+    return q, rng.uniform(-5, 5, nv), rng.uniform(-20, 20, nv)
+
+
 @pytest.mark.parametrize("path", ASSETS, ids=lambda p: p.stem)
 def test_mass_matrix_and_inverse_dynamics_agree_with_mujoco(path, rng):
-    """pinocchio's crba/rnea equal MuJoCo's mj_fullM/mj_inverse at random states (1), every asset.
+    """pinocchio's crba/rnea equal MuJoCo's mj_fullM/mj_inverse at random states (1), every asset;
+    with a free joint through the conventions of Robot.to_mujoco: M_mj = Tᵀ M T, τ_mj = Tᵀ τ.
 
     Contacts and joint limits are switched off in MuJoCo: they are constraint forces, not (1)."""
     robot = load_robot(path)
@@ -23,33 +34,49 @@ def test_mass_matrix_and_inverse_dynamics_agree_with_mujoco(path, rng):
     m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_LIMIT
     d, data, nv = mujoco.MjData(m), robot.pin_model.createData(), m.nv
     for _ in range(20):
-        q, v, a = rng.uniform(-1.5, 1.5, nv), rng.uniform(-5, 5, nv), rng.uniform(-20, 20, nv)
-        d.qpos[:], d.qvel[:] = q, v
+        q, v, a = random_state(robot, rng)
+        d.qpos[:], d.qvel[:], qacc = robot.to_mujoco(q, v, a)
         mujoco.mj_forward(m, d)
         M = np.zeros((nv, nv))
         mujoco.mj_fullM(m, d, M)
-        d.qacc[:] = a  # after mj_forward, which overwrites qacc
+        d.qacc[:] = qacc  # after mj_forward, which overwrites qacc
         mujoco.mj_inverse(m, d)
-        np.testing.assert_allclose(pin.crba(robot.pin_model, data, q), M, atol=1e-11, err_msg=f"M at q={q}")
+        T = robot.velocity_map(q)
+        np.testing.assert_allclose(T.T @ pin.crba(robot.pin_model, data, q) @ T, M, atol=1e-11, err_msg=f"M at q={q}")
         np.testing.assert_allclose(
-            pin.rnea(robot.pin_model, data, q, v, a), d.qfrc_inverse, atol=1e-9, err_msg=f"rnea at q={q} v={v} a={a}"
+            T.T @ pin.rnea(robot.pin_model, data, q, v, a),
+            d.qfrc_inverse,
+            atol=1e-9,
+            err_msg=f"rnea at q={q} v={v} a={a}",
         )
 
 
 @pytest.mark.parametrize("path", ASSETS, ids=lambda p: p.stem)
+def test_conversions_between_the_engines_invert_each_other(path, rng):
+    robot = load_robot(path)
+    for _ in range(5):
+        q, v, _ = random_state(robot, rng)
+        back_q, back_v = robot.to_pinocchio(*robot.to_mujoco(q, v))
+        np.testing.assert_allclose(back_q, q, atol=1e-15)
+        np.testing.assert_allclose(back_v, v, atol=1e-12)
+
+
+@pytest.mark.parametrize("path", ASSETS, ids=lambda p: p.stem)
 def test_rnea_derivatives_are_right_on_every_asset(path, rng):
-    """∂τ/∂q, ∂τ/∂q̇ from pinocchio equal central differences (composite joints split, DESIGN §8)."""
+    """∂τ/∂q, ∂τ/∂q̇ from pinocchio equal central differences (composite joints split, DESIGN §8);
+    q is displaced on the configuration manifold (pin.integrate), as pinocchio differentiates."""
     robot = load_robot(path)
     model, data, nv = robot.pin_model, robot.pin_model.createData(), robot.pin_model.nv
     assert not any("Composite" in j.shortname() for j in model.joints)
     for _ in range(3):
-        q, v, a = rng.uniform(-1, 1, (3, nv))
+        q, v, a = random_state(robot, rng, spread=1.0)
         dq, dv, _ = (x.copy() for x in pin.computeRNEADerivatives(model, data, q, v, a))
         step, fq, fv = 1e-6, np.zeros((nv, nv)), np.zeros((nv, nv))
         for i in range(nv):
             e = np.zeros(nv)
             e[i] = step
-            fq[:, i] = (pin.rnea(model, data, q + e, v, a) - pin.rnea(model, data, q - e, v, a)) / (2 * step)
+            plus, minus = pin.integrate(model, q, e), pin.integrate(model, q, -e)
+            fq[:, i] = (pin.rnea(model, data, plus, v, a) - pin.rnea(model, data, minus, v, a)) / (2 * step)
             fv[:, i] = (pin.rnea(model, data, q, v + e, a) - pin.rnea(model, data, q, v - e, a)) / (2 * step)
         np.testing.assert_allclose(dq, fq, atol=1e-5)
         np.testing.assert_allclose(dv, fv, atol=1e-5)

@@ -7,6 +7,7 @@ is interpolated linearly; on the 10x grid (a few ms apart) that is far below the
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +31,14 @@ class Plan:
     forces: np.ndarray | None = None
     mu: float | None = None
     f_min: float = 0.0
+    engine: str = "pinocchio"  # whose coordinates q, v, a are in (they differ for free joints)
+
+    def in_mujoco(self, robot) -> Plan:
+        """The same plan in MuJoCo's coordinates (Robot.to_mujoco), as the simulation needs it."""
+        if self.engine == "mujoco":
+            return self
+        q, v, a = robot.to_mujoco(self.q, self.v, self.a)
+        return dataclasses.replace(self, q=q, v=v, a=a, engine="mujoco")
 
     @classmethod
     def from_arrays(cls, arrays) -> Plan:
@@ -64,7 +73,8 @@ class Plan:
         return float(self.t[-1] - self.t[0])
 
     def at(self, times: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """Samples (S, ...) interpolated linearly at ``times`` (T,), held at the ends: (T, ...)."""
+        """Samples (S, ...) interpolated linearly at ``times`` (T,), held at the ends: (T, ...).
+        (Quaternions come out a little short of unit length; MuJoCo normalizes them.)"""
         flat = values.reshape(len(self.t), -1)
         out = np.stack([np.interp(times, self.t, flat[:, j]) for j in range(flat.shape[1])], axis=1)
         return out.reshape((len(times),) + values.shape[1:])

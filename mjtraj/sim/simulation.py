@@ -12,7 +12,8 @@ to approximate the planner's rigid, Coulomb contacts:
 - step ``timestep`` (1 ms), Euler integration, the controller called between ``mj_step1`` and
   ``mj_step2`` so it sees the state it acts on.
 
-The simulation starts from the planned initial state (floating base and joints) and runs for the
+The plan (in pinocchio's coordinates, as planned) is turned into MuJoCo's (free joints differ:
+Robot.to_mujoco). The simulation starts from the planned initial state (floating base and joints) and runs for the
 plan's duration plus ``hold`` seconds at the final reference. Motor torques are clipped to u_max
 and every clip is recorded. Per step it records q, q̇, the applied torques, the world-frame force
 the floor exerts on each body that touches it and at each contact point (the force
@@ -168,7 +169,8 @@ def simulate(robot: Robot, plan: Plan, options: SimOptions = SimOptions()) -> Si
     m = contact_model(robot, floor_mu, options)
     d = mujoco.MjData(m)
     if plan.q.shape[1] != m.nq or plan.v.shape[1] != m.nv:
-        raise ValueError(f"plan has {plan.q.shape[1]} coordinates, the model {m.nq}")
+        raise ModelError(f"the plan has {plan.q.shape[1]} coordinates, the model {robot.name} has {m.nq}")
+    plan = plan.in_mujoco(robot)
     d.qpos[:], d.qvel[:] = plan.q[0], plan.v[0]
     mujoco.mj_forward(m, d)
     _check_contacts(m)

@@ -97,7 +97,8 @@ def _time_where(mask: np.ndarray, dt: float) -> float:
 
 
 def metrics(robot: Robot, plan: Plan, sim: SimResult) -> dict:
-    """The metrics of the module docstring."""
+    """The metrics of the module docstring; the plan in MuJoCo's coordinates (Plan.in_mujoco)."""
+    plan = plan.in_mujoco(robot)
     mu = plan.mu
     m = robot.mj_model
     weight = robot.total_mass * GRAVITY
@@ -189,4 +190,5 @@ def validate(robot: Robot, plan: Plan, options: SimOptions, thresholds: dict[str
     """Simulate a plan and judge it: each metric named in ``thresholds`` must stay under its bound
     (the task's [validation] section: ``ValidationSpec.thresholds``)."""
     sim = simulate(robot, plan, options)
+    plan = plan.in_mujoco(robot)  # the metrics compare in MuJoCo's coordinates
     return Validation(plan, sim, metrics(robot, plan, sim), dict(thresholds))
