@@ -230,7 +230,18 @@ class ContactDynamics:
         return lp, qp, qp.z > 1e-9 * max(1.0, float(np.max(qp.z, initial=0.0)))
 
     def _energy_qp(self, P, c, G, h, E, e) -> QPSolution:
-        """QP (14); on a failure at the tight tolerance, piqp again at 1e-8, then 1e-6."""
+        """QP (14): from the balance rows alone when that solution keeps every inequality (no row
+        active: then it is the convex QP's optimum, exactly); else piqp, and on a failure at the
+        tight tolerance piqp again at 1e-8, then 1e-6."""
+        n, ne = P.shape[0], E.shape[0]
+        K = np.zeros((n + ne, n + ne))
+        K[:n, :n], K[:n, n:], K[n:, :n] = P, E.T, E
+        try:
+            xy = np.linalg.solve(K, np.concatenate([-c, e]))
+        except np.linalg.LinAlgError:
+            xy = None
+        if xy is not None and np.all(G @ xy[:n] <= h):
+            return QPSolution(True, xy[:n], np.zeros(G.shape[0]), xy[n:])
         qp = self._dense("qp").solve(P, c, G, h, E, e)
         for settings in ({"eps_abs": 1e-8, "eps_rel": 1e-8}, {"eps_abs": 1e-6, "eps_rel": 1e-6}):
             if qp.found:
