@@ -1,17 +1,20 @@
 """Contact dynamics of fixed-contact phases: (1) with contact forces, QP (14), friction (6).
 
-Contact points (sites) are held fixed on the floor and push with planar forces f_i = (f_x, f_z)
-in the world frame. With τ = RNEA(q, q̇, q̈), the unactuated root rows balance the contact forces,
+Contact points (sites) are held fixed on the floor and push with forces in the world frame:
+planar f_i = (f_x, f_z) (``dim`` 2, the planar biped) or 3D f_i = (f_x, f_y, f_z) (``dim`` 3, the
+humanoid's sole corners). With τ = RNEA(q, q̇, q̈), the unactuated root rows balance the contact forces,
 τ_root = J_rootᵀ f, and the motors supply u = τ_act - J_actᵀ f (1). Where several points touch
 (double support, or heel and toe of one foot), f is not unique; at every sample QP (14) picks
 
     min_f  Σ_j R_j u_j² / K_j² + u_j θ̇_j  + ρ ‖f‖²
-    s.t.   J_rootᵀ f = τ_root,   f_z ≥ f_min,   |f_x| ≤ μ f_z (the exact cone in 2D),
+    s.t.   J_rootᵀ f = τ_root,   f_z ≥ f_min,   |f_x| ≤ μ f_z (the exact cone in 2D;
+           in 3D the inscribed pyramid |f_x|, |f_y| ≤ μ/√2 f_z, four facets, inside the cone),
            ±u_j / u_max ± θ̇_j / θ̇_max ≤ 1 (25),
 
 the Joule + mechanical-power part of (28) (the max(·, 0) is left to the criterion; ρ = 1e-6
 W/N² makes the split between points of one foot unique). Its solution's derivatives with
-respect to (q, q̇, q̈) come from the KKT system on the active set. Whether (14) is feasible at
+respect to (q, q̇, q̈) (q̇'s tangent space for a free flyer) come from the KKT system on the
+active set. Whether (14) is feasible at
 all is measured by the margin LP
 
     t* = min_{f, t} t   s.t.   J_rootᵀ f = τ_root,   (G f - h) / w ≤ t,
@@ -31,7 +34,7 @@ import pinocchio as pin
 from scipy.optimize import linprog
 
 from mjtraj.errors import SolverError
-from mjtraj.kinematics import PlanarPoint
+from mjtraj.kinematics import PlanarPoint, SpatialPoint
 from mjtraj.model import Robot
 from mjtraj.solver.qp import DenseQP, QPSolution, solve_qp
 
@@ -40,8 +43,8 @@ GRAVITY = 9.81
 
 @dataclass(frozen=True)
 class ContactSolution:
-    """Per sample: forces f (S, 2P), motor torques u (S, nu), margin t* (S,); derivatives with
-    respect to (q, q̇, q̈) stacked as 3 nv columns: df (S, 2P, 3nv), du (S, nu, 3nv), dt (S, 3nv)."""
+    """Per sample: forces f (S, kP), motor torques u (S, nu), margin t* (S,); derivatives with
+    respect to (q, q̇, q̈) stacked as 3 nv columns: df (S, kP, 3nv), du (S, nu, 3nv), dt (S, 3nv)."""
 
     f: np.ndarray
     u: np.ndarray
@@ -64,12 +67,16 @@ class ContactDynamics:
     # tight tolerances: along a foot's heel-toe squeeze only ρ fixes f, so piqp's default 1e-8
     # would leave f uncertain by 1e-8 / ρ = 1e-2 N
     settings: dict = field(default_factory=lambda: {"eps_abs": 1e-10, "eps_rel": 1e-10})
-    points: list[PlanarPoint] = field(init=False)
+    dim: int = 2  # 2: planar forces (f_x, f_z), the exact cone; 3: (f_x, f_y, f_z), the inscribed pyramid
+    points: list = field(init=False)
     failures: int = field(init=False, default=0)  # samples where (14) was feasible but not solved
 
     def __post_init__(self):
         model = self.robot.pin_model
-        self.points = [PlanarPoint.from_model(model, self.robot.frame_id(s)) for s in self.sites]
+        if self.dim not in (2, 3):
+            raise ValueError(f"contact dimension {self.dim}: 2 (planar) or 3")
+        kind = PlanarPoint if self.dim == 2 else SpatialPoint
+        self.points = [kind.from_model(model, self.robot.frame_id(s)) for s in self.sites]
         self._data = model.createData()
         self._solvers: dict[str, DenseQP] = {}
         # per-sample solutions of the last two calls by state: the Jacobians at an accepted trial
@@ -85,23 +92,29 @@ class ContactDynamics:
         P = len(self.sites)
         weight = self.robot.total_mass * GRAVITY
         # constant rows on f: unilateral -f_z ≤ -f_min, friction ±f_x - μ f_z ≤ 0 (per point)
+        k = self.dim
+        if k == 2:  # the exact 2D cone
+            per_point = [(0.0, -1.0), (1.0, -self.mu), (-1.0, -self.mu)]
+        else:  # the pyramid inscribed in the cone: four facets of slope μ/√2
+            m_in = self.mu / np.sqrt(2.0)
+            per_point = [(0.0, 0.0, -1.0), (1.0, 0.0, -m_in), (-1.0, 0.0, -m_in), (0.0, 1.0, -m_in), (0.0, -1.0, -m_in)]
         rows = []
         for i in range(P):
-            for coef in ((0.0, -1.0), (1.0, -self.mu), (-1.0, -self.mu)):
-                r = np.zeros(2 * P)
-                r[2 * i : 2 * i + 2] = coef
+            for coef in per_point:
+                r = np.zeros(k * P)
+                r[k * i : k * i + k] = coef
                 rows.append(r)
         self.G_force = np.array(rows)
-        self.h_force = np.tile([-self.f_min, 0.0, 0.0], P)
-        self.w_force = np.full(3 * P, weight)
+        self.h_force = np.tile([-self.f_min] + [0.0] * (len(per_point) - 1), P)
+        self.w_force = np.full(len(per_point) * P, weight)
         self.signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
 
     @property
     def n_forces(self) -> int:
-        return 2 * len(self.sites)
+        return self.dim * len(self.sites)
 
     def jacobians(self, q: np.ndarray, order: int = 1):
-        """Stacked contact positions (S, 2P), Jacobians (S, 2P, nv) and, for order 2, dJ/dq."""
+        """Stacked contact positions (S, kP), Jacobians (S, kP, nv) and, for order 2, dJ/dq."""
         parts = [pt.derivatives(q, order) for pt in self.points]
         p = np.concatenate([d[0] for d in parts], axis=1)
         J = np.concatenate([d[1] for d in parts], axis=1)
@@ -112,7 +125,7 @@ class ContactDynamics:
     def solve(self, q, v, a, derivatives: bool = True) -> ContactSolution:
         """QP (14) and the margin LP at every sample, with their derivatives if asked."""
         model, data = self.robot.pin_model, self._data
-        S, nv = q.shape
+        S, nv = q.shape[0], model.nv  # q has nq columns (nq > nv with a free flyer)
         _, J, dJ = self.jacobians(q, order=2 if derivatives else 1)
         f_all = np.zeros((S, self.n_forces))
         u_all = np.zeros((S, self.act.size))
@@ -149,7 +162,7 @@ class ContactDynamics:
         """All inequality rows G f ≤ h with their scales w (forces, then the envelope)."""
         m = self.robot.motors
         s1, s2 = self.signs[:, :1], self.signs[:, 1:]
-        G_env = (-(s1 / m.torque_max)[:, :, None] * J_a.T[None]).reshape(-1, self.n_forces)  # (4·nu, 2P)
+        G_env = (-(s1 / m.torque_max)[:, :, None] * J_a.T[None]).reshape(-1, self.n_forces)  # (4·nu, kP)
         h_env = (1.0 - s2 * v_a / m.speed_max - s1 * tau_a / m.torque_max).ravel()
         G = np.vstack([self.G_force, G_env])
         h = np.concatenate([self.h_force, h_env])
@@ -177,7 +190,7 @@ class ContactDynamics:
         if dtau is None:
             return f, u, t
         # --- derivatives: directions are the 3nv columns of dtau, dJ, dva -----------------
-        dJ_r, dJ_a = dJ[:, self.root, :], dJ[:, self.act, :]  # (2P, ·, D)
+        dJ_r, dJ_a = dJ[:, self.root, :], dJ[:, self.act, :]  # (kP, ·, D)
         dtau_r, dtau_a = dtau[self.root], dtau[self.act]
         JW = J_a * self.W
         dP_f = 2.0 * (np.einsum("fjd,j,j->fd", dJ_a, self.W, J_a.T @ f) + np.einsum("fj,gjd,g->fd", JW, dJ_a, f))
@@ -278,10 +291,10 @@ class ContactDynamics:
         return QPSolution(True, res.x, -res.ineqlin.marginals, -res.eqlin.marginals)
 
     def _row_derivatives(self, dJ_a, dtau_a, dva, m):
-        """d G / d(direction) (rows, 2P, D) and d h (rows, D); only the envelope rows move."""
+        """d G / d(direction) (rows, kP, D) and d h (rows, D); only the envelope rows move."""
         nu, D = dtau_a.shape
         s1, s2 = self.signs[:, :1], self.signs[:, 1:]
-        dG_env = -(s1 / m.torque_max)[:, :, None, None] * np.transpose(dJ_a, (1, 0, 2))[None]  # (4, nu, 2P, D)
+        dG_env = -(s1 / m.torque_max)[:, :, None, None] * np.transpose(dJ_a, (1, 0, 2))[None]  # (4, nu, kP, D)
         dh_env = -(s2 / m.speed_max)[:, :, None] * dva[None] - (s1 / m.torque_max)[:, :, None] * dtau_a[None]
         n_force_rows = self.G_force.shape[0]
         dG = np.concatenate([np.zeros((n_force_rows, self.n_forces, D)), dG_env.reshape(4 * nu, self.n_forces, D)])

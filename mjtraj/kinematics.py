@@ -96,3 +96,96 @@ class PlanarPoint:
                     tensor[:, axis, idx] = 1.0
             out.append(tensor)
         return out
+
+
+@dataclass(frozen=True)
+class SpatialPoint:
+    """A frame's origin on a tree of revolute and prismatic joints under a free flyer (or a fixed
+    base), in 3D.
+
+    Its velocity Jacobian column for a revolute joint (world axis a_j through o_j) is
+    a_j × (p - o_j), for a prismatic one a_j; for the free flyer's linear and angular coordinates
+    (pinocchio's: local to the base) R e_k and (R e_k) × (p - p_b). Every column is
+    differentiated along each tangent direction t of the configuration (as pin.integrate moves
+    q): a revolute joint t turns the axes, origins and the point downstream of it about its
+    axis, a prismatic one moves them along its axis, the base rotation turns everything about
+    R e_k through p_b, the base translation moves everything. These
+    give dJ/dq exactly, which pinocchio's kinematic Hessians (spatial, not point velocities)
+    do not directly.
+    """
+
+    name: str
+    frame_id: int
+    chain: tuple[int, ...]  # joint ids from the root to the frame's joint
+    model: pin.Model
+
+    @classmethod
+    def from_model(cls, model: pin.Model, frame_id: int) -> SpatialPoint:
+        path, j = [], model.frames[frame_id].parentJoint
+        while j > 0:
+            path.append(j)
+            j = model.parents[j]
+        path.reverse()
+        for j in path:
+            kind = model.joints[j].shortname()
+            if kind != "JointModelFreeFlyer" and not kind.startswith(("JointModelR", "JointModelP")):
+                raise ModelError(
+                    f"frame {model.frames[frame_id].name}: joint {model.names[j]} ({kind}) is not supported"
+                )
+        return cls(model.frames[frame_id].name, frame_id, tuple(path), model)
+
+    def _columns(self, data):
+        """Per velocity column on the chain: (v index, kind, world axis, world origin)."""
+        out = []
+        for j in self.chain:
+            joint, M = self.model.joints[j], data.oMi[j]
+            if joint.shortname() == "JointModelFreeFlyer":
+                for k in range(3):
+                    out.append((joint.idx_v + k, "slide", M.rotation[:, k], M.translation))
+                for k in range(3):
+                    out.append((joint.idx_v + 3 + k, "hinge", M.rotation[:, k], M.translation))
+            else:
+                name = joint.shortname()
+                axis = {"X": 0, "Y": 1, "Z": 2}.get(name[-1]) if name[-2] in "RP" else None
+                local = np.eye(3)[axis] if axis is not None else joint.extract().axis
+                kind = "slide" if name.startswith("JointModelP") else "hinge"
+                out.append((joint.idx_v, kind, M.rotation @ local, M.translation))
+        return out
+
+    def derivatives(self, q: np.ndarray, order: int = 2) -> list[np.ndarray]:
+        """p (S, 3), J (S, 3, nv) and, for order 2, dJ (S, 3, nv, nv) with dJ[..., j, t] = ∂J_j/∂t."""
+        q = np.atleast_2d(q)
+        S, nv = q.shape[0], self.model.nv
+        data = self.model.createData()
+        p_all, J_all = np.zeros((S, 3)), np.zeros((S, 3, nv))
+        dJ_all = np.zeros((S, 3, nv, nv)) if order >= 2 else None
+        for s in range(S):
+            pin.framesForwardKinematics(self.model, data, q[s])
+            p = data.oMf[self.frame_id].translation.copy()
+            cols = self._columns(data)
+            p_all[s] = p
+            for idx, kind, a, o in cols:
+                J_all[s, :, idx] = a if kind == "slide" else np.cross(a, p - o)
+            if order < 2:
+                continue
+            for n_t, (t, kind_t, a_t, o_t) in enumerate(cols):
+                base_t = n_t < self._n_base
+                for n_j, (j, kind_j, a_j, o_j) in enumerate(cols):
+                    if kind_t == "slide":  # a translation (of all, or downstream of t): no axis turns
+                        da, dp = np.zeros(3), a_t
+                        do = a_t if base_t or n_j > n_t else np.zeros(3)
+                    else:  # a turn about a_t through o_t, of the whole robot (base) or downstream of t
+                        dp = np.cross(a_t, p - o_t)
+                        turned = base_t or n_j > n_t
+                        da = np.cross(a_t, a_j) if turned else np.zeros(3)
+                        do = np.cross(a_t, o_j - o_t) if turned else np.zeros(3)
+                    if kind_j == "slide":
+                        dJ_all[s, :, j, t] = da
+                    else:
+                        dJ_all[s, :, j, t] = np.cross(da, p - o_j) + np.cross(a_j, dp - do)
+        return [p_all, J_all] + ([dJ_all] if order >= 2 else [])
+
+    @property
+    def _n_base(self) -> int:
+        """Columns of the free flyer (6) at the head of the chain, or 0 on a fixed base."""
+        return 6 if self.chain and self.model.joints[self.chain[0]].shortname() == "JointModelFreeFlyer" else 0

@@ -84,3 +84,72 @@ def test_humanoid_stands_for_one_second_in_mujoco(humanoid, controller):
     assert result.metrics["slip_max"] < 1e-4 and result.metrics["controller_failures"] == 0
     np.testing.assert_allclose(sim.q[-1], humanoid.mj_model.key("stand").qpos, atol=2e-3)
     assert result.passed, result.summary()["failed"]
+
+
+def test_point_jacobians_and_their_derivatives_match_pinocchio_and_differences(humanoid, rng):
+    """SpatialPoint: J = pinocchio's LOCAL_WORLD_ALIGNED point Jacobian; dJ/dq = central
+    differences of it along the tangent directions (pin.integrate), free flyer included."""
+    import pinocchio as pin
+
+    from mjtraj.kinematics import SpatialPoint
+
+    model, data = humanoid.pin_model, humanoid.pin_model.createData()
+    q = humanoid.to_pinocchio(humanoid.mj_model.key("stand").qpos)
+    q[7:] += rng.uniform(-0.3, 0.3, 12)
+    quat = rng.normal(size=4)
+    q[3:7] = quat / np.linalg.norm(quat)
+
+    def jacobian(x, fid):
+        pin.computeJointJacobians(model, data, x)
+        pin.updateFramePlacements(model, data)
+        return pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3].copy()
+
+    for site in ("front_left_l", "back_right_r"):
+        fid = humanoid.frame_id(site)
+        p, J, dJ = SpatialPoint.from_model(model, fid).derivatives(q)
+        np.testing.assert_allclose(J[0], jacobian(q, fid), atol=1e-14)
+        step, fd = 1e-6, np.zeros((3, model.nv, model.nv))
+        for k in range(model.nv):
+            e = np.zeros(model.nv)
+            e[k] = step
+            fd[:, :, k] = (jacobian(pin.integrate(model, q, e), fid) - jacobian(pin.integrate(model, q, -e), fid)) / (
+                2 * step
+            )
+        np.testing.assert_allclose(dJ[0], fd, atol=1e-8)
+
+
+def test_contact_qp_14_in_3d_and_its_derivatives(humanoid, rng):
+    """QP (14) with 3D corner forces: at rest the forces carry m g and equal the equilibrium
+    forces; in motion df, du, dt*/d(q, q̇, q̈) match central differences (q on the manifold)."""
+    import pinocchio as pin
+
+    model, nv = humanoid.pin_model, humanoid.pin_model.nv
+    contact = ContactDynamics(humanoid, CORNERS, mu=0.8, f_min=5.0, dim=3)
+    q = humanoid.to_pinocchio(humanoid.mj_model.key("stand").qpos)
+    zero = np.zeros((1, nv))
+    still = contact.solve(q[None], zero, zero, derivatives=False)
+    weight = humanoid.total_mass * GRAVITY
+    np.testing.assert_allclose(still.f[0].reshape(8, 3).sum(axis=0), [0, 0, weight], atol=1e-8 * weight)
+    f_eq, _ = equilibrium_forces(humanoid, q, CORNERS, mu=0.8, f_min=5.0, k=3)
+    np.testing.assert_allclose(still.f[0], f_eq.ravel(), atol=1e-5 * weight)
+    v, a = rng.normal(0, 0.2, nv), rng.normal(0, 0.5, nv)
+    sol = contact.solve(q[None], v[None], a[None])
+    assert sol.margin[0] < 0
+    step = 1e-6
+    fd = {"f": np.zeros((24, 3 * nv)), "u": np.zeros((12, 3 * nv)), "t": np.zeros(3 * nv)}
+    for k in range(3 * nv):
+        e = np.zeros(3 * nv)
+        e[k] = step
+        states = []
+        for sign in (1.0, -1.0):
+            d = sign * e
+            states.append(
+                ((pin.integrate(model, q, d[:nv]))[None], (v + d[nv : 2 * nv])[None], (a + d[2 * nv :])[None])
+            )
+        plus, minus = (contact.solve(*s, derivatives=False) for s in states)
+        fd["f"][:, k] = (plus.f[0] - minus.f[0]) / (2 * step)
+        fd["u"][:, k] = (plus.u[0] - minus.u[0]) / (2 * step)
+        fd["t"][k] = (plus.margin[0] - minus.margin[0]) / (2 * step)
+    np.testing.assert_allclose(sol.df[0], fd["f"], atol=1e-5 * weight)
+    np.testing.assert_allclose(sol.du[0], fd["u"], atol=1e-6 * weight)
+    np.testing.assert_allclose(sol.dmargin[0], fd["t"], atol=1e-3)
