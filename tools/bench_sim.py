@@ -7,6 +7,8 @@ whole-body QP controller and with feedforward + PD, ``--repeat`` times each, int
 both see the same machine load. The table gives the best real-time factor (simulated seconds
 per wall second, recording included), the QP/PD ratio, and the validation verdict of each.
 Target (issue 4): ≥ 10x real time with the QP controller, ≥ 50x with feedforward + PD.
+A last row holds the humanoid's standing keyframe for 1 s (18 dofs, 8 corners with 3D forces,
+the equilibrium forces as the plan): how the QP controller scales to the humanoid.
 """
 
 from __future__ import annotations
@@ -18,9 +20,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mjtraj.equilibrium import equilibrium_forces  # noqa: E402
 from mjtraj.model import load_robot  # noqa: E402
 from mjtraj.optimize import optimize  # noqa: E402
 from mjtraj.run import sim_options, trajectory_arrays  # noqa: E402
@@ -46,10 +51,15 @@ def main() -> None:
         "| PD: real-time factor | PD: validation | QP / PD |"
     )
     print("|" + "---|" * 9)
-    for name in args.tasks.split(","):
-        task = load_task(ROOT / "tasks" / f"{name}.toml")
-        robot = load_robot(task.model)
-        plan = Plan.from_arrays(trajectory_arrays(optimize(task, robot=robot)))
+    cases = [(name, None) for name in args.tasks.split(",")] + [("humanoid_stand (keyframe, 1 s)", "humanoid")]
+    for name, special in cases:
+        if special == "humanoid":
+            robot, plan = _humanoid_stand()
+            task = load_task(ROOT / "tasks" / "planar_double_support.toml")  # for its [validation] defaults
+        else:
+            task = load_task(ROOT / "tasks" / f"{name}.toml")
+            robot = load_robot(task.model)
+            plan = Plan.from_arrays(trajectory_arrays(optimize(task, robot=robot)))
         best = dict.fromkeys(CONTROLLERS, 0.0)
         last = {}
         for _ in range(args.repeat):
@@ -69,6 +79,17 @@ def main() -> None:
             f"| {best['qp'] / best['pd']:.2f} |",
             flush=True,
         )
+
+
+def _humanoid_stand():
+    robot = load_robot(ROOT / "assets" / "humanoid" / "humanoid.xml")
+    corners = tuple(f"{c}_{s}" for s in "lr" for c in ("front_left", "front_right", "back_left", "back_right"))
+    q = robot.to_pinocchio(robot.mj_model.key("stand").qpos)
+    f, u = equilibrium_forces(robot, q, corners, mu=0.8, f_min=10.0, k=3)
+    still = np.zeros((2, robot.pin_model.nv))
+    return robot, Plan(
+        np.array([0.0, 1.0]), np.vstack([q, q]), still, still, np.vstack([u, u]), corners, np.stack([f, f]), 0.8, 10.0
+    )
 
 
 if __name__ == "__main__":
