@@ -37,3 +37,10 @@ def energy_density(u, v, resistance, kem, delta):
     power = joint_power(u, v, resistance, kem)
     value, slope = smooth_max0(power, delta)
     return value.sum(axis=1), slope * (2.0 * resistance * u / kem**2 + v), slope * u
+
+
+def cumulative_energy(t, u, v, resistance, kem) -> np.ndarray:
+    """(28) with the exact max(·, 0), accumulated by the trapezoid rule along samples t (S,):
+    how planned and simulated motions are compared (the last value is the energy)."""
+    power = np.maximum(joint_power(u, v, resistance, kem), 0.0).sum(axis=1)
+    return np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])

@@ -30,13 +30,13 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from mjtraj import criteria
+from mjtraj.contact import GRAVITY
 from mjtraj.errors import MjtrajError
 from mjtraj.model import Robot, load_robot
 from mjtraj.task import load_task
 
 FORCE_SCALE = 1e-3  # m of arrow per N
 CONE_LENGTH = 0.15  # m, the drawn height of a friction cone
-GRAVITY = 9.81
 PLANNED, SIMULATED = (90, 140, 255), (255, 140, 40)
 GHOST_ALPHA = 70
 _SCALAR_JOINTS = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))  # one coordinate each
@@ -102,10 +102,7 @@ def _usage_color(usage: np.ndarray) -> np.ndarray:
 
 
 def _energy_cumulative(t, u, v, robot: Robot) -> np.ndarray:
-    """(28) accumulated by the trapezoid rule, as the validation computes it."""
-    power = np.maximum(criteria.joint_power(u, v, robot.motors.resistance, robot.motors.kem), 0.0).sum(axis=1)
-    steps = 0.5 * (power[1:] + power[:-1]) * np.diff(t)
-    return np.concatenate([[0.0], np.cumsum(steps)])
+    return criteria.cumulative_energy(t, u, v, robot.motors.resistance, robot.motors.kem)
 
 
 def blueprint(joints: list[str], motors: list[str], feet: list[str], points: list[str], steps: list[int]):

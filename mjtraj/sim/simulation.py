@@ -30,13 +30,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from mjtraj.contact import GRAVITY
 from mjtraj.errors import ModelError
 from mjtraj.model import Robot
 from mjtraj.sim.controllers import FeedforwardPD, WholeBodyQP
 from mjtraj.sim.plan import Plan
 
 CONTROLLERS = {"qp": WholeBodyQP, "pd": FeedforwardPD}
-GRAVITY = 9.81
 
 
 @dataclass(frozen=True)

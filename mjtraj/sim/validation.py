@@ -34,9 +34,10 @@ import mujoco
 import numpy as np
 
 from mjtraj import criteria
+from mjtraj.contact import GRAVITY
 from mjtraj.model import Robot
 from mjtraj.sim.plan import Plan
-from mjtraj.sim.simulation import GRAVITY, SimOptions, SimResult, simulate
+from mjtraj.sim.simulation import SimOptions, SimResult, simulate
 
 TOLERANCE = 1e-9  # relative slack of a verdict: a contact sliding on its cone has usage 1 ± rounding
 
@@ -88,8 +89,7 @@ def _kinematics(m: mujoco.MjModel, q: np.ndarray, site_ids, body_id: int):
 
 
 def _energy(t, u, v, robot: Robot) -> float:
-    power = criteria.joint_power(u, v, robot.motors.resistance, robot.motors.kem)
-    return float(np.trapezoid(np.maximum(power, 0.0).sum(axis=1), t))
+    return float(criteria.cumulative_energy(t, u, v, robot.motors.resistance, robot.motors.kem)[-1])
 
 
 def _time_where(mask: np.ndarray, dt: float) -> float:
