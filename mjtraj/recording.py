@@ -32,7 +32,8 @@ import rerun.blueprint as rrb
 from mjtraj import criteria
 from mjtraj.contact import GRAVITY
 from mjtraj.errors import MjtrajError
-from mjtraj.model import Robot, load_robot
+from mjtraj.model import Robot
+from mjtraj.optimize import task_robot
 from mjtraj.task import load_task
 
 FORCE_SCALE = 1e-3  # m of arrow per N
@@ -152,7 +153,7 @@ def write_recording(run_dir: Path, path: Path | None = None, stride: int = 1) ->
         if not (run_dir / name).is_file():
             raise MjtrajError(f"{run_dir} is not a run directory: {name} is missing")
     task = load_task(run_dir / "task.toml")
-    robot = load_robot(task.model)
+    robot = task_robot(task)
     m = robot.mj_model
     plan = _load(run_dir / "trajectory.npz")
     # planned in pinocchio's coordinates, drawn with MuJoCo's kinematics (free joints differ)

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from mjtraj.errors import MjtrajError
-from mjtraj.model import Robot, load_robot
+from mjtraj.model import Robot
 from mjtraj.optimize import Optimization, optimize, task_robot
 from mjtraj.recording import write_recording
 from mjtraj.sim.plan import Plan
@@ -355,7 +355,7 @@ def validate_run(run_dir: Path, **overrides) -> dict:
             arrays = {k: data[k] for k in data.files}
     except (OSError, ValueError) as exc:
         raise MjtrajError(f"{run_dir / 'trajectory.npz'}: cannot be read: {exc}") from None
-    summary["validation"], result = validate_plan(load_robot(task.model), arrays, task.validation, **overrides)
+    summary["validation"], result = validate_plan(task_robot(task), arrays, task.validation, **overrides)
     files = {"report.json": json.dumps(summary, indent=2) + "\n", "report.md": report_markdown(task, summary)}
     written = []
     try:
