@@ -14,7 +14,8 @@ from mjtraj.phases.double_support import DoubleSupport
 from mjtraj.phases.single_support import SingleSupport
 from mjtraj.solver import SQPOptions, solve
 
-BIPED = Path(__file__).resolve().parents[1] / "assets" / "planar_biped" / "planar_biped.xml"
+ROOT = Path(__file__).resolve().parents[1]
+BIPED = ROOT / "assets" / "planar_biped" / "planar_biped.xml"
 
 
 @pytest.fixture(scope="module")
@@ -159,3 +160,21 @@ def test_shipped_tasks_hold_their_constraints_on_the_dense_grid(name, shipped_ru
     for kind in ("contact_margin", "envelope", "clearance", "joint_limits"):
         assert v.constraint_violation_by_kind.get(kind, 0.0) <= 1e-3, (kind, v.constraint_violation_by_kind)
     assert run.summary()["contact_qp_failures"] == 0
+
+
+def test_reduced_and_full_energies_are_close_on_the_biped():
+    """The shipped double-support task at N = 4 in both formulations (the paper's Fig. 3 on the
+    biped): both converge; the energies agree within 1 %; the full formulation's feet slide
+    between its knots (4e-4 m and more) where the reduced one's stay put (1e-12 m)."""
+    from mjtraj.optimize import optimize
+    from mjtraj.task import load_task
+
+    task = load_task(ROOT / "tasks" / "planar_double_support.toml")
+    reduced, full = (optimize(task, method=m, n_phases=4) for m in ("reduced", "full"))
+    assert reduced.result.status == "converged" and full.result.status == "converged"
+    e_red, e_full = reduced.verification.energy, full.verification.energy
+    assert abs(e_full - e_red) <= 0.01 * e_red, (e_red, e_full)
+    assert reduced.verification.path_violation < 1e-12
+    assert full.verification.path_violation > 4e-4
+    # the full formulation keeps (23) through the knees, as the reduced one does through its domain
+    assert full.verification.constraint_violation_by_kind["ik_existence"] < 1e-3

@@ -3,6 +3,9 @@
 p = [q_k, q̇_k, q̈_k for k = 1..N-1, t_f]: 3n(N-1) + 1 parameters (6N - 5 for the arm). The
 boundary knots are fixed by (27): q_0, q_N from the inverse geometric model, at rest. Between the
 knots nothing holds the path, which is why its violation shrinks only as N grows (Fig. 4).
+For the legged phases the legs' existence condition (23), a bound on each knee's bend, is an
+inequality here: the reduced formulation keeps it through its domain, so both solve the same
+problem.
 """
 
 from __future__ import annotations
@@ -29,6 +32,25 @@ class FullFormulation(TrajectoryFormulation):
         if J is None:
             return JointSamples(*X)
         return JointSamples(*X, *J)
+
+    def _criterion_and_inequalities(self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True):
+        """The base rows, and for the legged phases (23) from the joints (``phase.leg_existence``):
+        the same constraint the reduced formulation keeps through its domain."""
+        f, df, c, dc = super()._criterion_and_inequalities(p, s, grid, delta, jacobian)
+        if not hasattr(self.phase, "leg_existence"):
+            return f, df, c, dc
+        values, jac = self.phase.leg_existence(s.q)
+        c = np.concatenate([c, values.ravel()])
+        if jacobian:
+            dc = np.vstack([dc, np.einsum("slj,sjp->slp", jac, s.dq).reshape(-1, p.size)])
+        return f, df, c, dc
+
+    def _constraint_kinds(self, grid: Grid) -> list[tuple[str, slice]]:
+        kinds = super()._constraint_kinds(grid)
+        if hasattr(self.phase, "leg_existence"):
+            end = kinds[-1][1].stop
+            kinds.append(("ik_existence", slice(end, end + 2 * grid.size)))
+        return kinds
 
     @cached_property
     def _knot_rows(self) -> np.ndarray:

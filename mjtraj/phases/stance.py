@@ -89,6 +89,21 @@ class PlanarStance:
         return worst
 
     # --- full formulation (II-C): the fixed feet as equalities (12) at the knots ------------------
+    def leg_existence(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(23) from the joints, for the full formulation: per leg, |hip - ankle| - (A + B) + ε,
+        where |hip - ankle|² = A² + B² + 2AB cos(knee). The reduced formulation keeps it by its
+        domain; the full one must be held to it too, or it straightens the knees the reduced
+        one may not (S, 2) and d/dq (S, 2, nv)."""
+        model = self.robot.pin_model
+        values, jac = np.zeros((q.shape[0], 2)), np.zeros((q.shape[0], 2, model.nv))
+        for i, (side, leg) in enumerate(zip(SIDES, self.legs, strict=True)):
+            joint = model.joints[model.getJointId(f"knee_{side}")]
+            A, B, theta = leg.thigh, leg.shank, q[:, joint.idx_q]
+            reach = np.sqrt(A**2 + B**2 + 2 * A * B * np.cos(theta))
+            values[:, i] = reach - (A + B) + leg.epsilon
+            jac[:, i, joint.idx_v] = -A * B * np.sin(theta) / reach
+        return values, jac
+
     @cached_property
     def q_start(self) -> np.ndarray:
         z = self.z_start[None]
