@@ -7,8 +7,8 @@ saved in it); ``web`` serves the web viewer instead; ``connect`` sends the recor
 
 from __future__ import annotations
 
-import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 from mjtraj.errors import MjtrajError
@@ -40,10 +40,9 @@ def view(run_dir: Path, web: bool = False, connect: str | None = None) -> int:
             rec.disconnect()
         print(f"sent {path} to {connect}")
         return 0
-    viewer = shutil.which("rerun")
-    if viewer is None:
-        raise MjtrajError("the Rerun viewer (the `rerun` command of rerun-sdk) is not on PATH")
-    command = [viewer, "--web-viewer", str(path)] if web else [viewer, str(path)]
+    # the viewer of the installed rerun-sdk, run through this interpreter: no PATH needed
+    viewer = [sys.executable, "-m", "rerun"]
+    command = viewer + (["--web-viewer", str(path)] if web else [str(path)])
     try:
         return subprocess.run(command, check=False).returncode
     except OSError as exc:

@@ -18,6 +18,8 @@ from mjtraj.task import load_task
 
 from .conftest import ROOT
 
+RERUN = [sys.executable, "-m", "rerun"]  # the CLI of the installed rerun-sdk, whatever PATH holds
+
 
 def _columns(path, store=None) -> dict[str, dict[str, list]]:
     """entity → column → values (the chunks of one entity concatenated in file order); durations
@@ -50,7 +52,7 @@ def data(run_dir):
 
 
 def test_recording_verifies_and_holds_every_part_of_the_run(run_dir, data):
-    proc = subprocess.run(["rerun", "rrd", "verify", str(run_dir / "recording.rrd")], capture_output=True, text=True)
+    proc = subprocess.run(RERUN + ["rrd", "verify", str(run_dir / "recording.rrd")], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     expected = [
         "/report",
@@ -163,7 +165,7 @@ def test_view_connect_sends_the_recording_to_a_running_viewer(run_dir, tmp_path)
     """A headless Rerun gRPC server stands in for the viewer; what it receives is the recording."""
     port, received = _free_port(), tmp_path / "received.rrd"
     server = subprocess.Popen(
-        ["rerun", "--serve-grpc", "--port", str(port), "--save", str(received)],
+        RERUN + ["--serve-grpc", "--port", str(port), "--save", str(received)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
