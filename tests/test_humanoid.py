@@ -153,3 +153,75 @@ def test_contact_qp_14_in_3d_and_its_derivatives(humanoid, rng):
     np.testing.assert_allclose(sol.df[0], fd["f"], atol=1e-5 * weight)
     np.testing.assert_allclose(sol.du[0], fd["u"], atol=1e-6 * weight)
     np.testing.assert_allclose(sol.dmargin[0], fd["t"], atol=1e-3)
+
+
+@pytest.fixture(scope="module")
+def fixed_feet(humanoid):
+    from mjtraj.ik.humanoid_stance import FixedFeet
+
+    m = humanoid.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.key("stand").qpos
+    mujoco.mj_kinematics(m, d)
+    ankles = {s: d.site(f"ankle_{s}").xpos.copy() for s in "lr"}
+    feet = {s: d.xmat[m.body(f"foot_{s}").id].reshape(3, 3).copy() for s in "lr"}
+    return FixedFeet(humanoid, ankles, feet)
+
+
+def _pelvis_motion(t):
+    """A smooth pelvis motion about the standing pose: (x, y, z, roll, pitch, yaw) and rates."""
+    amp, w = np.array([0.03, 0.02, -0.02, 0.05, 0.04, 0.06]), np.array([1.0, 1.3, 0.7, 1.7, 0.9, 1.1])
+    base = np.array([0.0, 0.0, 0.64, 0.0, 0.0, 0.0])
+    t = np.asarray(t)[:, None]
+    return base + amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w * w * np.sin(w * t)
+
+
+def test_fixed_feet_forward_model_and_its_derivative_tensors(fixed_feet):
+    """y = F(θ) holds the feet where they were put, and F1, F2, F3 (nested cross products) equal
+    central differences of y, F1, F2."""
+    theta = fixed_feet.theta(np.array([[0.02, 0.01, 0.64, 0.05, -0.03, 0.04]]))
+    y, F1, F2, F3 = fixed_feet.forward_tensors(theta)
+    for i, side in enumerate("lr"):
+        np.testing.assert_allclose(y[0, 6 + 6 * i : 9 + 6 * i], fixed_feet.ankles[side], atol=1e-12)
+    step, fd = 1e-6, [np.zeros((18,) * n) for n in (2, 3, 4)]
+    for k in range(18):
+        e = np.zeros(18)
+        e[k] = step
+        plus, minus = fixed_feet.forward_tensors(theta + e), fixed_feet.forward_tensors(theta - e)
+        for n in range(3):
+            fd[n][..., k] = (plus[n][0] - minus[n][0]) / (2 * step)
+    for got, want in zip((F1, F2, F3), fd, strict=True):
+        np.testing.assert_allclose(got[0], want, atol=1e-8)
+
+
+def test_fixed_feet_joint_motion_and_its_jacobians(fixed_feet, humanoid):
+    """Along a smooth pelvis motion the legs keep both feet in place (pinocchio's kinematics,
+    1e-9 m); θ̇ and θ̈ equal time differences of θ(t); the Jacobians with respect to (z, ż, z̈)
+    equal central differences (1e-7)."""
+    import pinocchio as pin
+
+    t = np.array([0.3, 0.8, 1.4])
+    z, zd, zdd = _pelvis_motion(t)
+    motion = fixed_feet.motion(z, zd, zdd)
+    model, data = humanoid.pin_model, humanoid.pin_model.createData()
+    for q in fixed_feet.to_pinocchio(motion.q):
+        pin.framesForwardKinematics(model, data, q)
+        for side in "lr":
+            np.testing.assert_allclose(
+                data.oMf[humanoid.frame_id(f"ankle_{side}")].translation, fixed_feet.ankles[side], atol=1e-9
+            )
+    h = 1e-5
+    plus, minus = fixed_feet.theta(_pelvis_motion(t + h)[0]), fixed_feet.theta(_pelvis_motion(t - h)[0])
+    np.testing.assert_allclose(motion.qd, (plus - minus) / (2 * h), atol=1e-8)
+    np.testing.assert_allclose(motion.qdd, (plus - 2 * motion.q + minus) / h**2, atol=1e-3)
+    step = 1e-6
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = step
+        p, m = fixed_feet.motion(z + e, zd, zdd), fixed_feet.motion(z - e, zd, zdd)
+        np.testing.assert_allclose(motion.dq_dz[:, :, k], (p.q - m.q) / (2 * step), atol=1e-7)
+        np.testing.assert_allclose(motion.dqd_dz[:, :, k], (p.qd - m.qd) / (2 * step), atol=1e-7)
+        np.testing.assert_allclose(motion.dqdd_dz[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-7)
+        p, m = fixed_feet.motion(z, zd + e, zdd), fixed_feet.motion(z, zd - e, zdd)
+        np.testing.assert_allclose(motion.dqdd_dzd[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-7)
+    assert np.all(fixed_feet.margin(z) < 0)

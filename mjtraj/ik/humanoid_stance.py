@@ -1,0 +1,192 @@
+"""The humanoid's joint motion with both feet fixed, from its pelvis motion (reduced coordinates).
+
+The pelvis pose z = (x, y, z, roll, pitch, yaw) is the task: R = Rz(yaw) Ry(pitch) Rx(roll).
+ZYX angles are singular only at pitch = ±π/2, far from any walking posture. The joint
+coordinates θ = (x, y, z, yaw, pitch, roll, left leg (6), right leg (6)) are a vector space,
+so the inverse-model derivatives (21)-(22) of ``mjtraj.ik.inverse`` apply as they are. The base
+is a serial chain of three world slides and three hinges (yaw about world z, pitch about the
+turned y, roll about the turned x, all through the pelvis origin), and each leg continues it.
+
+The forward model y = F(θ) that the closed-form leg IK (``mjtraj.ik.leg6``) inverts has
+18 rows:
+- the base coordinates themselves;
+- per foot, the ankle point (x, y, z), the front-left sole corner's (y, z) and the back-right
+  corner's z. These six fix the foot's pose near flat: a 3-2-1 fixture of point coordinates.
+
+Point coordinates on a chain of hinges have closed-form derivatives of every order: with the
+chain order i ≤ j ≤ k,
+
+    ∂p/∂θ_k = a_k × (p - o_k),   ∂²p/∂θ_j∂θ_k = a_j × (a_k × (p - o_k)),
+    ∂³p/∂θ_i∂θ_j∂θ_k = a_i × (a_j × (a_k × (p - o_k))),
+
+where a and o are each hinge's world axis and a point on it. A world slide contributes its axis
+to the first derivative and nothing to the higher ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import pinocchio as pin
+
+from mjtraj.ik.inverse import TaskMotion, joint_motion
+from mjtraj.ik.leg6 import Leg6, rot_x, rot_y, rot_z
+from mjtraj.model import Robot
+
+SIDES = ("l", "r")
+LEG = ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll")
+# each foot's fixture: (site, coordinates used)
+FIXTURE = (("ankle", (0, 1, 2)), ("front_left", (1, 2)), ("back_right", (2,)))
+# task z = (x, y, z, roll, pitch, yaw) -> base θ = (x, y, z, yaw, pitch, roll)
+TASK_TO_BASE = np.array([0, 1, 2, 5, 4, 3])
+
+
+def pelvis_rotation(roll, pitch, yaw) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), batched: (S, 3, 3)."""
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions (S, 4), pinocchio's xyzw order, of rotation matrices (S, 3, 3)."""
+    return np.array([pin.Quaternion(Ri).coeffs() for Ri in R])
+
+
+@dataclass(frozen=True)
+class FixedFeet:
+    """Both feet fixed at ankle points ``ankles`` (side → (3,)) with orientations ``feet``
+    (side → (3, 3)); ``epsilon`` is the legs' existence margin (23), m."""
+
+    robot: Robot
+    ankles: dict
+    feet: dict
+    epsilon: float = 1e-3
+
+    @cached_property
+    def legs(self) -> dict[str, Leg6]:
+        """Each leg's closed-form inverse, with the lengths and the hip point read from the model."""
+        model = self.robot.pin_model
+        out = {}
+        for side in SIDES:
+            hip = model.jointPlacements[model.getJointId(f"hip_yaw_{side}")].translation
+            knee = model.jointPlacements[model.getJointId(f"knee_{side}")].translation
+            ankle = model.jointPlacements[model.getJointId(f"ankle_pitch_{side}")].translation
+            out[side] = Leg6(float(-knee[2]), float(-ankle[2]), tuple(float(x) for x in hip), self.epsilon)
+        return out
+
+    @cached_property
+    def _leg_v(self) -> dict[str, np.ndarray]:
+        model = self.robot.pin_model
+        return {s: np.array([model.joints[model.getJointId(f"{j}_{s}")].idx_v for j in LEG]) for s in SIDES}
+
+    def theta(self, z: np.ndarray) -> np.ndarray:
+        """Joint coordinates θ (S, 18) for pelvis poses z (S, 6); NaN legs where out of reach."""
+        z = np.atleast_2d(z)
+        R = pelvis_rotation(z[:, 3], z[:, 4], z[:, 5])
+        theta = np.zeros((z.shape[0], 18))
+        theta[:, :6] = z[:, TASK_TO_BASE]
+        for i, side in enumerate(SIDES):
+            S = z.shape[0]
+            ankle = np.broadcast_to(self.ankles[side], (S, 3))
+            foot = np.broadcast_to(self.feet[side], (S, 3, 3))
+            theta[:, 6 + 6 * i : 12 + 6 * i] = self.legs[side].inverse(z[:, :3], R, ankle, foot)
+        return theta
+
+    def margin(self, z: np.ndarray) -> np.ndarray:
+        """(23) per leg (S, 2): ≤ 0 where both legs reach their ankles with room ε."""
+        z = np.atleast_2d(z)
+        R = pelvis_rotation(z[:, 3], z[:, 4], z[:, 5])
+        S = z.shape[0]
+        return np.stack(
+            [
+                self.legs[s].margin(
+                    z[:, :3], R, np.broadcast_to(self.ankles[s], (S, 3)), np.broadcast_to(self.feet[s], (S, 3, 3))
+                )
+                for s in SIDES
+            ],
+            axis=1,
+        )
+
+    def to_pinocchio(self, theta: np.ndarray) -> np.ndarray:
+        """pinocchio's q (S, 19): base position, quaternion (xyzw), the legs at their addresses."""
+        theta = np.atleast_2d(theta)
+        model = self.robot.pin_model
+        q = np.zeros((theta.shape[0], model.nq))
+        q[:, :3] = theta[:, :3]
+        q[:, 3:7] = quaternion_xyzw(pelvis_rotation(theta[:, 5], theta[:, 4], theta[:, 3]))
+        for i, side in enumerate(SIDES):
+            q[:, self._leg_v[side] + 1] = theta[:, 6 + 6 * i : 12 + 6 * i]  # nq = nv + 1: after the quaternion
+        return q
+
+    def _chains(self, theta: np.ndarray):
+        """Per sample and foot: the 12 chain elements' kind (slide or hinge), world axis, a point on
+        it, and the θ index they move, and the fixture points' world positions."""
+        model, data = self.robot.pin_model, self.robot.pin_model.createData()
+        S = theta.shape[0]
+        q = self.to_pinocchio(theta)
+        axes, origins = np.zeros((S, 2, 12, 3)), np.zeros((S, 2, 12, 3))
+        points = np.zeros((S, 2, len(FIXTURE), 3))
+        joint_ids = {s: [model.getJointId(f"{j}_{s}") for j in LEG] for s in SIDES}
+        local_axis = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+        for n in range(S):
+            pin.framesForwardKinematics(model, data, q[n])
+            p = theta[n, :3]
+            yaw, pitch = theta[n, 3], theta[n, 4]
+            Rz = rot_z(np.array([yaw]))[0]
+            base_axes = [np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], np.eye(3)[2], Rz @ np.eye(3)[1]]
+            base_axes.append(Rz @ rot_y(np.array([pitch]))[0] @ np.eye(3)[0])
+            for i, side in enumerate(SIDES):
+                axes[n, i, :6], origins[n, i, :6] = base_axes, p
+                for k, jid in enumerate(joint_ids[side]):
+                    M = data.oMi[jid]
+                    axes[n, i, 6 + k] = M.rotation[:, local_axis[model.joints[jid].shortname()]]
+                    origins[n, i, 6 + k] = M.translation
+                for f, (site, _) in enumerate(FIXTURE):
+                    points[n, i, f] = data.oMf[self.robot.frame_id(f"{site}_{side}")].translation
+        return axes, origins, points
+
+    def forward_tensors(self, theta: np.ndarray):
+        """y = F(θ) (S, 18) and its derivative tensors F1 (S, 18, 18), F2 (…, 18), F3 (…, 18, 18)."""
+        theta = np.atleast_2d(theta)
+        S = theta.shape[0]
+        axes, origins, points = self._chains(theta)
+        slide = np.zeros(12, dtype=bool)
+        slide[:3] = True
+        y = np.zeros((S, 18))
+        F1, F2, F3 = np.zeros((S, 18, 18)), np.zeros((S, 18, 18, 18)), np.zeros((S, 18, 18, 18, 18))
+        y[:, :6] = theta[:, :6]
+        F1[:, np.arange(6), np.arange(6)] = 1.0
+        # chain order i ≤ j ≤ k: the sorted index of every (i, j) and (i, j, k)
+        I2 = np.sort(np.stack(np.meshgrid(np.arange(12), np.arange(12), indexing="ij"), -1), axis=-1)
+        I3 = np.sort(np.stack(np.meshgrid(np.arange(12), np.arange(12), np.arange(12), indexing="ij"), -1), axis=-1)
+        row = 6
+        for i in range(len(SIDES)):
+            cols = np.concatenate([np.arange(6), 6 + 6 * i + np.arange(6)])
+            a, o = axes[:, i], origins[:, i]
+            for f, (_, coords) in enumerate(FIXTURE):
+                p = points[:, i, f]
+                d1 = np.where(slide[None, :, None], a, np.cross(a, p[:, None] - o))  # (S, 12, 3)
+                # unsymmetrized d2[j, k] = a_j × d1[k] (valid for j ≤ k), zero with a slide
+                d2u = np.cross(a[:, :, None], d1[:, None, :])
+                d2u[:, slide] = 0.0
+                d2u[:, :, slide] = 0.0
+                d3u = np.cross(a[:, :, None, None], d2u[:, None])
+                d3u[:, slide] = 0.0
+                d2 = d2u[:, I2[..., 0], I2[..., 1]]
+                d3 = d3u[:, I3[..., 0], I3[..., 1], I3[..., 2]]
+                for c in coords:
+                    y[:, row] = p[:, c]
+                    F1[:, row, cols] = d1[..., c]
+                    F2[:, row][:, cols[:, None], cols[None, :]] = d2[..., c]
+                    F3[:, row][:, cols[:, None, None], cols[None, :, None], cols[None, None, :]] = d3[..., c]
+                    row += 1
+        return y, F1, F2, F3
+
+    def motion(self, z: np.ndarray, zd: np.ndarray, zdd: np.ndarray) -> TaskMotion:
+        """θ, θ̇, θ̈ (S, 18) for the pelvis motion (z, ż, z̈) (S, 6), and their Jacobians (21)-(22)."""
+        theta = self.theta(z)
+        _, F1, F2, F3 = self.forward_tensors(theta)
+        Y = np.zeros((18, 6))
+        Y[np.arange(6), TASK_TO_BASE] = 1.0
+        return joint_motion(theta, F1, F2, F3, Y, z, zd, zdd)
