@@ -225,3 +225,50 @@ def test_fixed_feet_joint_motion_and_its_jacobians(fixed_feet, humanoid):
         p, m = fixed_feet.motion(z, zd + e, zdd), fixed_feet.motion(z, zd - e, zdd)
         np.testing.assert_allclose(motion.dqdd_dzd[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-7)
     assert np.all(fixed_feet.margin(z) < 0)
+
+
+def test_pinocchio_motion_keeps_the_feet_still_and_its_jacobians_are_right(fixed_feet, humanoid):
+    """θ-motion → pinocchio's (q, v, a): v = dq/dt on the manifold and a = dv/dt (differences in
+    time); pinocchio sees both ankles at rest, velocity and classical acceleration 0 (1e-8);
+    the Jacobians with respect to (z, ż, z̈), q's in the tangent space, equal central
+    differences (1e-7)."""
+    import pinocchio as pin
+
+    from mjtraj.ik.humanoid_stance import base_to_pinocchio
+
+    model, data = humanoid.pin_model, humanoid.pin_model.createData()
+
+    def motion(z, zd, zdd):
+        return base_to_pinocchio(fixed_feet.motion(z, zd, zdd), fixed_feet._leg_v, model.nv)
+
+    t = np.array([0.3, 0.8, 1.4])
+    z, zd, zdd = _pelvis_motion(t)
+    q, pm = motion(z, zd, zdd)
+    np.testing.assert_allclose(q, fixed_feet.to_pinocchio(pm.q), atol=1e-15)
+    h = 1e-5
+    (q_p, m_p), (q_m, m_m) = motion(*_pelvis_motion(t + h)), motion(*_pelvis_motion(t - h))
+    dq_dt = np.array([pin.difference(model, a, b) for a, b in zip(q_m, q_p, strict=True)]) / (2 * h)
+    np.testing.assert_allclose(pm.qd, dq_dt, atol=1e-8)
+    np.testing.assert_allclose(pm.qdd, (m_p.qd - m_m.qd) / (2 * h), atol=1e-8)
+    for i in range(len(t)):
+        pin.forwardKinematics(model, data, q[i], pm.qd[i], pm.qdd[i])
+        pin.updateFramePlacements(model, data)
+        for side in "lr":
+            fid = humanoid.frame_id(f"ankle_{side}")
+            frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+            assert np.abs(pin.getFrameVelocity(model, data, fid, frame).vector).max() < 1e-8
+            assert np.abs(pin.getFrameClassicalAcceleration(model, data, fid, frame).vector).max() < 1e-8
+    step = 1e-6
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = step
+        (qp, p), (qm, m) = motion(z + e, zd, zdd), motion(z - e, zd, zdd)
+        dq = np.array([pin.difference(model, a, b) for a, b in zip(qm, qp, strict=True)]) / (2 * step)
+        np.testing.assert_allclose(pm.dq_dz[:, :, k], dq, atol=1e-7)
+        np.testing.assert_allclose(pm.dqd_dz[:, :, k], (p.qd - m.qd) / (2 * step), atol=1e-7)
+        np.testing.assert_allclose(pm.dqdd_dz[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-7)
+        (_, p), (_, m) = motion(z, zd + e, zdd), motion(z, zd - e, zdd)
+        np.testing.assert_allclose(pm.dq_dz[:, :, k], (p.qd - m.qd) / (2 * step), atol=1e-7)  # dv/dż = dq/dz
+        np.testing.assert_allclose(pm.dqdd_dzd[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-7)
+        (_, p), (_, m) = motion(z, zd, zdd + e), motion(z, zd, zdd - e)
+        np.testing.assert_allclose(pm.dq_dz[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-7)  # da/dz̈ = dq/dz

@@ -190,3 +190,108 @@ class FixedFeet:
         Y = np.zeros((18, 6))
         Y[np.arange(6), TASK_TO_BASE] = 1.0
         return joint_motion(theta, F1, F2, F3, Y, z, zd, zdd)
+
+
+def _euler_rates(yaw, pitch, roll):
+    """E (S, 3, 3) with ω_local = E (ψ̇, ϑ̇, φ̇) for R = Rz(ψ) Ry(ϑ) Rx(φ), and ∂E/∂(ψ, ϑ, φ)
+    (S, 3, 3, 3), ∂²E (S, 3, 3, 3, 3): E = [Rxᵀ Ryᵀ e_z, Rxᵀ e_y, e_x]."""
+    sp, cp, sr, cr = np.sin(pitch), np.cos(pitch), np.sin(roll), np.cos(roll)
+    S = np.shape(pitch)[0]
+    z = np.zeros(S)
+
+    def E_of(sp, cp, sr, cr):
+        return np.stack(
+            [np.stack([-sp, z, z + 1.0], -1), np.stack([cp * sr, cr, z], -1), np.stack([cp * cr, -sr, z], -1)], -2
+        )
+
+    E = E_of(sp, cp, sr, cr)
+    # derivatives: d/dϑ turns (sp, cp) into (cp, -sp); d/dφ turns (sr, cr) into (cr, -sr); nothing in ψ
+    dE = np.zeros((S, 3, 3, 3))
+    dE[..., 1] = np.stack(
+        [np.stack([-cp, z, z], -1), np.stack([-sp * sr, z, z], -1), np.stack([-sp * cr, z, z], -1)], -2
+    )
+    dE[..., 2] = np.stack(
+        [np.stack([z, z, z], -1), np.stack([cp * cr, -sr, z], -1), np.stack([-cp * sr, -cr, z], -1)], -2
+    )
+    d2E = np.zeros((S, 3, 3, 3, 3))
+    d2E[..., 1, 1] = np.stack(
+        [np.stack([sp, z, z], -1), np.stack([-cp * sr, z, z], -1), np.stack([-cp * cr, z, z], -1)], -2
+    )
+    d2E[..., 1, 2] = d2E[..., 2, 1] = np.stack(
+        [np.stack([z, z, z], -1), np.stack([-sp * cr, z, z], -1), np.stack([sp * sr, z, z], -1)], -2
+    )
+    d2E[..., 2, 2] = np.stack(
+        [np.stack([z, z, z], -1), np.stack([-cp * sr, -cr, z], -1), np.stack([-cp * cr, sr, z], -1)], -2
+    )
+    return E, dE, d2E
+
+
+def _rotation_derivatives(yaw, pitch, roll):
+    """R (S, 3, 3) = Rz(ψ) Ry(ϑ) Rx(φ) and ∂R/∂(ψ, ϑ, φ) (S, 3, 3, 3)."""
+    Rz, Ry, Rx = rot_z(yaw), rot_y(pitch), rot_x(roll)
+    hat = {k: np.cross(np.eye(3)[k], -np.eye(3)) for k in range(3)}  # [e_k]×
+    R = Rz @ Ry @ Rx
+    dR = np.stack([hat[2] @ R, Rz @ hat[1] @ Ry @ Rx, R @ hat[0]], axis=-1)
+    return R, dR
+
+
+def base_to_pinocchio(motion: TaskMotion, leg_v: dict, nv: int) -> tuple[np.ndarray, TaskMotion]:
+    """pinocchio's (q, v, a) for a θ motion and their Jacobians with respect to the same task
+    coordinates, q's in the tangent space (as pinocchio differentiates): returns (q (S, nv + 1),
+    TaskMotion whose q is the tangent placeholder θ and qd, qdd are v, a).
+
+    v_lin = Rᵀ ṗ, ω = E Θ̇ (local); a_lin = Rᵀ p̈ - ω × v_lin, α = E Θ̈ + Ė Θ̇; a tangent step
+    δθ moves the base by (Rᵀ δp, E δΘ). So T = blockdiag(Rᵀ, E, I) maps θ's Jacobians, and the
+    Θ-dependence of v and a adds the rest.
+    """
+    th, thd, thdd = motion.q, motion.qd, motion.qdd
+    S = th.shape[0]
+    yaw, pitch, roll = th[:, 3], th[:, 4], th[:, 5]
+    R, dR = _rotation_derivatives(yaw, pitch, roll)
+    E, dE, d2E = _euler_rates(yaw, pitch, roll)
+    Rt = np.swapaxes(R, 1, 2)
+    pd, Thd = thd[:, :3], thd[:, 3:6]
+    pdd, Thdd = thdd[:, :3], thdd[:, 3:6]
+    v_lin = np.einsum("sij,sj->si", Rt, pd)
+    omega = np.einsum("sij,sj->si", E, Thd)
+    Edot = np.einsum("sijk,sk->sij", dE, Thd)
+    a_lin = np.einsum("sij,sj->si", Rt, pdd) - np.cross(omega, v_lin)
+    alpha = np.einsum("sij,sj->si", E, Thdd) + np.einsum("sij,sj->si", Edot, Thd)
+    # the map to pinocchio's coordinates, by θ's order: (p, Θ, legs) -> v index
+    index = np.zeros(18, dtype=int)
+    index[:6] = np.arange(6)
+    index[6:12], index[12:] = leg_v["l"], leg_v["r"]
+    v, a = np.zeros((S, nv)), np.zeros((S, nv))
+    v[:, :3], v[:, 3:6], a[:, :3], a[:, 3:6] = v_lin, omega, a_lin, alpha
+    v[:, index[6:]], a[:, index[6:]] = thd[:, 6:], thdd[:, 6:]
+    T = np.zeros((S, nv, 18))
+    T[:, :3, :3], T[:, 3:6, 3:6] = Rt, E
+    T[:, index[6:], np.arange(6, 18)] = 1.0
+    # ∂v/∂θ and ∂a/∂θ, ∂a/∂θ̇ beyond T (only the base rows depend on Θ and on the rates)
+    dRt = np.swapaxes(dR, 1, 2)  # (S, 3, 3, 3): ∂Rᵀ/∂Θ_k in the last axis
+    dv_lin = np.einsum("sijk,sj->sik", dRt, pd)  # (S, 3, 3): over Θ
+    domega = np.einsum("sijk,sj->sik", dE, Thd)
+    dv_th = np.zeros((S, nv, 18))
+    dv_th[:, :3, 3:6], dv_th[:, 3:6, 3:6] = dv_lin, domega
+    hat = lambda w: np.cross(w[:, None, :], -np.eye(3)[None])  # noqa: E731  [w]× per sample
+    da_th = np.zeros((S, nv, 18))
+    da_th[:, :3, 3:6] = (
+        np.einsum("sijk,sj->sik", dRt, pdd)
+        - np.einsum("sij,sjk->sik", hat(omega), dv_lin)
+        + np.einsum("sij,sjk->sik", hat(v_lin), domega)
+    )
+    da_th[:, 3:6, 3:6] = np.einsum("sijk,sj->sik", dE, Thdd) + np.einsum("sijkl,sl,sj->sik", d2E, Thd, Thd)
+    da_thd = np.zeros((S, nv, 18))
+    da_thd[:, :3, :3] = -np.einsum("sij,sjk->sik", hat(omega), Rt)
+    da_thd[:, :3, 3:6] = np.einsum("sij,sjk->sik", hat(v_lin), E)
+    da_thd[:, 3:6, 3:6] = Edot + np.einsum("sijk,sj->sik", dE, Thd)
+    dq = T @ motion.dq_dz
+    dqd = T @ motion.dqd_dz + dv_th @ motion.dq_dz
+    dqdd = T @ motion.dqdd_dz + da_thd @ motion.dqd_dz + da_th @ motion.dq_dz
+    # with respect to ż: v through T (the TaskMotion identity), a through θ̈ and θ̇
+    dqdd_dzd = T @ motion.dqdd_dzd + da_thd @ motion.dq_dz
+    q = np.zeros((S, nv + 1))
+    q[:, :3] = th[:, :3]
+    q[:, 3:7] = quaternion_xyzw(R)
+    q[:, index[6:] + 1] = th[:, 6:]
+    return q, TaskMotion(th, v, a, dq, dqd, dqdd, dqdd_dzd)
