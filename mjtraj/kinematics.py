@@ -157,33 +157,40 @@ class SpatialPoint:
         q = np.atleast_2d(q)
         S, nv = q.shape[0], self.model.nv
         data = self.model.createData()
-        p_all, J_all = np.zeros((S, 3)), np.zeros((S, 3, nv))
-        dJ_all = np.zeros((S, 3, nv, nv)) if order >= 2 else None
-        for s in range(S):
+        p = np.zeros((S, 3))
+        A, O = None, None
+        for s in range(S):  # forward kinematics per sample; the algebra below is batched
             pin.framesForwardKinematics(self.model, data, q[s])
-            p = data.oMf[self.frame_id].translation.copy()
+            p[s] = data.oMf[self.frame_id].translation
             cols = self._columns(data)
-            p_all[s] = p
-            for idx, kind, a, o in cols:
-                J_all[s, :, idx] = a if kind == "slide" else np.cross(a, p - o)
-            if order < 2:
-                continue
-            for n_t, (t, kind_t, a_t, o_t) in enumerate(cols):
-                base_t = n_t < self._n_base
-                for n_j, (j, kind_j, a_j, o_j) in enumerate(cols):
-                    if kind_t == "slide":  # a translation (of all, or downstream of t): no axis turns
-                        da, dp = np.zeros(3), a_t
-                        do = a_t if base_t or n_j > n_t else np.zeros(3)
-                    else:  # a turn about a_t through o_t, of the whole robot (base) or downstream of t
-                        dp = np.cross(a_t, p - o_t)
-                        turned = base_t or n_j > n_t
-                        da = np.cross(a_t, a_j) if turned else np.zeros(3)
-                        do = np.cross(a_t, o_j - o_t) if turned else np.zeros(3)
-                    if kind_j == "slide":
-                        dJ_all[s, :, j, t] = da
-                    else:
-                        dJ_all[s, :, j, t] = np.cross(da, p - o_j) + np.cross(a_j, dp - do)
-        return [p_all, J_all] + ([dJ_all] if order >= 2 else [])
+            if A is None:
+                index = np.array([c[0] for c in cols])
+                slide = np.array([c[1] == "slide" for c in cols])
+                A, O = np.zeros((S, len(cols), 3)), np.zeros((S, len(cols), 3))
+            A[s] = [c[2] for c in cols]
+            O[s] = [c[3] for c in cols]
+        n = len(index)
+        lever = p[:, None] - O  # (S, n, 3)
+        columns = np.where(slide[None, :, None], A, np.cross(A, lever))
+        J = np.zeros((S, 3, nv))
+        J[:, :, index] = np.swapaxes(columns, 1, 2)
+        if order < 2:
+            return [p, J]
+        # direction t (axis 1) moves column j (axis 2): all of the robot for the base's
+        # directions, what lies downstream of t for a joint
+        base = np.arange(n) < self._n_base
+        turned = base[:, None] | (np.arange(n)[None, :] > np.arange(n)[:, None])  # (t, j)
+        a_t, a_j = A[:, :, None], A[:, None, :]
+        o_t, o_j = O[:, :, None], O[:, None, :]
+        mask = turned[None, :, :, None]
+        slide_t = slide[None, :, None, None]
+        dp = np.where(slide[None, :, None], A, np.cross(A, lever))[:, :, None]  # (S, t, 1, 3)
+        da = np.where(slide_t, 0.0, np.cross(a_t, a_j) * mask)
+        do = np.where(slide_t, a_t * mask, np.cross(a_t, o_j - o_t) * mask)
+        value = np.where(slide[None, None, :, None], da, np.cross(da, p[:, None, None] - o_j) + np.cross(a_j, dp - do))
+        dJ = np.zeros((S, 3, nv, nv))
+        dJ[:, :, index[:, None], index[None, :]] = np.transpose(value, (0, 3, 2, 1))  # (S, 3, j, t)
+        return [p, J, dJ]
 
     @property
     def _n_base(self) -> int:

@@ -22,6 +22,16 @@ def build_phase(task: Task, robot: Robot):
         raise TaskError(f"{task.file}: {exc}") from None
 
 
+def _friction(task: Task, robot: Robot) -> float:
+    """The task's μ, or the model's numeric "friction" where the task gives none."""
+    if task.contacts.mu != -1.0:
+        return task.contacts.mu
+    try:
+        return float(robot.numeric("friction")[0])
+    except ModelError:
+        raise TaskError('contacts.mu: not given, and the model has no numeric "friction" to take it from') from None
+
+
 def task_robot(task: Task) -> Robot:
     """The task's model in both engines; a model that does not load is the task file's error."""
     try:
@@ -39,6 +49,25 @@ def _build_phase(task: Task, robot: Robot):
             raise TaskError(f"path.site: {exc}") from None
         elbow = 1 if spec.elbow == "positive" else -1
         return LinePath(robot, spec.site, spec.x, spec.z_start, spec.z_end, elbow=elbow, epsilon=spec.epsilon)
+    c = task.contacts
+    if task.phase == "humanoid_double_support":
+        from mjtraj.phases.humanoid_double_support import CORNERS, HumanoidDoubleSupport
+
+        for site in [f"{k}_{s}" for s in "lr" for k in (*CORNERS, "ankle")]:
+            try:
+                robot.frame_id(site)
+            except ModelError as exc:
+                raise TaskError(f"task.model: a humanoid phase needs the sole corner and ankle sites: {exc}") from None
+        mu = _friction(task, robot)
+        return HumanoidDoubleSupport(
+            robot,
+            {"l": task.feet.left, "r": task.feet.right},
+            task.pelvis.start,
+            task.pelvis.end,
+            mu=mu,
+            f_min=c.f_min,
+            epsilon=c.epsilon,
+        )
     for site in ("heel_l", "toe_l", "heel_r", "toe_r", "sole_l", "sole_r"):
         try:
             robot.frame_id(site)  # the planar phases need them
@@ -46,8 +75,7 @@ def _build_phase(task: Task, robot: Robot):
             raise TaskError(
                 f"task.model: a {task.phase} phase needs the biped's heel, toe and sole sites: {exc}"
             ) from None
-    c = task.contacts
-    mu = float(robot.numeric("friction")[0]) if c.mu == -1.0 else c.mu
+    mu = _friction(task, robot)
     common = dict(robot=robot, mu=mu, f_min=c.f_min, epsilon=c.epsilon, start=task.pelvis.start, end=task.pelvis.end)
     if task.phase == "double_support":
         return DoubleSupport(ankle_x=(task.feet.left_x, task.feet.right_x), **common)

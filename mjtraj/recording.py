@@ -237,8 +237,8 @@ def _planned_contacts(rec, m, plan, sites, mu, weight) -> None:
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
         positions[i] = d.site_xpos[ids]
-    f = plan["contact_forces"]  # (S, P, 2): (f_x, f_z)
-    f3 = np.stack([f[:, :, 0], np.zeros(f.shape[:2]), f[:, :, 1]], axis=2)
+    f = plan["contact_forces"]  # (S, P, 2): (f_x, f_z), or (S, P, 3)
+    f3 = f if f.shape[2] == 3 else np.stack([f[:, :, 0], np.zeros(f.shape[:2]), f[:, :, 1]], axis=2)
     for p, site in enumerate(sites):
         rec.send_columns(
             f"world/forces/planned/{site}",
@@ -248,7 +248,7 @@ def _planned_contacts(rec, m, plan, sites, mu, weight) -> None:
             ),
         )
         loaded = f3[:, p, 2] > 0.01 * weight
-        usage = np.where(loaded, np.abs(f3[:, p, 0]) / (mu * np.maximum(f3[:, p, 2], 1e-12)), np.nan)
+        usage = np.where(loaded, np.linalg.norm(f3[:, p, :2], axis=1) / (mu * np.maximum(f3[:, p, 2], 1e-12)), np.nan)
         _series(rec, f"plots/friction_usage/{site}/planned", t, usage, PLANNED, "planned")
     body_of = [int(m.site_bodyid[i]) for i in ids]
     for b in sorted(set(body_of)):
@@ -269,6 +269,7 @@ PER_STEP = ("t", "q", "qd", "u", "clipped", "body_forces", "cop_x", "point_force
 
 
 def _simulated(rec, m, robot, plan, sim, joints, motors, qa, va, sites, mu, weight, stride: int = 1) -> None:
+    planar = "contact_forces" not in plan or plan["contact_forces"].shape[2] == 2
     # energy at every step first (its last value is the report's), then every stride-th step kept
     t_all = sim["t"]
     span_all = t_all <= plan["t"][-1] + 1e-12
@@ -316,8 +317,15 @@ def _simulated(rec, m, robot, plan, sim, joints, motors, qa, va, sites, mu, weig
         usage = np.where(loaded, np.linalg.norm(f[:, :2], axis=1) / (mu * np.maximum(f[:, 2], 1e-12)), np.nan)
         _series(rec, f"plots/friction_usage/{point}/simulated", t, usage, SIMULATED, "simulated")
         if mu is not None:
-            # the cone's two edges in the x-z plane, through the contact point; hidden when unloaded
-            edges = np.array([[-mu, 0.0, 1.0], [0.0, 0.0, 0.0], [mu, 0.0, 1.0]]) * CONE_LENGTH / np.hypot(mu, 1.0)
+            # the friction cone through the contact point, hidden when unloaded: its two edges in
+            # the x-z plane for a planar plan, the four edges of the inscribed pyramid for a 3D one
+            if planar:
+                edges = np.array([[-mu, 0.0, 1.0], [0.0, 0.0, 0.0], [mu, 0.0, 1.0]])
+            else:
+                m3 = mu / np.sqrt(2.0)
+                tips = [[m3, 0.0, 1.0], [0.0, m3, 1.0], [-m3, 0.0, 1.0], [0.0, -m3, 1.0]]
+                edges = np.array([tips[0], [0, 0, 0], tips[1], [0, 0, 0], tips[2], [0, 0, 0], tips[3]])
+            edges = edges * CONE_LENGTH / np.hypot(mu, 1.0)
             strips = origin[:, None, :] + edges[None]
             colors = _usage_color(usage)
             colors[~loaded, 3] = 0

@@ -77,17 +77,18 @@ def trajectory_arrays(run: Optimization, factor: int = 10) -> dict[str, np.ndarr
     }
     sites = getattr(fm.phase, "sites", ())
     if dyn.forces is not None and sites:
-        forces = dyn.forces.reshape(len(grid.s), len(sites), 2)
+        k = fm.phase.contact.dim  # 2: (f_x, f_z); 3: (f_x, f_y, f_z)
+        forces = dyn.forces.reshape(len(grid.s), len(sites), k)
         positions, _, _ = fm.phase.contact.jacobians(samples.q)
-        positions = positions.reshape(len(grid.s), len(sites), 2)
+        positions = positions.reshape(len(grid.s), len(sites), k)
         out["contact_sites"] = np.array(sites)
         out["mu"], out["f_min"] = np.array(fm.phase.mu), np.array(fm.phase.f_min)
-        out["contact_forces"] = forces  # (S, point, (f_x, f_z)) in world, N
+        out["contact_forces"] = forces  # (S, point, (f_x, f_z) or (f_x, f_y, f_z)) in world, N
         feet = sorted({s[-1] for s in sites})
         cop = []
         for side in feet:
             idx = [i for i, s in enumerate(sites) if s.endswith(side)]
-            fz = forces[:, idx, 1]
+            fz = forces[:, idx, -1]
             cop.append((fz * positions[:, idx, 0]).sum(axis=1) / np.maximum(fz.sum(axis=1), 1e-12))
         out["cop_feet"] = np.array(feet)
         out["cop_x"] = np.stack(cop, axis=1)  # (S, foot), m

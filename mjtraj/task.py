@@ -6,7 +6,7 @@ file. Every error names the file, the key and what is wrong, in one line (TaskEr
     [task]            name, model, phase ("line_path" | "double_support" | "single_support"), description
     line_path:
       [path]          site, x (m), z_start (m), z_end (m), elbow ("positive" | "negative"), epsilon (m)
-    double_support, single_support:
+    double_support, single_support (planar biped):
       [contacts]      mu (default: the model's numeric "friction"), f_min (N), epsilon (m, of (23))
       [pelvis]        start, end: [x (m), z (m), pitch (rad)] of the hip axis, at rest
     double_support:
@@ -14,6 +14,10 @@ file. Every error names the file, the key and what is wrong, in one line (TaskEr
     single_support:
       [stance]        foot ("l" | "r"), x: its ankle x (m)
       [swing]         start_x: swing ankle x at lift-off (m), step (m), clearance (m, obstacle (4))
+    humanoid_double_support (the 3D humanoid):
+      [contacts]      as above
+      [feet]          left, right: ankle [x, y] of each flat foot (m)
+      [pelvis]        start, end: [x, y, z (m), roll, pitch, yaw (rad)], at rest
     [discretization]  phases, samples_per_phase, final_time_initial (s), final_time_bounds ([s, s])
     [criterion]       kind ("energy"), smoothing (W)
     [optimization]    formulation ("reduced" | "full"), solver ("sqp" | "slsqp"), max_iterations, tolerance,
@@ -32,7 +36,7 @@ from typing import Any
 
 from mjtraj.errors import TaskError
 
-PHASES = ("line_path", "double_support", "single_support")
+PHASES = ("line_path", "double_support", "single_support", "humanoid_double_support")
 FORMULATIONS = ("reduced", "full")
 SOLVERS = ("sqp", "slsqp")
 CONTROLLERS = ("qp", "pd")
@@ -69,6 +73,18 @@ class PelvisSpec:
 class FeetSpec:
     left_x: float  # ankle x of the left foot, flat on the floor (m)
     right_x: float
+
+
+@dataclass(frozen=True)
+class HumanoidFeetSpec:
+    left: tuple[float, float]  # ankle (x, y) of the left foot, flat on the floor, pointing +x (m)
+    right: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class HumanoidPelvisSpec:
+    start: tuple[float, float, float, float, float, float]  # x, y, z (m), roll, pitch, yaw (rad), at rest
+    end: tuple[float, float, float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -156,8 +172,8 @@ class Task:
     description: str = ""  # one line, shown by mjtraj list
     path: LinePathSpec | None = None
     contacts: ContactSpec | None = None
-    pelvis: PelvisSpec | None = None
-    feet: FeetSpec | None = None
+    pelvis: PelvisSpec | HumanoidPelvisSpec | None = None
+    feet: FeetSpec | HumanoidFeetSpec | None = None
     stance: StanceSpec | None = None
     swing: SwingSpec | None = None
 
@@ -167,6 +183,7 @@ PHASE_SECTIONS = {
     "line_path": {"path": LinePathSpec},
     "double_support": {"contacts": ContactSpec, "pelvis": PelvisSpec, "feet": FeetSpec},
     "single_support": {"contacts": ContactSpec, "pelvis": PelvisSpec, "stance": StanceSpec, "swing": SwingSpec},
+    "humanoid_double_support": {"contacts": ContactSpec, "pelvis": HumanoidPelvisSpec, "feet": HumanoidFeetSpec},
 }
 
 
@@ -178,6 +195,7 @@ def _type_name(t) -> str:
         bool: "true or false",
         tuple: "a list of two numbers",
         "tuple3": "a list of three numbers",
+        "tuple6": "a list of six numbers",
     }.get(t, str(t))
 
 
@@ -190,7 +208,7 @@ def _check(value: Any, kind: type, where: str):
         return value
     if kind is bool and isinstance(value, bool):
         return value
-    size = {tuple: 2, "tuple3": 3}.get(kind)
+    size = {tuple: 2, "tuple3": 3, "tuple6": 6}.get(kind)
     numbers = isinstance(value, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
     if size and numbers and len(value) == size:
         return tuple(float(v) for v in value)
@@ -204,6 +222,7 @@ _KINDS = {
     "bool": bool,
     "tuple[float, float]": tuple,
     "tuple[float, float, float]": "tuple3",
+    "tuple[float, float, float, float, float, float]": "tuple6",
 }
 
 

@@ -272,3 +272,26 @@ def test_pinocchio_motion_keeps_the_feet_still_and_its_jacobians_are_right(fixed
         np.testing.assert_allclose(pm.dqdd_dzd[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-7)
         (_, p), (_, m) = motion(z, zd, zdd + e), motion(z, zd, zdd - e)
         np.testing.assert_allclose(pm.dq_dz[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-7)  # da/dz̈ = dq/dz
+
+
+def test_humanoid_double_support_task_is_feasible_balanced_and_passes_in_mujoco(shipped_run, humanoid):
+    """The shipped humanoid task: converged, zero evaluations outside (23), the sole corners in
+    place (1e-12 m); along the plan the corner forces sum to m (a_com - g) at every dense sample
+    (1e-6 m g); tracked in MuJoCo by the QP controller it meets every validation bound."""
+    import pinocchio as pin
+
+    from mjtraj.run import trajectory_arrays
+
+    run = shipped_run("humanoid_double_support")
+    assert run.result.status == "converged" and run.result.out_of_domain == 0
+    assert run.verification.path_violation < 1e-12
+    arrays = trajectory_arrays(run)
+    model, data = humanoid.pin_model, humanoid.pin_model.createData()
+    weight = humanoid.total_mass * GRAVITY
+    for i in range(0, len(arrays["t"]), 7):
+        pin.centerOfMass(model, data, arrays["q"][i], arrays["qd"][i], arrays["qdd"][i])
+        expected = humanoid.total_mass * data.acom[0] + np.array([0.0, 0.0, weight])
+        np.testing.assert_allclose(arrays["contact_forces"][i].sum(axis=0), expected, atol=1e-6 * weight)
+    result = validate(humanoid, Plan.from_arrays(arrays), SimOptions(controller="qp"), ValidationSpec().thresholds)
+    assert result.passed, result.summary()["failed"]
+    assert result.metrics["contact_force_rms_error"] < 0.05 and result.metrics["slip_max"] < 2e-3

@@ -180,7 +180,7 @@ class TrajectoryFormulation(ABC):
         df = h * np.einsum("s,si,sip->p", grid.weights, d_du, du)
         df += h * np.einsum("s,si,sip->p", grid.weights, d_dv, dv)
         df[-1] += f / p[-1]
-        dq = s.dq[:, qa]
+        dq = s.dq[:, va]  # tangent (v) rows: with a free flyer, q has one more entry than v
         dlimits = np.concatenate([dq, -dq], axis=1)  # (S, 2nu, P)
         denv = constraints.envelope_jacobian(du, dv, motors.torque_max, motors.speed_max)
         parts = [dlimits.reshape(-1, p.size), denv.reshape(-1, p.size)]

@@ -1,0 +1,132 @@
+"""Humanoid double support: both feet flat and fixed, the pelvis moves in 6D from rest to rest.
+
+Reduced coordinates z = pelvis (x, y, z, roll, pitch, yaw); the legs follow from the closed-form
+leg IK (``mjtraj.ik.humanoid_stance``), so the feet hold at every instant. Contact forces are
+3D at the four sole corners of each foot, chosen by QP (14) with the inscribed friction pyramid
+(``ContactDynamics(dim=3)``). The existence condition (23) is each leg's reach, with margin ε.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from mjtraj.contact import ContactDynamics
+from mjtraj.dynamics import PhaseDynamics
+from mjtraj.errors import TaskError
+from mjtraj.ik.humanoid_stance import SIDES, TASK_TO_BASE, FixedFeet, _rotation_derivatives, base_to_pinocchio
+from mjtraj.ik.inverse import TaskMotion
+from mjtraj.model import Robot
+
+CORNERS = ("front_left", "front_right", "back_left", "back_right")
+
+
+@dataclass(frozen=True)
+class HumanoidDoubleSupport:
+    """Feet flat with their ankles at ``ankles`` (side → (x, y), on the floor, yaw 0); the pelvis
+    from ``start`` to ``end`` (x, y, z, roll, pitch, yaw), at rest at both ends."""
+
+    robot: Robot
+    ankles: dict
+    start: tuple
+    end: tuple
+    mu: float = 0.8
+    f_min: float = 10.0
+    epsilon: float = 1e-3
+
+    n_z = 6
+    z_typical = (0.05, 0.05, 0.05, 0.1, 0.1, 0.1)
+    extra_rows = {"contact_margin": 1}
+
+    def __post_init__(self):
+        for key, pose in (("pelvis.start", self.start), ("pelvis.end", self.end)):
+            margins = self.domain(np.array([pose]))[0][0]
+            if np.any(margins > 0):
+                side = SIDES[int(np.argmax(margins))]
+                raise TaskError(
+                    f"{key} = {[float(x) for x in pose]}: leg {side} cannot reach its ankle "
+                    f"(hip-ankle distance exceeds thigh + shank - ε by {margins.max():.4g} m)"
+                )
+
+    @property
+    def sites(self) -> tuple[str, ...]:
+        return tuple(f"{c}_{s}" for s in SIDES for c in CORNERS)
+
+    @cached_property
+    def ankle_height(self) -> float:
+        """Ankle above the sole, m (the feet are alike)."""
+        m = self.robot.mj_model
+        d = mujoco.MjData(m)
+        mujoco.mj_kinematics(m, d)
+        return float(d.site("ankle_l").xpos[2] - d.site("front_left_l").xpos[2])
+
+    @cached_property
+    def feet(self) -> FixedFeet:
+        ankles = {s: np.array([*self.ankles[s], self.ankle_height]) for s in SIDES}
+        return FixedFeet(self.robot, ankles, {s: np.eye(3) for s in SIDES}, self.epsilon)
+
+    @property
+    def z_start(self) -> np.ndarray:
+        return np.asarray(self.start, dtype=float)
+
+    @property
+    def z_end(self) -> np.ndarray:
+        return np.asarray(self.end, dtype=float)
+
+    @cached_property
+    def contact(self) -> ContactDynamics:
+        return ContactDynamics(self.robot, self.sites, self.mu, self.f_min, dim=3)
+
+    def domain(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(23) per leg (S, 2) and d/dz (S, 2, 6): |r| - (A + B) + ε, r = R_footᵀ (hip - ankle)
+        with the feet flat (R_foot = I) and hip = p + R(Θ) hip_offset."""
+        z = np.atleast_2d(z)
+        S = z.shape[0]
+        theta = z[:, TASK_TO_BASE]
+        R, dR = _rotation_derivatives(theta[:, 3], theta[:, 4], theta[:, 5])
+        values, grads = np.zeros((S, 2)), np.zeros((S, 2, 6))
+        for i, side in enumerate(SIDES):
+            leg = self.feet.legs[side]
+            offset = np.asarray(leg.hip)
+            r = z[:, :3] + R @ offset - self.feet.ankles[side]
+            norm = np.linalg.norm(r, axis=1)
+            values[:, i] = norm - (leg.thigh + leg.shank) + leg.epsilon
+            unit = r / norm[:, None]
+            dtheta = np.zeros((S, 6))
+            dtheta[:, :3] = unit
+            dtheta[:, 3:] = np.einsum("si,sijk,j->sk", unit, dR, offset)
+            grads[:, i][:, TASK_TO_BASE] = dtheta
+        return values, grads
+
+    def task_motion(self, z, zd, zdd) -> TaskMotion:
+        """pinocchio's (q, v, a) and their Jacobians with respect to the pelvis (z, ż, z̈)."""
+        q, motion = base_to_pinocchio(self.feet.motion(z, zd, zdd), self.feet._leg_v, self.robot.pin_model.nv)
+        return TaskMotion(q, motion.qd, motion.qdd, motion.dq_dz, motion.dqd_dz, motion.dqdd_dz, motion.dqdd_dzd)
+
+    def clamp(self, z: np.ndarray) -> np.ndarray:
+        raise TaskError("the humanoid phases run with the feasible SQP only (no clamped baseline yet)")
+
+    def dynamics(self, q, v, a, derivatives: bool = True) -> PhaseDynamics:
+        sol = self.contact.solve(q, v, a, derivatives)
+        extra = {"contact_margin": sol.margin[:, None]}
+        if not derivatives:
+            return PhaseDynamics(sol.u, extra=extra, forces=sol.f)
+        return PhaseDynamics(sol.u, sol.du, extra, {"contact_margin": sol.dmargin[:, None]}, sol.f)
+
+    def path_violation(self, q: np.ndarray) -> float:
+        """max distance of a sole corner from where it stands (pinocchio's kinematics), m."""
+        model = self.robot.pin_model
+        data = model.createData()
+        ids = [self.robot.frame_id(s) for s in self.sites]
+        pin.framesForwardKinematics(model, data, q[0])
+        targets = [data.oMf[i].translation.copy() for i in ids]
+        worst = 0.0
+        for qi in q:
+            pin.framesForwardKinematics(model, data, qi)
+            for fid, target in zip(ids, targets, strict=True):
+                worst = max(worst, float(np.linalg.norm(data.oMf[fid].translation - target)))
+        return worst
