@@ -234,17 +234,16 @@ def test_pinocchio_motion_keeps_the_feet_still_and_its_jacobians_are_right(fixed
     differences (1e-7)."""
     import pinocchio as pin
 
-    from mjtraj.ik.humanoid_stance import base_to_pinocchio
-
     model, data = humanoid.pin_model, humanoid.pin_model.createData()
 
     def motion(z, zd, zdd):
-        return base_to_pinocchio(fixed_feet.motion(z, zd, zdd), fixed_feet._leg_v, model.nv)
+        m = fixed_feet.pinocchio_motion(z, zd, zdd)
+        return m.q, m
 
     t = np.array([0.3, 0.8, 1.4])
     z, zd, zdd = _pelvis_motion(t)
     q, pm = motion(z, zd, zdd)
-    np.testing.assert_allclose(q, fixed_feet.to_pinocchio(pm.q), atol=1e-15)
+    np.testing.assert_allclose(q, fixed_feet.to_pinocchio(fixed_feet.theta(z)), atol=1e-15)
     h = 1e-5
     (q_p, m_p), (q_m, m_m) = motion(*_pelvis_motion(t + h)), motion(*_pelvis_motion(t - h))
     dq_dt = np.array([pin.difference(model, a, b) for a, b in zip(q_m, q_p, strict=True)]) / (2 * h)

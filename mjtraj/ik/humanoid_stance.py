@@ -76,7 +76,7 @@ class FixedFeet:
         return out
 
     @cached_property
-    def _leg_v(self) -> dict[str, np.ndarray]:
+    def leg_v(self) -> dict[str, np.ndarray]:
         model = self.robot.pin_model
         return {s: np.array([model.joints[model.getJointId(f"{j}_{s}")].idx_v for j in LEG]) for s in SIDES}
 
@@ -116,7 +116,7 @@ class FixedFeet:
         q[:, :3] = theta[:, :3]
         q[:, 3:7] = quaternion_xyzw(pelvis_rotation(theta[:, 5], theta[:, 4], theta[:, 3]))
         for i, side in enumerate(SIDES):
-            q[:, self._leg_v[side] + 1] = theta[:, 6 + 6 * i : 12 + 6 * i]  # nq = nv + 1: after the quaternion
+            q[:, self.leg_v[side] + 1] = theta[:, 6 + 6 * i : 12 + 6 * i]  # nq = nv + 1: after the quaternion
         return q
 
     def _chains(self, theta: np.ndarray):
@@ -183,6 +183,12 @@ class FixedFeet:
                     row += 1
         return y, F1, F2, F3
 
+    def pinocchio_motion(self, z, zd, zdd) -> TaskMotion:
+        """pinocchio's (q, v, a) for the pelvis motion and their Jacobians with respect to (z, ż, z̈),
+        q's in the tangent space (``base_to_pinocchio`` of ``motion``)."""
+        q, m = base_to_pinocchio(self.motion(z, zd, zdd), self.leg_v, self.robot.pin_model.nv)
+        return TaskMotion(q, m.qd, m.qdd, m.dq_dz, m.dqd_dz, m.dqdd_dz, m.dqdd_dzd)
+
     def motion(self, z: np.ndarray, zd: np.ndarray, zdd: np.ndarray) -> TaskMotion:
         """θ, θ̇, θ̈ (S, 18) for the pelvis motion (z, ż, z̈) (S, 6), and their Jacobians (21)-(22)."""
         theta = self.theta(z)
@@ -192,7 +198,7 @@ class FixedFeet:
         return joint_motion(theta, F1, F2, F3, Y, z, zd, zdd)
 
 
-def _euler_rates(yaw, pitch, roll):
+def euler_rates(yaw, pitch, roll):
     """E (S, 3, 3) with ω_local = E (ψ̇, ϑ̇, φ̇) for R = Rz(ψ) Ry(ϑ) Rx(φ), and ∂E/∂(ψ, ϑ, φ)
     (S, 3, 3, 3), ∂²E (S, 3, 3, 3, 3): E = [Rxᵀ Ryᵀ e_z, Rxᵀ e_y, e_x]."""
     sp, cp, sr, cr = np.sin(pitch), np.cos(pitch), np.sin(roll), np.cos(roll)
@@ -226,7 +232,7 @@ def _euler_rates(yaw, pitch, roll):
     return E, dE, d2E
 
 
-def _rotation_derivatives(yaw, pitch, roll):
+def rotation_derivatives(yaw, pitch, roll):
     """R (S, 3, 3) = Rz(ψ) Ry(ϑ) Rx(φ) and ∂R/∂(ψ, ϑ, φ) (S, 3, 3, 3)."""
     Rz, Ry, Rx = rot_z(yaw), rot_y(pitch), rot_x(roll)
     hat = {k: np.cross(np.eye(3)[k], -np.eye(3)) for k in range(3)}  # [e_k]×
@@ -247,8 +253,8 @@ def base_to_pinocchio(motion: TaskMotion, leg_v: dict, nv: int) -> tuple[np.ndar
     th, thd, thdd = motion.q, motion.qd, motion.qdd
     S = th.shape[0]
     yaw, pitch, roll = th[:, 3], th[:, 4], th[:, 5]
-    R, dR = _rotation_derivatives(yaw, pitch, roll)
-    E, dE, d2E = _euler_rates(yaw, pitch, roll)
+    R, dR = rotation_derivatives(yaw, pitch, roll)
+    E, dE, d2E = euler_rates(yaw, pitch, roll)
     Rt = np.swapaxes(R, 1, 2)
     pd, Thd = thd[:, :3], thd[:, 3:6]
     pdd, Thdd = thdd[:, :3], thdd[:, 3:6]

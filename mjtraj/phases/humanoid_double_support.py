@@ -18,7 +18,7 @@ import pinocchio as pin
 from mjtraj.contact import ContactDynamics
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
-from mjtraj.ik.humanoid_stance import SIDES, TASK_TO_BASE, FixedFeet, _rotation_derivatives, base_to_pinocchio
+from mjtraj.ik.humanoid_stance import SIDES, TASK_TO_BASE, FixedFeet, rotation_derivatives
 from mjtraj.ik.inverse import TaskMotion
 from mjtraj.model import Robot
 
@@ -87,7 +87,7 @@ class HumanoidDoubleSupport:
         z = np.atleast_2d(z)
         S = z.shape[0]
         theta = z[:, TASK_TO_BASE]
-        R, dR = _rotation_derivatives(theta[:, 3], theta[:, 4], theta[:, 5])
+        R, dR = rotation_derivatives(theta[:, 3], theta[:, 4], theta[:, 5])
         values, grads = np.zeros((S, 2)), np.zeros((S, 2, 6))
         for i, side in enumerate(SIDES):
             leg = self.feet.legs[side]
@@ -104,8 +104,7 @@ class HumanoidDoubleSupport:
 
     def task_motion(self, z, zd, zdd) -> TaskMotion:
         """pinocchio's (q, v, a) and their Jacobians with respect to the pelvis (z, ż, z̈)."""
-        q, motion = base_to_pinocchio(self.feet.motion(z, zd, zdd), self.feet._leg_v, self.robot.pin_model.nv)
-        return TaskMotion(q, motion.qd, motion.qdd, motion.dq_dz, motion.dqd_dz, motion.dqdd_dz, motion.dqdd_dzd)
+        return self.feet.pinocchio_motion(z, zd, zdd)
 
     def clamp(self, z: np.ndarray) -> np.ndarray:
         raise TaskError("the humanoid phases run with the feasible SQP only (no clamped baseline yet)")
