@@ -43,15 +43,18 @@ def joint_motion(q, F1, F2, F3, Y, z, zd, zdd) -> TaskMotion:
     """
     F1inv = np.linalg.inv(F1)
     h1 = F1inv @ Y  # (S, n, m)
-    # contractions two operands at a time (numpy's many-operand einsum is naive and slow)
+    # contractions two operands at a time (numpy's many-operand einsum is naive and slow); for
+    # large models the big ones through BLAS (optimize: 5x faster on the humanoid's 18^4 tensor,
+    # but its planning costs more than a 2-joint arm's whole contraction)
+    big = F1.shape[1] >= 6
     F2h1 = np.einsum("sjkl,ska->sjal", F2, h1)
     h2 = -np.einsum("sij,sjab->siab", F1inv, np.einsum("sjal,slb->sjab", F2h1, h1))
-    t = np.einsum("sjkl,slbc->sjkbc", F2, h2)
-    t = np.einsum("sjkbc,ska->sjabc", t, h1)
+    t = np.einsum("sjkl,slbc->sjkbc", F2, h2, optimize=big)
+    t = np.einsum("sjkbc,ska->sjabc", t, h1, optimize=big)
     rhs = t + t.transpose(0, 1, 3, 4, 2) + t.transpose(0, 1, 4, 2, 3)
-    F3h1 = np.einsum("sjklr,ska->sjalr", F3, h1)
-    F3h1h1 = np.einsum("sjalr,slb->sjabr", F3h1, h1)
-    rhs += np.einsum("sjabr,src->sjabc", F3h1h1, h1)
+    F3h1 = np.einsum("sjklr,ska->sjalr", F3, h1, optimize=big)
+    F3h1h1 = np.einsum("sjalr,slb->sjabr", F3h1, h1, optimize=big)
+    rhs += np.einsum("sjabr,src->sjabc", F3h1h1, h1, optimize=big)
     h3 = -np.einsum("sij,sjabc->siabc", F1inv, rhs)
     qd = np.einsum("sia,sa->si", h1, zd)
     h2zd = np.einsum("siab,sb->sia", h2, zd)
