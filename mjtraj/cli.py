@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from mjtraj.errors import MjtrajError
+from mjtraj.task import CONTROLLERS
 
 
 def _phases(text: str) -> list[int]:
@@ -253,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
         "run",
         help="optimize a task and write its run directory",
         description="Optimize a task, validate the plan in MuJoCo and write RUN_DIR: task.toml, "
-        "trajectory.npz, simulation.npz, report.json, report.md, solver.log. Exit code 0 if the "
+        "trajectory.npz, simulation.npz, report.json, report.md, recording.rrd, solver.log. Exit code 0 if the "
         "optimization converged and the validation passed, 1 if not.",
     )
     p.add_argument("tasks", nargs="+", metavar="TASK", help="task file(s) (TOML)")
@@ -284,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
         "if the validation passed, 1 if not.",
     )
     p.add_argument("run_dir", help="run directory written by mjtraj run")
-    p.add_argument("--controller", choices=("qp", "pd"), help="qp: whole-body QP; pd: planned torques + joint PD")
+    p.add_argument("--controller", choices=CONTROLLERS, help="qp: whole-body QP; pd: planned torques + joint PD")
     p.add_argument("--timestep", type=_positive_float, help="simulation step, s (default 0.001)")
     p.add_argument("--mu", type=_positive_float, help="floor friction (default: the planner's)")
     p.add_argument("--hold", type=_nonnegative_float, help="seconds simulated after the plan's end")

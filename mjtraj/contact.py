@@ -109,6 +109,13 @@ class ContactDynamics:
         self.w_force = np.full(len(per_point) * P, weight)
         self.signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
 
+    def at_rest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """QP (14) for configuration q held still: forces (P, k) and motor torques (nu,), e.g. the
+        plan of a standing keyframe."""
+        still = np.zeros((1, self.robot.pin_model.nv))
+        sol = self.solve(np.asarray(q)[None], still, still, derivatives=False)
+        return sol.f[0].reshape(len(self.sites), self.dim), sol.u[0]
+
     @property
     def n_forces(self) -> int:
         return self.dim * len(self.sites)

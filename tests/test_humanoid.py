@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from mjtraj.contact import GRAVITY, ContactDynamics
-from mjtraj.equilibrium import equilibrium_forces
 from mjtraj.model import load_robot
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import SimOptions
@@ -19,6 +18,12 @@ from mjtraj.task import ValidationSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 CORNERS = tuple(f"{c}_{s}" for s in "lr" for c in ("front_left", "front_right", "back_left", "back_right"))
+
+
+def standing(robot, f_min=10.0):
+    """The stand keyframe (pinocchio's q) with QP (14)'s forces (8, 3) and torques at rest."""
+    q = robot.to_pinocchio(robot.mj_model.key("stand").qpos)
+    return (q, *ContactDynamics(robot, CORNERS, mu=0.8, f_min=f_min, dim=3).at_rest(q))
 
 
 @pytest.fixture(scope="module")
@@ -39,11 +44,10 @@ def test_standing_keyframe_has_flat_soles_under_the_hips(humanoid):
     assert len(humanoid.actuated_joints) == 12 and humanoid.free_joints == ((0, 0),)
 
 
-def test_equilibrium_forces_carry_the_weight_inside_the_pyramid(humanoid):
-    """At rest the corner forces sum to (0, 0, m g) (1e-9 of m g), each has f_z ≥ f_min and lies
-    in the inscribed friction pyramid; the torques close the unactuated rows."""
-    q = humanoid.to_pinocchio(humanoid.mj_model.key("stand").qpos)
-    f, u = equilibrium_forces(humanoid, q, CORNERS, mu=0.8, f_min=10.0, k=3)
+def test_forces_at_rest_carry_the_weight_inside_the_pyramid(humanoid):
+    """QP (14) at rest: the corner forces sum to (0, 0, m g) (1e-9 of m g), each has f_z ≥ f_min
+    and lies in the inscribed friction pyramid; the stance is symmetric."""
+    _, f, u = standing(humanoid)
     weight = humanoid.total_mass * GRAVITY
     np.testing.assert_allclose(f.sum(axis=0), [0.0, 0.0, weight], atol=1e-9 * weight)
     assert np.all(f[:, 2] >= 10.0 - 1e-6)
@@ -52,26 +56,12 @@ def test_equilibrium_forces_carry_the_weight_inside_the_pyramid(humanoid):
     assert u.shape == (12,)
 
 
-def test_equilibrium_forces_agree_with_qp_14_on_the_planar_biped():
-    """The same problem solved by the planar contact model: same forces at rest (1e-6 of m g)."""
-    biped = load_robot(ROOT / "assets" / "planar_biped" / "planar_biped.xml")
-    q = np.array(biped.mj_model.key("stand").qpos)
-    sites = ("heel_l", "toe_l", "heel_r", "toe_r")
-    f, u = equilibrium_forces(biped, q, sites, mu=0.8, f_min=10.0, k=2)
-    zero = np.zeros((1, biped.pin_model.nv))
-    ref = ContactDynamics(biped, sites, mu=0.8, f_min=10.0).solve(q[None], zero, zero, derivatives=False)
-    weight = biped.total_mass * GRAVITY
-    np.testing.assert_allclose(f.ravel(), ref.f[0], atol=1e-6 * weight)
-    np.testing.assert_allclose(u, ref.u[0], atol=1e-6 * weight)
-
-
 @pytest.mark.parametrize("controller", ["qp", "pd"])
 def test_humanoid_stands_for_one_second_in_mujoco(humanoid, controller):
     """The stand keyframe held at 1 ms steps, the plan in pinocchio's coordinates converted to
     MuJoCo's: simulated vertical force m g within 1 % at every step of the last 0.5 s, no
     slip, the posture held, every validation threshold met."""
-    q = humanoid.to_pinocchio(humanoid.mj_model.key("stand").qpos)
-    f, u = equilibrium_forces(humanoid, q, CORNERS, mu=0.8, f_min=10.0, k=3)
+    q, f, u = standing(humanoid)
     still = np.zeros((2, humanoid.pin_model.nv))
     plan = Plan(
         np.array([0.0, 1.0]), np.vstack([q, q]), still, still, np.vstack([u, u]), CORNERS, np.stack([f, f]), 0.8, 10.0
@@ -119,8 +109,8 @@ def test_point_jacobians_and_their_derivatives_match_pinocchio_and_differences(h
 
 
 def test_contact_qp_14_in_3d_and_its_derivatives(humanoid, rng):
-    """QP (14) with 3D corner forces: at rest the forces carry m g and equal the equilibrium
-    forces; in motion df, du, dt*/d(q, q̇, q̈) match central differences (q on the manifold)."""
+    """QP (14) with 3D corner forces: at rest the forces carry m g; in motion df, du,
+    dt*/d(q, q̇, q̈) match central differences (q on the manifold)."""
     import pinocchio as pin
 
     model, nv = humanoid.pin_model, humanoid.pin_model.nv
@@ -130,8 +120,6 @@ def test_contact_qp_14_in_3d_and_its_derivatives(humanoid, rng):
     still = contact.solve(q[None], zero, zero, derivatives=False)
     weight = humanoid.total_mass * GRAVITY
     np.testing.assert_allclose(still.f[0].reshape(8, 3).sum(axis=0), [0, 0, weight], atol=1e-8 * weight)
-    f_eq, _ = equilibrium_forces(humanoid, q, CORNERS, mu=0.8, f_min=5.0, k=3)
-    np.testing.assert_allclose(still.f[0], f_eq.ravel(), atol=1e-5 * weight)
     v, a = rng.normal(0, 0.2, nv), rng.normal(0, 0.5, nv)
     sol = contact.solve(q[None], v[None], a[None])
     assert sol.margin[0] < 0

@@ -8,7 +8,7 @@ both see the same machine load. The table gives the best real-time factor (simul
 per wall second, recording included), the QP/PD ratio, and the validation verdict of each.
 Target (issue 4): ≥ 10x real time with the QP controller, ≥ 50x with feedforward + PD.
 A last row holds the humanoid's standing keyframe for 1 s (18 dofs, 8 corners with 3D forces,
-the equilibrium forces as the plan): how the QP controller scales to the humanoid.
+QP (14)'s forces at rest as the plan): how the QP controller scales to the humanoid.
 """
 
 from __future__ import annotations
@@ -25,9 +25,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mjtraj.equilibrium import equilibrium_forces  # noqa: E402
+from mjtraj.contact import ContactDynamics  # noqa: E402
 from mjtraj.model import load_robot  # noqa: E402
 from mjtraj.optimize import optimize  # noqa: E402
+from mjtraj.phases.humanoid_double_support import CORNERS  # noqa: E402
 from mjtraj.run import sim_options, trajectory_arrays  # noqa: E402
 from mjtraj.sim.plan import Plan  # noqa: E402
 from mjtraj.sim.validation import validate  # noqa: E402
@@ -83,9 +84,9 @@ def main() -> None:
 
 def _humanoid_stand():
     robot = load_robot(ROOT / "assets" / "humanoid" / "humanoid.xml")
-    corners = tuple(f"{c}_{s}" for s in "lr" for c in ("front_left", "front_right", "back_left", "back_right"))
+    corners = tuple(f"{c}_{s}" for s in "lr" for c in CORNERS)
     q = robot.to_pinocchio(robot.mj_model.key("stand").qpos)
-    f, u = equilibrium_forces(robot, q, corners, mu=0.8, f_min=10.0, k=3)
+    f, u = ContactDynamics(robot, corners, mu=0.8, f_min=10.0, dim=3).at_rest(q)
     still = np.zeros((2, robot.pin_model.nv))
     return robot, Plan(
         np.array([0.0, 1.0]), np.vstack([q, q]), still, still, np.vstack([u, u]), corners, np.stack([f, f]), 0.8, 10.0

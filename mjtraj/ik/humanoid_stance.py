@@ -186,8 +186,8 @@ class FixedFeet:
     def pinocchio_motion(self, z, zd, zdd) -> TaskMotion:
         """pinocchio's (q, v, a) for the pelvis motion and their Jacobians with respect to (z, ż, z̈),
         q's in the tangent space (``base_to_pinocchio`` of ``motion``)."""
-        q, m = base_to_pinocchio(self.motion(z, zd, zdd), self.leg_v, self.robot.pin_model.nv)
-        return TaskMotion(q, m.qd, m.qdd, m.dq_dz, m.dqd_dz, m.dqdd_dz, m.dqdd_dzd)
+        m = base_to_pinocchio(self.motion(z, zd, zdd), self.leg_v, self.robot.pin_model.nv)
+        return TaskMotion(self.to_pinocchio(m.q), m.qd, m.qdd, m.dq_dz, m.dqd_dz, m.dqdd_dz, m.dqdd_dzd)
 
     def motion(self, z: np.ndarray, zd: np.ndarray, zdd: np.ndarray) -> TaskMotion:
         """θ, θ̇, θ̈ (S, 18) for the pelvis motion (z, ż, z̈) (S, 6), and their Jacobians (21)-(22)."""
@@ -241,10 +241,10 @@ def rotation_derivatives(yaw, pitch, roll):
     return R, dR
 
 
-def base_to_pinocchio(motion: TaskMotion, leg_v: dict, nv: int) -> tuple[np.ndarray, TaskMotion]:
-    """pinocchio's (q, v, a) for a θ motion and their Jacobians with respect to the same task
-    coordinates, q's in the tangent space (as pinocchio differentiates): returns (q (S, nv + 1),
-    TaskMotion whose q is the tangent placeholder θ and qd, qdd are v, a).
+def base_to_pinocchio(motion: TaskMotion, leg_v: dict, nv: int) -> TaskMotion:
+    """pinocchio's v, a for a θ motion and the Jacobians of (q, v, a) with respect to the same
+    task coordinates, q's in the tangent space (as pinocchio differentiates); the returned q is
+    still θ (``FixedFeet.to_pinocchio`` gives pinocchio's q).
 
     v_lin = Rᵀ ṗ, ω = E Θ̇ (local); a_lin = Rᵀ p̈ - ω × v_lin, α = E Θ̈ + Ė Θ̇; a tangent step
     δθ moves the base by (Rᵀ δp, E δΘ). So T = blockdiag(Rᵀ, E, I) maps θ's Jacobians, and the
@@ -296,8 +296,4 @@ def base_to_pinocchio(motion: TaskMotion, leg_v: dict, nv: int) -> tuple[np.ndar
     dqdd = T @ motion.dqdd_dz + da_thd @ motion.dqd_dz + da_th @ motion.dq_dz
     # with respect to ż: v through T (the TaskMotion identity), a through θ̈ and θ̇
     dqdd_dzd = T @ motion.dqdd_dzd + da_thd @ motion.dq_dz
-    q = np.zeros((S, nv + 1))
-    q[:, :3] = th[:, :3]
-    q[:, 3:7] = quaternion_xyzw(R)
-    q[:, index[6:] + 1] = th[:, 6:]
-    return q, TaskMotion(th, v, a, dq, dqd, dqdd, dqdd_dzd)
+    return TaskMotion(th, v, a, dq, dqd, dqdd, dqdd_dzd)

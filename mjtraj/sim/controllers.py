@@ -73,7 +73,6 @@ class FeedforwardPD:
 
     kp: float = 400.0
     kd: float = 20.0
-    name: str = "pd"
     failures: int = 0
 
     def reset(self, robot: Robot, m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, times) -> None:
@@ -100,7 +99,6 @@ class WholeBodyQP:
     kd: float = 40.0
     force_weight: float = 1e-5
     foot_damping: float = 20.0
-    name: str = "qp"
     failures: int = 0
     settings: dict = field(default_factory=dict)  # piqp settings
     _solver: piqp.DenseSolver | None = field(default=None, repr=False)
