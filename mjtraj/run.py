@@ -23,7 +23,7 @@ import numpy as np
 
 from mjtraj.errors import MjtrajError
 from mjtraj.model import Robot
-from mjtraj.optimize import Optimization, optimize, task_robot
+from mjtraj.optimize import Optimization, build_phase, optimize, task_robot
 from mjtraj.recording import write_recording
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import SimOptions
@@ -293,8 +293,10 @@ def run_task(task: Task, out_dir: Path, force: bool = False, callback=None, stag
     partial = _begin(task, out_dir)
     stage = stage or (lambda text: None)
     try:
+        robot = task_robot(task)
+        build_phase(task, robot)  # a task the robot cannot do is its one-line error, before any progress
         stage(f"optimizing {task.name} ({task.optimization.formulation}, N = {task.discretization.phases})")
-        run = optimize(task, robot=task_robot(task), callback=callback)
+        run = optimize(task, robot=robot, callback=callback)
         return _write(task, run, out_dir, partial, stage)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)

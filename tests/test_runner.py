@@ -47,6 +47,14 @@ def test_a_malformed_task_has_no_traceback_from_the_command_line(tmp_path):
         [sys.executable, "-m", "mjtraj", "run", str(BAD[0]), "-o", str(tmp_path / "r")], capture_output=True, text=True
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and len(proc.stderr.splitlines()) == 1
+    # without -q too: an unreachable target is one line, no progress line before it
+    unreachable = next(p for p in BAD if "unreachable_foot" in p.name)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mjtraj", "run", str(unreachable), "-o", str(tmp_path / "r")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1, proc.stderr
 
 
 def test_check_and_list_the_shipped_tasks(capsys):
