@@ -11,6 +11,10 @@ humanoid's sole corners). With τ = RNEA(q, q̇, q̈), the unactuated root rows 
            in 3D the inscribed pyramid |f_x|, |f_y| ≤ μ/√2 f_z, four facets, inside the cone),
            ±u_j / u_max ± θ̇_j / θ̇_max ≤ 1 (25),
 
+and, where a walk moves the weight between feet, per sample s a cap on a foot's load
+Σ_{i ∈ foot} f_z,i ≤ cap_s (``load_groups``, caps given to ``solve``: a double support ramps the
+landing foot's load up from 2 f_min and the lifting foot's down to it, so the forces are
+continuous at the contact switches up to f_min per point). Its objective is
 the Joule + mechanical-power part of (28) (the max(·, 0) is left to the criterion; ρ = 1e-6
 W/N² makes the split between points of one foot unique). Its solution's derivatives with
 respect to (q, q̇, q̈) (q̇'s tangent space for a free flyer) come from the KKT system on the
@@ -39,6 +43,7 @@ from mjtraj.model import Robot
 from mjtraj.solver.qp import DenseQP, QPSolution, solve_qp
 
 GRAVITY = 9.81
+NO_CAP = 100.0  # a load cap that never binds, in m g (finite: the QP backends take no infinite rows)
 
 
 @dataclass(frozen=True)
@@ -68,6 +73,7 @@ class ContactDynamics:
     # would leave f uncertain by 1e-8 / ρ = 1e-2 N
     settings: dict = field(default_factory=lambda: {"eps_abs": 1e-10, "eps_rel": 1e-10})
     dim: int = 2  # 2: planar forces (f_x, f_z), the exact cone; 3: (f_x, f_y, f_z), the inscribed pyramid
+    load_groups: tuple[tuple[int, ...], ...] = ()  # points whose total normal force may be capped per sample
     points: list = field(init=False)
     failures: int = field(init=False, default=0)  # samples where (14) was feasible but not solved
 
@@ -104,9 +110,16 @@ class ContactDynamics:
                 r = np.zeros(k * P)
                 r[k * i : k * i + k] = coef
                 rows.append(r)
+        h = list(np.tile([-self.f_min] + [0.0] * (len(per_point) - 1), P))
+        for group in self.load_groups:  # Σ f_z ≤ cap: the cap is set per sample (solve's ``caps``)
+            r = np.zeros(k * P)
+            r[[k * i + k - 1 for i in group]] = 1.0
+            rows.append(r)
+            h.append(NO_CAP * weight)
         self.G_force = np.array(rows)
-        self.h_force = np.tile([-self.f_min] + [0.0] * (len(per_point) - 1), P)
-        self.w_force = np.full(len(per_point) * P, weight)
+        self.h_force = np.array(h)
+        self.w_force = np.full(len(rows), weight)
+        self._cap_rows = np.arange(len(rows) - len(self.load_groups), len(rows))
         self.signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
 
     def at_rest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -129,8 +142,9 @@ class ContactDynamics:
             return p, J, None
         return p, J, np.concatenate([d[2] for d in parts], axis=1)
 
-    def solve(self, q, v, a, derivatives: bool = True) -> ContactSolution:
-        """QP (14) and the margin LP at every sample, with their derivatives if asked."""
+    def solve(self, q, v, a, derivatives: bool = True, caps: np.ndarray | None = None) -> ContactSolution:
+        """QP (14) and the margin LP at every sample, with their derivatives if asked; ``caps``
+        (S, len(load_groups)): each group's load cap per sample, N (constants: no derivative)."""
         model, data = self.robot.pin_model, self._data
         S, nv = q.shape[0], model.nv  # q has nq columns (nq > nv with a free flyer)
         _, J, dJ = self.jacobians(q, order=2 if derivatives else 1)
@@ -154,8 +168,12 @@ class ContactDynamics:
             else:
                 tau = pin.rnea(model, data, q[i], v[i], a[i])
                 dtau = dJi = dva = None
-            key = q[i].tobytes() + v[i].tobytes() + a[i].tobytes()
-            out = self._sample(tau, J[i], v[i, self.act], dtau, dJi, dva, key)
+            h_force = self.h_force
+            if caps is not None:
+                h_force = h_force.copy()
+                h_force[self._cap_rows] = caps[i]
+            key = q[i].tobytes() + v[i].tobytes() + a[i].tobytes() + h_force.tobytes()
+            out = self._sample(tau, J[i], v[i, self.act], dtau, dJi, dva, key, h_force)
             f_all[i], u_all[i], t_all[i] = out[0], out[1], out[2]
             if derivatives:
                 df_all[i], du_all[i], dt_all[i] = out[3], out[4], out[5]
@@ -165,23 +183,23 @@ class ContactDynamics:
         return ContactSolution(f_all, u_all, t_all, df_all, du_all, dt_all)
 
     # --- one sample --------------------------------------------------------------------------
-    def _rows(self, tau_a, J_a, v_a):
+    def _rows(self, tau_a, J_a, v_a, h_force):
         """All inequality rows G f ≤ h with their scales w (forces, then the envelope)."""
         m = self.robot.motors
         s1, s2 = self.signs[:, :1], self.signs[:, 1:]
         G_env = (-(s1 / m.torque_max)[:, :, None] * J_a.T[None]).reshape(-1, self.n_forces)  # (4·nu, kP)
         h_env = (1.0 - s2 * v_a / m.speed_max - s1 * tau_a / m.torque_max).ravel()
         G = np.vstack([self.G_force, G_env])
-        h = np.concatenate([self.h_force, h_env])
+        h = np.concatenate([h_force, h_env])
         w = np.concatenate([self.w_force, np.ones(h_env.size)])
         return G, h, w
 
-    def _sample(self, tau, J, v_a, dtau, dJ, dva, key: bytes):
+    def _sample(self, tau, J, v_a, dtau, dJ, dva, key: bytes, h_force):
         nf = self.n_forces
         J_r, J_a = J[:, self.root], J[:, self.act]
         tau_r, tau_a = tau[self.root], tau[self.act]
         E, e = J_r.T, tau_r
-        G, h, w = self._rows(tau_a, J_a, v_a)
+        G, h, w = self._rows(tau_a, J_a, v_a, h_force)
         P = 2.0 * (J_a * self.W) @ J_a.T + 2.0 * self.regularization * np.eye(nf)
         c = -2.0 * (J_a * self.W) @ tau_a - J_a @ v_a
         weight = self.w_force[0]

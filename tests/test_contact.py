@@ -104,3 +104,30 @@ def test_infeasible_friction_is_a_positive_margin_not_a_crash(biped):
     a = null.T @ (null @ a)
     sol = contact.solve(q[None], np.zeros((1, 9)), a[None])
     assert sol.margin[0] > 0 and np.all(np.isfinite(sol.u))
+
+
+def test_a_load_cap_holds_and_keeps_the_derivatives_right(biped, rng):
+    """A cap on the right foot's load (a walk's weight transfer): Σ f_z(right) ≤ cap where it
+    binds, the rest carried by the left foot, and df, du still match central differences."""
+    settings = {"eps_abs": 1e-12, "eps_rel": 1e-12}
+    free = ContactDynamics(biped, FEET, mu=0.8, f_min=5.0, settings=settings)
+    capped = ContactDynamics(biped, FEET, mu=0.8, f_min=5.0, settings=settings, load_groups=((2, 3),))
+    q = standing()
+    v, a = rng.normal(0, 0.2, 9), rng.normal(0, 0.5, 9)
+    unconstrained = free.solve(q[None], v[None], a[None], derivatives=False).f[0].reshape(4, 2)
+    cap = 0.5 * unconstrained[2:, 1].sum()
+    caps = np.array([[cap]])
+    sol = capped.solve(q[None], v[None], a[None], caps=caps)
+    f = sol.f[0].reshape(4, 2)
+    assert f[2:, 1].sum() == pytest.approx(cap, rel=1e-8)  # it binds
+    np.testing.assert_allclose(f.sum(axis=0), unconstrained.sum(axis=0), rtol=1e-8)  # same net force
+    assert sol.margin[0] < 0
+    x, step = np.concatenate([q, v, a]), 1e-6
+    fd_u = np.zeros((6, 27))
+    for k in range(27):
+        e = np.zeros(27)
+        e[k] = step
+        plus = capped.solve(*(x + e).reshape(3, 1, 9), derivatives=False, caps=caps)
+        minus = capped.solve(*(x - e).reshape(3, 1, 9), derivatives=False, caps=caps)
+        fd_u[:, k] = (plus.u[0] - minus.u[0]) / (2 * step)
+    np.testing.assert_allclose(sol.du[0], fd_u, atol=2e-7 * biped.total_mass * GRAVITY)

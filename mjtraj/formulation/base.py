@@ -125,6 +125,15 @@ class TrajectoryFormulation(ABC):
     def equalities(self, p: np.ndarray, samples: JointSamples, jacobian: bool = True):
         return np.zeros(0), np.zeros((0, p.size)) if jacobian else None
 
+    def duration(self, p: np.ndarray) -> float:
+        """The motion's duration t_f, s."""
+        return float(p[-1])
+
+    def joint_motion(self, p: np.ndarray, factor: int = 10) -> tuple[np.ndarray, np.ndarray]:
+        """Times (S,) and joint positions (S, nq) on the grid ``factor`` times denser."""
+        grid = self.grid.denser(factor)
+        return grid.times(p[-1]), self.joint_samples(p, grid, jacobian=False).q
+
     def path_violation(self, p: np.ndarray, grid: Grid) -> float:
         """Worst error of the phase's constraint (5) on a grid, from pinocchio (independent), m."""
         return self.phase.path_violation(self.joint_samples(p, grid, jacobian=False).q)
@@ -165,7 +174,7 @@ class TrajectoryFormulation(ABC):
         robot = self.robot
         motors = robot.motors
         qa, va = robot.actuated_q_index, robot.actuated_v_index
-        dyn = self.phase.dynamics(s.q, s.v, s.a, jacobian)
+        dyn = self._dynamics(s, grid, jacobian)
         u, v = dyn.u, s.v[:, va]
         h = p[-1] / self.n_phases
         density, d_du, d_dv = criteria.energy_density(u, v, motors.resistance, motors.kem, delta)
@@ -186,6 +195,15 @@ class TrajectoryFormulation(ABC):
         parts = [dlimits.reshape(-1, p.size), denv.reshape(-1, p.size)]
         parts += [self._chain(dyn.dextra[name], s).reshape(-1, p.size) for name in dyn.extra]
         return f, df, c, np.concatenate(parts)
+
+    def _dynamics(self, s: JointSamples, grid: Grid, jacobian: bool) -> PhaseDynamics:
+        """The phase's torques and contact forces at the samples; a phase whose contact model
+        changes along it (``timed``: a walk's double support) also gets each sample's fraction of
+        the phase, t / t_f."""
+        if getattr(self.phase, "timed", False):
+            fraction = (grid.phase + grid.s) / grid.n_phases
+            return self.phase.dynamics(s.q, s.v, s.a, jacobian, fraction=fraction)
+        return self.phase.dynamics(s.q, s.v, s.a, jacobian)
 
     def _chain(self, d_qva: np.ndarray, s: JointSamples) -> np.ndarray:
         """d/dp of a per-sample quantity from its derivatives with respect to (q, q̇, q̈) stacked."""
@@ -209,7 +227,7 @@ class TrajectoryFormulation(ABC):
         s = self.joint_samples(p, self.grid, jacobian=True)
         motors = self.robot.motors
         va = self.robot.actuated_v_index
-        dyn = self.phase.dynamics(s.q, s.v, s.a, True)
+        dyn = self._dynamics(s, self.grid, True)
         du = self._chain(dyn.du, s)
         u, v, dv = dyn.u, s.v[:, va], s.dv[:, va]
         power = criteria.joint_power(u, v, motors.resistance, motors.kem)
@@ -256,7 +274,7 @@ class TrajectoryFormulation(ABC):
     def torques(self, p: np.ndarray, grid: Grid) -> tuple[JointSamples, PhaseDynamics]:
         """Joint samples and the phase's dynamics (torques (1), contact forces) on a grid."""
         s = self.joint_samples(p, grid, jacobian=False)
-        return s, self.phase.dynamics(s.q, s.v, s.a, False)
+        return s, self._dynamics(s, grid, False)
 
 
 def _quintic_guess(layout: KnotLayout, t_f: float) -> np.ndarray:

@@ -5,6 +5,17 @@ themselves; q_b = the six leg joints from the planar leg's inverse model (19), e
 hip (x, z) to its fixed ankle. The inverse exists while each hip-ankle distance stays below
 thigh + shank (20); the optimizer keeps it ε below (23). Heel and toe forces of both feet come
 from QP (14).
+
+In a walk (``transfer``), the weight moves from the foot that lifts off at the end to the one
+that landed at the start, and QP (14) caps their loads along the phase's fraction s = t / t_f:
+
+    Σ f_z(landing) ≤ 2 f_min + m g (b + k s),     Σ f_z(lifting) ≤ 2 f_min + m g (b + k (1 - s)),
+
+k = ``transfer_rate``, b = ``transfer_slack``. At a touchdown the landing foot then takes over
+from near 2 f_min (its least load), and at lift-off the lifting foot is down to it, instead of
+QP (14) moving the weight at once, which a real contact (and MuJoCo's) cannot do. The slack b
+keeps (14) strictly feasible at s = 0 and 1: with b = 0 the cap and both f_min rows would pin
+that foot's forces whatever the motion, and the margin t* would sit at 0 with degenerate duals.
 """
 
 from __future__ import annotations
@@ -14,6 +25,7 @@ from functools import cached_property
 
 import numpy as np
 
+from mjtraj.contact import GRAVITY, ContactDynamics
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
 from mjtraj.ik.inverse import TaskMotion
@@ -51,6 +63,10 @@ class DoubleSupport(PlanarStance):
     ankle_x: tuple[float, float] = (0.0, 0.0)  # m
     start: tuple[float, float, float] = (0.0, 0.6, 0.0)  # pelvis (x, z, pitch) at t = 0: m, m, rad
     end: tuple[float, float, float] = (0.0, 0.6, 0.0)
+
+    transfer: tuple[str | None, str | None] | None = None  # (landing, lifting) side, each "l", "r" or None
+    transfer_rate: float = 2.0  # k, m g per unit of s
+    transfer_slack: float = 0.02  # b, m g
 
     sites = ("heel_l", "toe_l", "heel_r", "toe_r")
     n_z = 3
@@ -117,8 +133,34 @@ class DoubleSupport(PlanarStance):
             z[far, :2] = ankle - p[far] * (limit / r[far])[:, None]
         return z
 
-    def dynamics(self, q, v, a, derivatives: bool = True) -> PhaseDynamics:
-        return self.contact_dynamics(q, v, a, derivatives)
+    @property
+    def timed(self) -> bool:
+        """Whether the contact model depends on the phase's fraction (the load caps of a walk)."""
+        return self.transfer is not None
+
+    @cached_property
+    def _capped(self) -> list[tuple[int, ...]]:
+        """For landing, lifting: the cap's sign of s and the foot's contact points."""
+        out = []
+        for role, side in zip((1, -1), self.transfer or (), strict=False):
+            if side is not None:
+                out.append((role, tuple(i for i, s in enumerate(self.sites) if s.endswith(side))))
+        return out
+
+    @cached_property
+    def contact(self) -> ContactDynamics:
+        groups = tuple(points for _, points in self._capped)
+        return ContactDynamics(self.robot, self.sites, self.mu, self.f_min, load_groups=groups)
+
+    def load_caps(self, fraction: np.ndarray) -> np.ndarray:
+        """Each capped foot's load cap at the phase fractions s (S,): (S, groups), N."""
+        weight = self.robot.total_mass * GRAVITY
+        ramps = [fraction if role > 0 else 1.0 - fraction for role, _ in self._capped]
+        return 2.0 * self.f_min + weight * (self.transfer_slack + self.transfer_rate * np.stack(ramps, axis=1))
+
+    def dynamics(self, q, v, a, derivatives: bool = True, fraction: np.ndarray | None = None) -> PhaseDynamics:
+        caps = self.load_caps(fraction) if self.timed else None
+        return self.contact_dynamics(q, v, a, derivatives, caps)
 
     def path_violation(self, q: np.ndarray) -> float:
         """max distance of a heel or toe from its place on the floor, m."""

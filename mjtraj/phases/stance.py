@@ -66,8 +66,8 @@ class PlanarStance:
     def _data(self):
         return self.robot.pin_model.createData()
 
-    def contact_dynamics(self, q, v, a, derivatives: bool) -> PhaseDynamics:
-        sol = self.contact.solve(q, v, a, derivatives)
+    def contact_dynamics(self, q, v, a, derivatives: bool, caps: np.ndarray | None = None) -> PhaseDynamics:
+        sol = self.contact.solve(q, v, a, derivatives, caps)
         extra = {"contact_margin": sol.margin[:, None]}
         if not derivatives:
             return PhaseDynamics(sol.u, extra=extra, forces=sol.f)
