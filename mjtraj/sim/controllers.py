@@ -25,6 +25,7 @@ it asks for, in actuator order; the simulation clips them to u_max and counts ev
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import mujoco
@@ -242,3 +243,38 @@ class WholeBodyQP:
         if self._solver.solve() != piqp.PIQP_SOLVED:
             return None
         return np.asarray(self._solver.result.x)
+
+
+@dataclass
+class Scheduled:
+    """One controller per contact state of a plan whose contacts switch (a walk), each built for
+    the contact points on the floor in that state; step k is controlled by the one of the state
+    the plan is in at t_k (Plan.active_at). Failures and KKT-only steps are summed."""
+
+    make: type
+    _controllers: list = field(default_factory=list, repr=False)
+
+    def reset(self, robot: Robot, m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, times) -> None:
+        states, which = np.unique(plan.active_at(times), axis=0, return_inverse=True)
+        self._which = which.ravel()
+        self._controllers = []
+        for state in states:
+            on = np.flatnonzero(state)
+            sub = dataclasses.replace(
+                plan, sites=tuple(plan.sites[i] for i in on), forces=plan.forces[:, on], active=None
+            )
+            controller = self.make()
+            controller.reset(robot, m, d, sub, times)
+            self._controllers.append(controller)
+
+    def __call__(self, m: mujoco.MjModel, d: mujoco.MjData, step: int) -> np.ndarray:
+        return self._controllers[self._which[step]](m, d, step)
+
+    @property
+    def failures(self) -> int:
+        return sum(c.failures for c in self._controllers)
+
+    @property
+    def equality_steps(self) -> int | None:
+        steps = [getattr(c, "equality_steps", None) for c in self._controllers]
+        return None if None in steps else sum(steps)

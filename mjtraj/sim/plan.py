@@ -19,8 +19,10 @@ from mjtraj.errors import MjtrajError
 @dataclass(frozen=True)
 class Plan:
     """Planned samples: t (S,), q (S, nq), v and a (S, nv), motor torques u (S, nu), contact
-    points ``sites`` in contact throughout with world forces ``forces`` (S, P, 2) as (f_x, f_z),
-    and the planner's contact model: Coulomb ``mu`` and least normal force ``f_min`` (N)."""
+    points ``sites`` with world forces ``forces`` (S, P, 2) as (f_x, f_z) or (S, P, 3), the
+    planner's contact model: Coulomb ``mu`` and least normal force ``f_min`` (N), and which points
+    are on the floor at each sample, ``active`` (S, P) bool (None: all of them throughout; a walk
+    switches contacts). A sample at a switch belongs to the phase that ends there."""
 
     t: np.ndarray
     q: np.ndarray
@@ -32,6 +34,7 @@ class Plan:
     mu: float | None = None
     f_min: float = 0.0
     engine: str = "pinocchio"  # whose coordinates q, v, a are in (they differ for free joints)
+    active: np.ndarray | None = None
 
     def in_mujoco(self, robot) -> Plan:
         """The same plan in MuJoCo's coordinates (Robot.to_mujoco), as the simulation needs it."""
@@ -55,6 +58,7 @@ class Plan:
             forces,
             float(arrays["mu"]) if sites else None,
             float(arrays["f_min"]) if sites else 0.0,
+            active=np.asarray(arrays["contact_active"], dtype=bool) if "contact_active" in arrays else None,
         )
 
     @classmethod
@@ -67,6 +71,19 @@ class Plan:
                 return cls.from_arrays({k: data[k] for k in data.files})
         except (KeyError, ValueError, OSError) as exc:
             raise MjtrajError(f"plan {path} is not a trajectory.npz of mjtraj: {exc}") from None
+
+    @property
+    def switches(self) -> bool:
+        """Whether the contacts change along the plan."""
+        return self.active is not None and not np.all(self.active == self.active[0])
+
+    def active_at(self, times: np.ndarray) -> np.ndarray:
+        """Which contact points are on the floor at ``times`` (T,): (T, P) bool. Between two samples,
+        the later one's (so a switch happens right after the sample that ends a phase)."""
+        if self.active is None:
+            return np.ones((len(times), len(self.sites)), dtype=bool)
+        k = np.clip(np.searchsorted(self.t, times, side="left"), 0, len(self.t) - 1)
+        return self.active[k]
 
     @property
     def duration(self) -> float:

@@ -33,7 +33,7 @@ import numpy as np
 from mjtraj.contact import GRAVITY
 from mjtraj.errors import ModelError
 from mjtraj.model import Robot
-from mjtraj.sim.controllers import FeedforwardPD, WholeBodyQP
+from mjtraj.sim.controllers import FeedforwardPD, Scheduled, WholeBodyQP
 from mjtraj.sim.plan import Plan
 
 CONTROLLERS = {"qp": WholeBodyQP, "pd": FeedforwardPD}
@@ -80,10 +80,25 @@ class SimResult:
     timestep: float
     kkt_steps: int | None = None  # QP controller: steps its equality-only KKT solve settled (no piqp)
 
-    def slip(self, site: str) -> float:
-        """Largest horizontal distance a site moved from where it started, m."""
-        p = self.site_positions[site]
-        return float(np.max(np.linalg.norm(p[:, :2] - p[0, :2], axis=1)))
+    def slip(self, site: str, planned: np.ndarray | None = None, loaded: np.ndarray | None = None) -> float:
+        """Largest horizontal distance a site moved while on the floor, m: over each run of steps
+        where the plan has it on the floor (``planned``, (T,) bool; default: throughout) and its
+        body carries load (``loaded``, (T,) bool; default: always), from where it was at the run's
+        first such step."""
+        p = self.site_positions[site][:, :2]
+        keep = np.ones(len(p), dtype=bool) if planned is None else planned.copy()
+        if loaded is not None:
+            keep &= loaded
+        worst, start = 0.0, None
+        for k in range(len(p)):
+            if not keep[k]:
+                if planned is not None and not planned[k]:
+                    start = None  # off the floor as planned: the next contact starts afresh
+                continue
+            if start is None:
+                start = p[k]
+            worst = max(worst, float(np.linalg.norm(p[k] - start)))
+        return worst
 
     @property
     def realtime_factor(self) -> float:
@@ -176,7 +191,9 @@ def simulate(robot: Robot, plan: Plan, options: SimOptions = SimOptions()) -> Si
     _check_contacts(m)
     steps = int(round((plan.duration + options.hold) / options.timestep))
     times = plan.t[0] + options.timestep * np.arange(steps + 1)
-    controller = CONTROLLERS[options.controller]()
+    make = CONTROLLERS[options.controller]
+    # the QP holds the feet on the floor: where the plan switches contacts, one per contact state
+    controller = Scheduled(make) if plan.switches and make is WholeBodyQP else make()
     controller.reset(robot, m, d, plan, times)
     limit = robot.motors.torque_max
     weight = robot.total_mass * GRAVITY

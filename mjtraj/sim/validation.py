@@ -10,14 +10,19 @@ only shows whether the robot stays put, and counts for tracking, slip and contac
   leans on more friction than the plan allowed shows usage above 1;
 - ``cop_error_max`` (m): centre of pressure of each planned stance foot, simulated vs planned,
   where both carry more than 1 % of m g;
-- ``slip_max`` (m): largest horizontal drift of a planned contact point from where it started;
-- ``unplanned_liftoff_time`` (s): time a planned stance foot carries less than 1 % of m g;
-- ``unplanned_contact_time`` (s): time a body the plan keeps off the floor carries more;
+- ``slip_max`` (m): largest horizontal drift of a contact point while the plan has it on the
+  floor and it carries load, from where it was when that contact began;
+- ``unplanned_liftoff_time`` (s): time a foot the plan has on the floor carries less than 1 % of
+  m g;
+- ``unplanned_contact_time`` (s): time a body the plan has off the floor (a swing foot, or a body
+  the plan never puts in contact) carries more;
 - ``energy_planned``, ``energy_simulated`` (J): criterion (28), exact max(·, 0), trapezoid rule,
   on the planned torques and joint speeds and on the simulated (applied) ones; their
   ``energy_relative_error``;
 - ``tracking_rms`` (rad): RMS over steps and actuated joints of q_sim - q_plan;
 - ``base_position_error_max`` (m): the root body's position, simulated vs planned;
+- ``base_orientation_error_max`` (rad): the angle between its simulated and planned orientation
+  (with the position error: the robot did not fall);
 - ``torque_saturation_fraction``: share of (step, motor) pairs where the command was clipped;
 - ``realtime_factor``: simulated seconds per wall second (reported, no threshold: it is the
   machine's, not the plan's).
@@ -28,6 +33,7 @@ thresholds come from the task's [validation] section (``mjtraj.task.ValidationSp
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import mujoco
@@ -77,15 +83,23 @@ class Validation:
 
 
 def _kinematics(m: mujoco.MjModel, q: np.ndarray, site_ids, body_id: int):
-    """World positions of sites (S, n, 3) and of one body (S, 3) along configurations q (S, nq)."""
+    """World positions of sites (S, n, 3) and of one body (S, 3), and the body's orientation
+    (S, 3, 3), along configurations q (S, nq)."""
     d = mujoco.MjData(m)
-    sites, body = np.empty((len(q), len(site_ids), 3)), np.empty((len(q), 3))
+    sites, body, rot = np.empty((len(q), len(site_ids), 3)), np.empty((len(q), 3)), np.empty((len(q), 3, 3))
     for i, qi in enumerate(q):
         d.qpos[:] = qi
         mujoco.mj_kinematics(m, d)
         sites[i] = d.site_xpos[site_ids]
         body[i] = d.xpos[body_id]
-    return sites, body
+        rot[i] = d.xmat[body_id].reshape(3, 3)
+    return sites, body, rot
+
+
+def _angle_between(R1: np.ndarray, R2: np.ndarray) -> np.ndarray:
+    """Rotation angle of R1ᵀ R2 for stacks of rotation matrices (S, 3, 3), rad."""
+    trace = np.einsum("sji,sji->s", R1, R2)
+    return np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
 
 
 def _energy(t, u, v, robot: Robot) -> float:
@@ -125,10 +139,12 @@ def metrics(robot: Robot, plan: Plan, sim: SimResult) -> dict:
         abs(out["energy_planned"]), 1e-12
     )
     site_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s) for s in plan.sites]
-    plan_sites, plan_base = _kinematics(m, plan.q, site_ids, root_body)
-    _, sim_base = _kinematics(m, sim.q, site_ids, root_body)
+    plan_sites, plan_base, plan_rot = _kinematics(m, plan.q, site_ids, root_body)
+    _, sim_base, sim_rot = _kinematics(m, sim.q, site_ids, root_body)
     base_plan = np.stack([np.interp(t, plan.t, plan_base[:, j]) for j in range(3)], axis=1)
     out["base_position_error_max"] = float(np.max(np.linalg.norm(sim_base - base_plan, axis=1)))
+    nearest = np.clip(np.searchsorted(plan.t, t), 0, len(plan.t) - 1)
+    out["base_orientation_error_max"] = float(np.max(_angle_between(sim_rot, plan_rot[nearest])))
     contact_keys = (
         "contact_force_rms_error",
         "friction_usage_max_planned",
@@ -148,13 +164,13 @@ def metrics(robot: Robot, plan: Plan, sim: SimResult) -> dict:
     body_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in sim.bodies]
     stance = [b for b in body_ids if b in site_body]
     per_body_plan = np.zeros((len(plan.t), len(body_ids), 3))
-    cop_plan = np.full((len(plan.t), len(body_ids)), np.nan)
+    moment_plan = np.zeros((len(plan.t), len(body_ids)))  # Σ f_z x per body
     for j, b in enumerate(body_ids):
         mine = [i for i, sb in enumerate(site_body) if sb == b]
         if mine:
             per_body_plan[:, j] = f_plan[:, mine].sum(axis=1)
             fz = f_plan[:, mine, 2]
-            cop_plan[:, j] = (fz * plan_sites[:, mine, 0]).sum(axis=1) / np.maximum(fz.sum(axis=1), 1e-12)
+            moment_plan[:, j] = (fz * plan_sites[:, mine, 0]).sum(axis=1)
     f_plan_t = plan.at(t, per_body_plan)
     err = np.linalg.norm(sim.force - f_plan_t, axis=2)[span]
     out["contact_force_rms_error"] = float(np.sqrt(np.mean(err**2)) / weight)
@@ -168,7 +184,8 @@ def metrics(robot: Robot, plan: Plan, sim: SimResult) -> dict:
     out["friction_usage_max_simulated"] = (
         float(np.max(ft_s[carrying] / (mu * fz_s[carrying]))) if carrying.any() else 0.0
     )
-    cop_plan_t = plan.at(t, np.nan_to_num(cop_plan))
+    # moment and force interpolated apart: a foot loaded at a switch has no CoP before it
+    cop_plan_t = plan.at(t, moment_plan) / np.maximum(f_plan_t[:, :, 2], 1e-12)
     cop_errors = [
         np.abs(sim.cop_x[:, j] - cop_plan_t[:, j])[span & (f_plan_t[:, j, 2] > loaded) & (sim.force[:, j, 2] > loaded)]
         for j, b in enumerate(body_ids)
@@ -176,11 +193,18 @@ def metrics(robot: Robot, plan: Plan, sim: SimResult) -> dict:
     ]
     cop_errors = np.concatenate(cop_errors) if cop_errors else np.zeros(0)
     out["cop_error_max"] = float(cop_errors.max()) if cop_errors.size else None
-    out["slip_max"] = max((sim.slip(s) for s in plan.sites), default=0.0)
-    stance_cols = [j for j, b in enumerate(body_ids) if b in stance]
-    other_cols = [j for j, b in enumerate(body_ids) if b not in stance]
-    lifted = (sim.force[:, stance_cols, 2] < loaded).any(axis=1) if stance_cols else np.zeros(len(t), bool)
-    touching = (sim.force[:, other_cols, 2] > loaded).any(axis=1) if other_cols else np.zeros(len(t), bool)
+    # which bodies the plan has on the floor at every step (a walk switches them)
+    on = plan.active_at(t)  # (T, P)
+    planned_on = np.zeros((len(t), len(body_ids)), dtype=bool)
+    for i, sb in enumerate(site_body):
+        planned_on[:, body_ids.index(sb)] |= on[:, i]
+    carries = sim.force[:, :, 2] > loaded
+    out["slip_max"] = max(
+        (sim.slip(s, on[:, i], carries[:, body_ids.index(site_body[i])]) for i, s in enumerate(plan.sites)),
+        default=0.0,
+    )
+    lifted = (planned_on & ~carries).any(axis=1)
+    touching = (~planned_on & carries).any(axis=1)
     out["unplanned_liftoff_time"] = _time_where(lifted, sim.timestep)
     out["unplanned_contact_time"] = _time_where(touching, sim.timestep)
     return out
@@ -192,3 +216,72 @@ def validate(robot: Robot, plan: Plan, options: SimOptions, thresholds: dict[str
     sim = simulate(robot, plan, options)
     plan = plan.in_mujoco(robot)  # the metrics compare in MuJoCo's coordinates
     return Validation(plan, sim, metrics(robot, plan, sim), dict(thresholds))
+
+
+SEGMENT_KEYS = (
+    "energy_planned",
+    "energy_simulated",
+    "energy_relative_error",
+    "contact_force_rms_error",
+    "friction_usage_max_planned",
+    "friction_usage_max_simulated",
+    "cop_error_max",
+    "slip_max",
+    "tracking_rms",
+)
+
+
+def _window(plan: Plan, sim: SimResult, t0: float, t1: float) -> tuple[Plan, SimResult]:
+    """The plan's samples in [t0, t1] and the simulated steps in [t0, t1)."""
+    ps = (plan.t >= t0 - 1e-12) & (plan.t <= t1 + 1e-12)
+    ss = (sim.t >= t0 - 1e-12) & (sim.t < t1 - 1e-12)
+    plan_w = dataclasses.replace(
+        plan,
+        t=plan.t[ps],
+        q=plan.q[ps],
+        v=plan.v[ps],
+        a=plan.a[ps],
+        u=plan.u[ps],
+        forces=None if plan.forces is None else plan.forces[ps],
+        active=None if plan.active is None else plan.active[ps],
+    )
+    sim_w = dataclasses.replace(
+        sim,
+        t=sim.t[ss],
+        q=sim.q[ss],
+        v=sim.v[ss],
+        u=sim.u[ss],
+        clipped=sim.clipped[ss],
+        force=sim.force[ss],
+        cop_x=sim.cop_x[ss],
+        point_force=sim.point_force[ss],
+        site_positions={k: x[ss] for k, x in sim.site_positions.items()},
+    )
+    return plan_w, sim_w
+
+
+def segment_metrics(robot: Robot, result: Validation, starts: np.ndarray, kinds) -> list[dict]:
+    """The metrics of SEGMENT_KEYS over each phase [start_j, start_j+1) of a walk's plan."""
+    plan, sim = result.plan, result.sim
+    ends = np.append(starts[1:], plan.t[-1])
+    out = []
+    for kind, t0, t1 in zip(kinds, starts, ends, strict=True):
+        values = metrics(robot, *_window(plan, sim, float(t0), float(t1)))
+        out.append({"kind": str(kind), "start": float(t0), "end": float(t1)} | {k: values[k] for k in SEGMENT_KEYS})
+    return out
+
+
+def walk_metrics(robot: Robot, result: Validation, root_x: int) -> dict:
+    """Distance the simulated pelvis walked, and the simulated energy per metre and cost of
+    transport E / (m g d) over the plan's span."""
+    sim, plan = result.sim, result.plan
+    span = sim.t <= plan.t[-1] + 1e-12
+    x = sim.q[span][:, root_x]
+    distance = float(x[-1] - x[0])
+    energy = result.metrics["energy_simulated"]
+    weight = robot.total_mass * GRAVITY
+    return {
+        "distance_simulated": distance,
+        "energy_per_metre_simulated": energy / distance if distance > 0 else None,
+        "cost_of_transport_simulated": energy / (weight * distance) if distance > 0 else None,
+    }
