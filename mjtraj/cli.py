@@ -150,9 +150,8 @@ def cmd_check(args) -> int:
     for path in args.tasks:
         task = load_task(path)
         fm = build_formulation(task)  # loads the model, checks names and the boundary conditions
-        d = task.discretization
         print(
-            f"{path}: ok: {task.phase} of {task.model.name}, {fm.method} formulation, N = {d.phases} "
+            f"{path}: ok: {task.phase} of {task.model.name}, {fm.method} formulation, {task.phases_label} "
             f"({fm.n_params} parameters), boundary states reachable, validation with the "
             f"{task.validation.controller} controller"
         )

@@ -6,10 +6,12 @@ from dataclasses import dataclass
 
 from mjtraj.errors import ModelError, TaskError
 from mjtraj.formulation import FORMULATIONS, TrajectoryFormulation, Verification
+from mjtraj.formulation.cycle import CycleFormulation
 from mjtraj.model import Robot, load_robot
 from mjtraj.phases import LinePath
 from mjtraj.phases.double_support import DoubleSupport
 from mjtraj.phases.single_support import SingleSupport
+from mjtraj.phases.walk import PlanarWalk
 from mjtraj.solver import SolverResult, SQPOptions, solve
 from mjtraj.task import Task
 
@@ -76,6 +78,26 @@ def _build_phase(task: Task, robot: Robot):
                 f"task.model: a {task.phase} phase needs the biped's heel, toe and sole sites: {exc}"
             ) from None
     mu = _friction(task, robot)
+    if task.phase == "walk":
+        w = task.walk
+        return PlanarWalk(
+            robot,
+            mu=mu,
+            f_min=c.f_min,
+            epsilon=c.epsilon,
+            step=w.step,
+            speed=w.speed,
+            steps=w.steps,
+            periodic=w.periodic,
+            clearance=w.clearance,
+            height=w.height,
+            double_support_fraction=w.double_support_fraction,
+            double_support_fraction_bounds=w.double_support_fraction_bounds,
+            double_support_phases=w.double_support_phases,
+            single_support_phases=w.single_support_phases,
+            start=task.pelvis.start if task.pelvis else None,
+            end=task.pelvis.end if task.pelvis else None,
+        )
     common = dict(robot=robot, mu=mu, f_min=c.f_min, epsilon=c.epsilon, start=task.pelvis.start, end=task.pelvis.end)
     if task.phase == "double_support":
         return DoubleSupport(ankle_x=(task.feet.left_x, task.feet.right_x), **common)
@@ -92,6 +114,12 @@ def build_formulation(
     robot = robot or task_robot(task)
     phase = build_phase(task, robot)
     method = method or task.optimization.formulation
+    if isinstance(phase, PlanarWalk):
+        if method != "reduced" or n_phases is not None:
+            raise TaskError("a walk is optimized with the reduced formulation, its N given per phase in [walk]")
+        return CycleFormulation(
+            phase, per_phase=task.discretization.samples_per_phase, smoothing=task.criterion.smoothing
+        )
     if method not in FORMULATIONS:
         raise TaskError(f"formulation {method!r} is unknown; formulations: {', '.join(FORMULATIONS)}")
     if method == "full" and not hasattr(phase, "equalities"):
@@ -111,21 +139,21 @@ def build_formulation(
 class Optimization:
     """A solved formulation with its dense-grid verification."""
 
-    formulation: TrajectoryFormulation
+    formulation: TrajectoryFormulation | CycleFormulation
     result: SolverResult
     verification: Verification
 
     def summary(self) -> dict:
         """The ``optimization`` block of report.json (DESIGN §7)."""
-        r, v = self.result, self.verification
-        return {
+        r, v, fm = self.result, self.verification, self.formulation
+        out = {
             "status": r.status,
             "iterations": r.iterations,
             "evaluations": r.evaluations,
             "seconds": r.seconds,
             "energy": v.energy,
             "energy_smoothed": v.energy_smoothed,
-            "final_time": float(r.x[-1]),
+            "final_time": fm.duration(r.x),
             "n_params": int(r.x.size),
             "constraint_violation": v.constraint_violation,
             "path_violation": v.path_violation,
@@ -134,8 +162,11 @@ class Optimization:
             "contact_qp_failures": getattr(getattr(self.formulation.phase, "contact", None), "failures", 0),
             "solver": r.solver,
             "method": self.formulation.method,
-            "phases": self.formulation.n_phases,
+            "phases": fm.n_phases,
         }
+        if isinstance(fm, CycleFormulation):
+            out["walk"] = fm.report(r.x, v)
+        return out
 
 
 def optimize(

@@ -19,15 +19,17 @@ import shutil
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from mjtraj.errors import MjtrajError
+from mjtraj.formulation.cycle import CycleFormulation
 from mjtraj.model import Robot
 from mjtraj.optimize import Optimization, build_phase, optimize, task_robot
 from mjtraj.recording import write_recording
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import SimOptions
-from mjtraj.sim.validation import Validation, validate
+from mjtraj.sim.validation import Validation, segment_metrics, validate, walk_metrics
 from mjtraj.task import Task, ValidationSpec, load_task
 
 
@@ -56,13 +58,37 @@ def resolved_toml(task: Task) -> str:
         value = getattr(task, field.name)
         if dataclasses.is_dataclass(value):
             lines += ["", f"[{field.name}]"]
-            lines += [f"{k} = {_toml_value(v)}" for k, v in dataclasses.asdict(value).items()]
+            items = dataclasses.asdict(value).items()
+            if field.name == "discretization" and task.walk is not None:  # a walk's come from [walk]
+                items = [(k, v) for k, v in items if k == "samples_per_phase"]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in items]
     return "\n".join(lines) + "\n"
 
 
-def trajectory_arrays(run: Optimization, factor: int = 10) -> dict[str, np.ndarray]:
-    """The plan on the verification grid: t, q, qd, qdd, u, contact forces and centres of pressure."""
+def _cop(sites, forces: np.ndarray, positions: np.ndarray) -> dict[str, np.ndarray]:
+    """Centre of pressure x of each foot (S, foot) from point forces (S, P, k) and positions; NaN
+    where the foot carries nothing."""
+    feet = sorted({s[-1] for s in sites})
+    cop = []
+    for side in feet:
+        idx = [i for i, s in enumerate(sites) if s.endswith(side)]
+        fz = forces[:, idx, -1]
+        total = fz.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cop.append(np.where(total > 0, (fz * positions[:, idx, 0]).sum(axis=1) / total, np.nan))
+    return {"cop_feet": np.array(feet), "cop_x": np.stack(cop, axis=1)}  # (S, foot), m
+
+
+def trajectory_arrays(run: Optimization, factor: int = 10, periods: int = 1) -> dict[str, np.ndarray]:
+    """The plan on the verification grid: t, q, qd, qdd, u, contact forces and centres of pressure.
+
+    A walk's plan covers ``periods`` repetitions of its optimized steps (what is validated)."""
     fm = run.formulation
+    if isinstance(fm, CycleFormulation):
+        out = fm.plan_arrays(run.result.x, factor, periods)
+        contact = fm.walk.segments[0].phase.contact  # a double support: every contact point of the walk
+        positions = contact.jacobians(out["q"])[0].reshape(len(out["t"]), len(fm.walk.sites), 2)
+        return out | _cop(fm.walk.sites, out["contact_forces"], positions)
     grid = fm.grid.denser(factor)
     samples, dyn = fm.torques(run.result.x, grid)
     out = {
@@ -84,14 +110,7 @@ def trajectory_arrays(run: Optimization, factor: int = 10) -> dict[str, np.ndarr
         out["contact_sites"] = np.array(sites)
         out["mu"], out["f_min"] = np.array(fm.phase.mu), np.array(fm.phase.f_min)
         out["contact_forces"] = forces  # (S, point, (f_x, f_z) or (f_x, f_y, f_z)) in world, N
-        feet = sorted({s[-1] for s in sites})
-        cop = []
-        for side in feet:
-            idx = [i for i, s in enumerate(sites) if s.endswith(side)]
-            fz = forces[:, idx, -1]
-            cop.append((fz * positions[:, idx, 0]).sum(axis=1) / np.maximum(fz.sum(axis=1), 1e-12))
-        out["cop_feet"] = np.array(feet)
-        out["cop_x"] = np.stack(cop, axis=1)  # (S, foot), m
+        out |= _cop(sites, forces, positions)
     return out
 
 
@@ -105,21 +124,21 @@ def optimizer_arrays(run: Optimization, factor: int = 10) -> dict[str, np.ndarra
             [[it.iteration, it.step, it.objective, it.violation] for it in r.history], dtype=float
         ).reshape(-1, 4)
     }
-    grid = fm.grid.denser(factor)
     steps, times, qs = [], [], []
     for step, x in sorted(r.step_ends.items()):
         try:
-            q = fm.joint_samples(x, grid, jacobian=False).q
+            t, q = fm.joint_motion(x, factor)
         except MjtrajError:  # outside the inverse model's domain: nothing to show
             continue
         if np.all(np.isfinite(q)):
             steps.append(step)
-            times.append(grid.times(x[-1]))
+            times.append(t)
             qs.append(q)
     nq = fm.robot.pin_model.nq
+    size = len(fm.joint_motion(r.x, factor)[0])
     out["step_ends"] = np.array(steps, dtype=int)
-    out["step_end_t"] = np.array(times).reshape(len(steps), grid.size)
-    out["step_end_q"] = np.array(qs).reshape(len(steps), grid.size, nq)
+    out["step_end_t"] = np.array(times).reshape(len(steps), size)
+    out["step_end_q"] = np.array(qs).reshape(len(steps), size, nq)
     return out
 
 
@@ -128,7 +147,7 @@ def report_markdown(task: Task, summary: dict) -> str:
     lines = [
         f"# {task.name}",
         "",
-        f"Phase `{task.phase}`, model `{task.model.name}`, {o['method']} formulation, N = {o['phases']}.",
+        f"Phase `{task.phase}`, model `{task.model.name}`, {o['method']} formulation, {task.phases_label}.",
         "",
         "## Optimization",
         "",
@@ -151,9 +170,35 @@ def report_markdown(task: Task, summary: dict) -> str:
         + ".",
         "",
     ]
+    if "walk" in o:
+        lines += walk_markdown(o["walk"])
     if "validation" in summary:
         lines += validation_markdown(summary["validation"])
     return "\n".join(lines)
+
+
+def walk_markdown(w: dict) -> list[str]:
+    """The walk's timing, cost of transport and energy per phase, as optimized (one period)."""
+    lines = [
+        "## Walk",
+        "",
+        f"{'Periodic' if w['periodic'] else 'Rest-to-rest'} "
+        f"{'half cycle (mirrored each step)' if w['steps'] == 1 else 'full cycle'}: "
+        f"{w['steps']} step(s) of {w['step_length']:g} m at {w['speed']:g} m/s, {w['distance']:g} m in "
+        f"{w['period']:.4g} s. Double support {w['double_support_time']:.4g} s, single support "
+        f"{w['single_support_time']:.4g} s per step.",
+        "",
+        f"Energy per metre walked {w['energy_per_metre']:.4g} J/m, cost of transport E/(m g d) "
+        f"{w['cost_of_transport']:.4g}.",
+        "",
+        "| phase | start | duration | N | energy (28) |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {s['kind']} | {s['start']:.4g} s | {s['duration']:.4g} s | {s['phases']} | {s['energy']:.5g} J |"
+        for s in w["segments"]
+    ]
+    return lines + [""]
 
 
 def _format(value) -> str:
@@ -191,6 +236,28 @@ def validation_markdown(v: dict) -> list[str]:
         f"| controller fallbacks to feedforward + PD | {v['controller_failures']} | | |",
         "",
     ]
+    if "segments" in v:
+        if v["cost_of_transport_simulated"] is not None:
+            lines += [
+                f"Simulated: {v['distance_simulated']:.4g} m walked, {v['energy_per_metre_simulated']:.4g} J/m, "
+                f"cost of transport {v['cost_of_transport_simulated']:.4g}.",
+                "",
+            ]
+        lines += [
+            "Per phase, planned vs simulated:",
+            "",
+            "| phase | from | to | energy planned / simulated | force RMS error (m g) "
+            "| friction usage planned / simulated | CoP error | slip | tracking RMS |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for s in v["segments"]:
+            lines.append(
+                f"| {s['kind']} | {s['start']:.3f} s | {s['end']:.3f} s | {_format(s['energy_planned'])} / "
+                f"{_format(s['energy_simulated'])} J | {_format(s['contact_force_rms_error'])} | "
+                f"{_format(s['friction_usage_max_planned'])} / {_format(s['friction_usage_max_simulated'])} | "
+                f"{_format(s['cop_error_max'])} m | {_format(s['slip_max'])} m | {_format(s['tracking_rms'])} rad |"
+            )
+        lines.append("")
     return lines
 
 
@@ -212,6 +279,11 @@ def validate_plan(robot: Robot, arrays: dict, spec: ValidationSpec, **overrides)
     floor_mu = options.mu if options.mu is not None else plan.mu
     block = result.summary()
     block = {"passed": block.pop("passed"), "floor_mu": floor_mu, "hold": options.hold, **block}
+    if "segment_start" in arrays:  # a walk: per phase, and what it cost per metre
+        block["segments"] = segment_metrics(robot, result, arrays["segment_start"], arrays["segment_kinds"])
+        m = robot.mj_model
+        root_x = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "root_x")])
+        block |= walk_metrics(robot, result, root_x)
     return block, result
 
 
@@ -295,7 +367,7 @@ def run_task(task: Task, out_dir: Path, force: bool = False, callback=None, stag
     try:
         robot = task_robot(task)
         build_phase(task, robot)  # a task the robot cannot do is its one-line error, before any progress
-        stage(f"optimizing {task.name} ({task.optimization.formulation}, N = {task.discretization.phases})")
+        stage(f"optimizing {task.name} ({task.optimization.formulation}, {task.phases_label})")
         run = optimize(task, robot=robot, callback=callback)
         return _write(task, run, out_dir, partial, stage)
     except BaseException:
@@ -320,7 +392,10 @@ def _write(task: Task, run: Optimization, out_dir: Path, tmp: Path, stage=None) 
     robot = run.formulation.robot
     summary = {"task": task.name, "phase": task.phase, "optimization": run.summary()}
     summary["optimization"]["constraint_violation_by_kind"] = run.verification.constraint_violation_by_kind
-    arrays = trajectory_arrays(run)
+    periods = 1
+    if task.walk is not None and task.walk.periodic:
+        periods = task.walk.simulated_cycles * 2 // task.walk.steps
+    arrays = trajectory_arrays(run, periods=periods)
     stage(f"simulating the plan in MuJoCo ({task.validation.controller} controller)")
     summary["validation"], result = validate_plan(robot, arrays, task.validation)
     arrays |= optimizer_arrays(run)

@@ -14,6 +14,13 @@ file. Every error names the file, the key and what is wrong, in one line (TaskEr
     single_support:
       [stance]        foot ("l" | "r"), x: its ankle x (m)
       [swing]         start_x: swing ankle x at lift-off (m), step (m), clearance (m, obstacle (4))
+    walk (planar biped, fixed-contact phases chained across contact switches: mjtraj.phases.walk):
+      [contacts]      as above
+      [walk]          step (m), speed (m/s), steps (1: half cycle, mirrored; 2: full cycle), periodic,
+                      clearance (m), height (m, initial guess), double_support_fraction (of a step's time,
+                      initial guess) and its _bounds, double_support_phases, single_support_phases (N of
+                      each), simulated_cycles (validated in MuJoCo)
+      [pelvis]        start, end: rest states, only for a walk that is not periodic
     humanoid_double_support (the 3D humanoid):
       [contacts]      as above
       [feet]          left, right: ankle [x, y] of each flat foot (m)
@@ -36,7 +43,7 @@ from typing import Any
 
 from mjtraj.errors import TaskError
 
-PHASES = ("line_path", "double_support", "single_support", "humanoid_double_support")
+PHASES = ("line_path", "double_support", "single_support", "walk", "humanoid_double_support")
 FORMULATIONS = ("reduced", "full")
 SOLVERS = ("sqp", "slsqp")
 CONTROLLERS = ("qp", "pd")
@@ -101,6 +108,23 @@ class SwingSpec:
 
 
 @dataclass(frozen=True)
+class WalkSpec:
+    """A walking cycle of fixed-contact phases (mjtraj.phases.walk)."""
+
+    step: float  # m, how far each foot lands ahead of the other
+    speed: float  # m/s, mean: a step lasts step / speed
+    steps: int = 1  # 1: half cycle (DS, SS), its mirror image the next step; 2: full cycle
+    periodic: bool = True  # the end state is the start state moved on by the stride
+    clearance: float = 0.05  # m, least height of the swing heel and toe at mid-step (obstacle (4))
+    height: float = 0.6  # m, pelvis height of the initial guess
+    double_support_fraction: float = 0.25  # of a step's time, initial guess
+    double_support_fraction_bounds: tuple[float, float] = (0.1, 0.5)
+    double_support_phases: int = 4  # N of each double support
+    single_support_phases: int = 6  # N of each single support
+    simulated_cycles: int = 2  # cycles (two steps each) tracked in MuJoCo
+
+
+@dataclass(frozen=True)
 class Discretization:
     phases: int = 10  # N
     samples_per_phase: int = 8  # constraint and quadrature samples per phase
@@ -141,6 +165,7 @@ class ValidationSpec:
     energy_relative_error: float = 0.05
     tracking_rms: float = 0.01  # rad
     base_position_error_max: float = 0.01  # m
+    base_orientation_error_max: float = 0.05  # rad
     torque_saturation_fraction: float = 0.01
 
     @property
@@ -176,6 +201,15 @@ class Task:
     feet: FeetSpec | HumanoidFeetSpec | None = None
     stance: StanceSpec | None = None
     swing: SwingSpec | None = None
+    walk: WalkSpec | None = None
+
+    @property
+    def phases_label(self) -> str:
+        """N as a user reads it: one number, or one per kind of phase of a walk."""
+        if self.walk is not None:
+            w = self.walk
+            return f"N = {w.double_support_phases} per double support, {w.single_support_phases} per single support"
+        return f"N = {self.discretization.phases}"
 
 
 # the sections each phase reads (besides task, discretization, criterion, optimization)
@@ -183,6 +217,7 @@ PHASE_SECTIONS = {
     "line_path": {"path": LinePathSpec},
     "double_support": {"contacts": ContactSpec, "pelvis": PelvisSpec, "feet": FeetSpec},
     "single_support": {"contacts": ContactSpec, "pelvis": PelvisSpec, "stance": StanceSpec, "swing": SwingSpec},
+    "walk": {"contacts": ContactSpec, "walk": WalkSpec, "pelvis": PelvisSpec},
     "humanoid_double_support": {"contacts": ContactSpec, "pelvis": HumanoidPelvisSpec, "feet": HumanoidFeetSpec},
 }
 
@@ -290,9 +325,19 @@ def load_task(path: str | Path) -> Task:
         raise TaskError(f"{path}: task.model: file {model} does not exist")
     specs = {}
     for name, cls in sections.items():
+        if phase == "walk" and name == "pelvis":
+            continue  # rest states of a walk that is not periodic: read with [walk] below
         if name not in data and _required(cls):
             raise TaskError(f"{path}: [{name}]: missing (a {phase} phase needs {', '.join(_required(cls))})")
         specs[name] = _section(cls, data.get(name, {}), f"{path}: {name}")
+    if phase == "walk":
+        specs["pelvis"] = _walk_pelvis(specs["walk"], data.get("pelvis"), path)
+        for key in ("phases", "final_time_initial", "final_time_bounds"):
+            if key in data.get("discretization", {}):
+                raise TaskError(
+                    f"{path}: discretization.{key}: a walk takes its phases from walk.double_support_phases and "
+                    "walk.single_support_phases, and its durations from walk.step / walk.speed"
+                )
     _check_specs(specs, path)
     disc = _section(Discretization, data.get("discretization", {}), f"{path}: discretization")
     if disc.phases < 1:
@@ -340,6 +385,17 @@ def load_task(path: str | Path) -> Task:
     return Task(head["name"], path, model, phase, disc, crit, opt, val, rec, description, **specs)
 
 
+def _walk_pelvis(walk: WalkSpec, table, path: Path) -> PelvisSpec | None:
+    """A periodic walk has no rest states; one that is not needs them."""
+    if walk.periodic:
+        if table is not None:
+            raise TaskError(f"{path}: [pelvis]: a periodic walk has no rest states (set walk.periodic = false)")
+        return None
+    if table is None:
+        raise TaskError(f"{path}: [pelvis]: missing (a walk with periodic = false starts and ends at rest)")
+    return _section(PelvisSpec, table, f"{path}: pelvis")
+
+
 def _check_specs(specs: dict, path: Path) -> None:
     """Ranges of the phase sections' values (reachability is the phase's own check)."""
     spec = specs.get("path")
@@ -357,6 +413,16 @@ def _check_specs(specs: dict, path: Path) -> None:
     stance = specs.get("stance")
     if stance is not None and stance.foot not in ("l", "r"):
         raise TaskError(f'{path}: stance.foot: must be "l" or "r", got {stance.foot!r}')
+    walk = specs.get("walk")
+    if walk is not None:
+        _positive(walk.step, f"{path}: walk.step")
+        _positive(walk.speed, f"{path}: walk.speed")
+        _positive(walk.height, f"{path}: walk.height")
+        if walk.clearance < 0:
+            raise TaskError(f"{path}: walk.clearance: must be ≥ 0 m, got {walk.clearance}")
+        for key in ("double_support_phases", "single_support_phases", "simulated_cycles"):
+            if getattr(walk, key) < 1:
+                raise TaskError(f"{path}: walk.{key}: must be at least 1, got {getattr(walk, key)}")
     swing = specs.get("swing")
     if swing is not None:
         if swing.clearance < 0:

@@ -43,7 +43,7 @@ def _run(*args):
     "content,expect",
     [
         ('[task]\nname="a"\nmodel="nope.xml"\nphase="line_path"\n', "task.model: file"),
-        ('[task]\nname="a"\nmodel="../assets/arm2/arm2.xml"\nphase="walk"\n', "task.phase: unknown phase"),
+        ('[task]\nname="a"\nmodel="../assets/arm2/arm2.xml"\nphase="run"\n', "task.phase: unknown phase"),
         (
             '[task]\nname="a"\nmodel="../assets/arm2/arm2.xml"\nphase="line_path"\n[path]\nsite="tip"\nx=0.363\n'
             "z_start=-0.2\nz_end=0.4\n",

@@ -9,8 +9,12 @@ swing foot's heel and toe stay above the clearance profile
     b(x) = h_min sin²(π (x - x_0) / (x_1 - x_0))  for x between the point's lift-off x_0 and
     landing x_1 (0 elsewhere), i.e. b(x) - z ≤ 0,
 
-so they never go below the floor and clear h_min at mid-step. Heel and toe forces of the stance
-foot come from QP (14): f_z ≥ f_min at both keeps the centre of pressure inside the foot.
+so they never go below the floor and clear h_min at mid-step. With ``profile`` "sin" the bump is
+h_min sin(π (x - x_0) / (x_1 - x_0)): it leaves the floor at a slope π h_min / (x_1 - x_0) instead
+of flat, so the foot lifts before it moves on and lands from above instead of skimming the floor
+(what a walk needs: a foot millimetres above the floor scuffs it at the least tracking error).
+Heel and toe forces of the stance foot come from QP (14): f_z ≥ f_min at both keeps the centre
+of pressure inside the foot.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ class SingleSupport(PlanarStance):
     swing_x: float = -0.2  # m, swing ankle at lift-off
     step: float = 0.4  # m
     clearance: float = 0.05  # m
+    profile: str = "sin2"  # the clearance bump: "sin2" (flat at lift-off and landing) or "sin"
     start: tuple[float, float, float] = (0.0, 0.6, 0.0)  # pelvis (x, z, pitch)
     end: tuple[float, float, float] = (0.0, 0.6, 0.0)
 
@@ -139,8 +144,12 @@ class SingleSupport(PlanarStance):
             p, J = point.derivatives(q, order=1)
             phase = np.clip((p[:, 0] - x0) / (x1 - x0), 0.0, 1.0)
             inside = (phase > 0) & (phase < 1)
-            bump = self.clearance * np.sin(np.pi * phase) ** 2
-            dbump = np.where(inside, self.clearance * np.pi * np.sin(2 * np.pi * phase) / (x1 - x0), 0.0)
+            if self.profile == "sin":
+                bump = self.clearance * np.sin(np.pi * phase)
+                dbump = np.where(inside, self.clearance * np.pi * np.cos(np.pi * phase) / (x1 - x0), 0.0)
+            else:
+                bump = self.clearance * np.sin(np.pi * phase) ** 2
+                dbump = np.where(inside, self.clearance * np.pi * np.sin(2 * np.pi * phase) / (x1 - x0), 0.0)
             values.append(bump - p[:, 1])
             if derivatives:
                 grads.append(dbump[:, None] * J[:, 0] - J[:, 1])

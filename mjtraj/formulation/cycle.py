@@ -1,0 +1,383 @@
+"""A walking cycle as one nonlinear program: fixed-contact phases chained across contact switches.
+
+Each segment j (a double or single support of mjtraj.phases.walk) is a reduced formulation of
+its own phase, with its own knots z_k = (z, ż, z̈) on N_j spline phases and its own duration
+T_j. The cycle's parameter vector p holds what is free, and every segment's parameters are an
+affine function of it, p_j = A_j p + b_j:
+
+- shared parameters: the pelvis (x, z, pitch) knots form one sequence across the cycle; the knot
+  at a switch is the last knot of one segment and the first of the next. The pelvis, its speed
+  and its acceleration are therefore continuous at every switch by construction;
+- fixed values: the swing ankle's knots at lift-off and landing, at rest (ż = z̈ = 0) where the
+  foot is on the floor. A swing foot thus leaves and lands with zero velocity and zero
+  acceleration, where the next phase holds it;
+- the legs follow from the pelvis and the ankles by the same inverse model (19) in both phases, so
+  q, q̇ and q̈ (not only the pelvis) are continuous at every switch: no equality constraint is
+  needed, and every iterate of the feasible solver stays a continuous walk;
+- durations: every double support lasts t_ds (the last parameter), every single support
+  L / speed - t_ds, so the walking speed is the task's; t_ds is bounded by fractions of a step;
+- periodicity (option): the pelvis knot at the end of the cycle is the one at its start moved on
+  by the stride (x + stride, the same height, pitch, speeds and accelerations); the legs then
+  match the start mirrored (half cycle) or as they were (full cycle). Not periodic: the end
+  knots are rest states of the task.
+
+The criterion is the sum of the segments' (28); inequalities, domains (23) and Jacobians are the
+segments' stacked, chained through A_j.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from mjtraj.contact import GRAVITY
+from mjtraj.errors import OutOfDomainError
+from mjtraj.formulation.base import Counters, Evaluation, JointSamples, Verification
+from mjtraj.formulation.reduced import ReducedFormulation
+from mjtraj.phases.walk import PlanarWalk
+from mjtraj.spline import KnotLayout
+
+
+@dataclass
+class SegmentFormulation(ReducedFormulation):
+    """A segment's reduced formulation with every knot a parameter (the cycle fixes some of them)."""
+
+    @cached_property
+    def layout(self) -> KnotLayout:
+        shape = (self.n_phases + 1, 3, self.phase.n_z)
+        return KnotLayout(np.zeros(shape), np.ones(shape, dtype=bool))
+
+
+@dataclass
+class CycleFormulation:
+    """The walk's segments as one problem over p (module docstring)."""
+
+    walk: PlanarWalk
+    per_phase: int = 4
+    smoothing: float = 0.01
+    counters: Counters = field(default_factory=Counters)
+
+    method = "reduced"
+
+    def __post_init__(self):
+        self.robot = self.walk.robot
+        self.phase = self.walk  # what a run reads: sites, mu, f_min
+        self.segments = [
+            SegmentFormulation(s.phase, n_phases=s.n_phases, per_phase=self.per_phase, smoothing=self.smoothing)
+            for s in self.walk.segments
+        ]
+        self._build_maps()
+
+    # --- the parameter vector ---------------------------------------------------------------
+    def _build_maps(self) -> None:
+        walk = self.walk
+        K = sum(s.n_phases for s in walk.segments)  # pelvis knots 0..K
+        index = np.full((K + 1, 3, 3), -1)
+        fixed = np.zeros((K + 1, 3, 3))
+        count = 0
+
+        def take(n: int) -> np.ndarray:
+            nonlocal count
+            out = np.arange(count, count + n)
+            count += n
+            return out
+
+        if walk.periodic:
+            index[:K] = take(9 * K).reshape(K, 3, 3)
+            index[K] = index[0]
+            fixed[K, 0, 0] = walk.stride
+        else:
+            index[1:K] = take(9 * (K - 1)).reshape(K - 1, 3, 3)
+            fixed[0, 0], fixed[K, 0] = walk.start, walk.end
+        self.pelvis_index, self.pelvis_fixed = index, fixed
+        self.swing_index, self.swing_fixed = [], []
+        for seg in walk.segments:
+            if seg.kind != "single_support":
+                self.swing_index.append(None)
+                self.swing_fixed.append(None)
+                continue
+            n = seg.n_phases
+            si, sf = np.full((n + 1, 3, 3), -1), np.zeros((n + 1, 3, 3))
+            si[1:n] = take(9 * (n - 1)).reshape(n - 1, 3, 3)
+            sf[0, 0], sf[n, 0] = seg.phase.z_start[3:], seg.phase.z_end[3:]
+            self.swing_index.append(si)
+            self.swing_fixed.append(sf)
+        self.n_params = count + 1  # + t_ds
+        self.knot_offsets = np.cumsum([0] + [s.n_phases for s in walk.segments])
+        self.maps = []
+        for j, seg in enumerate(walk.segments):
+            g, n = self.knot_offsets[j], seg.n_phases
+            idx, val = self.pelvis_index[g : g + n + 1], self.pelvis_fixed[g : g + n + 1]
+            if self.swing_index[j] is not None:
+                idx = np.concatenate([idx, self.swing_index[j]], axis=2)
+                val = np.concatenate([val, self.swing_fixed[j]], axis=2)
+            idx, val = idx.ravel(), val.ravel()  # (k, r, coord) order: KnotLayout's
+            A = np.zeros((idx.size + 1, self.n_params))
+            rows = np.flatnonzero(idx >= 0)
+            A[rows, idx[rows]] = 1.0
+            b = np.append(val, 0.0)
+            if seg.kind == "double_support":
+                A[-1, -1] = 1.0
+            else:
+                A[-1, -1], b[-1] = -1.0, walk.step_time
+            self.maps.append((A, b))
+
+    def local(self, p: np.ndarray) -> list[np.ndarray]:
+        """Every segment's parameters p_j = A_j p + b_j."""
+        return [A @ p + b for A, b in self.maps]
+
+    @property
+    def lower(self) -> np.ndarray:
+        lo = np.full(self.n_params, -np.inf)
+        lo[-1] = self.walk.double_support_fraction_bounds[0] * self.walk.step_time
+        return lo
+
+    @property
+    def upper(self) -> np.ndarray:
+        hi = np.full(self.n_params, np.inf)
+        hi[-1] = self.walk.double_support_fraction_bounds[1] * self.walk.step_time
+        return hi
+
+    def durations(self, p: np.ndarray) -> np.ndarray:
+        return self.walk.durations(p[-1])
+
+    def switch_times(self, p: np.ndarray) -> np.ndarray:
+        """Start of every segment and the end of the cycle, s."""
+        return np.concatenate([[0.0], np.cumsum(self.durations(p))])
+
+    def duration(self, p: np.ndarray) -> float:
+        return float(self.switch_times(p)[-1])
+
+    # --- initial guess and scale ------------------------------------------------------------
+    def _knot_times(self, t_ds: float) -> np.ndarray:
+        times = [0.0]
+        for seg, T in zip(self.walk.segments, self.walk.durations(t_ds), strict=True):
+            times += list(times[-1] + T * np.arange(1, seg.n_phases + 1) / seg.n_phases)
+        return np.array(times)
+
+    def initial_guess(self) -> np.ndarray:
+        """The pelvis at constant speed and height (walk.guess_pelvis); each swing ankle on a
+        quintic in x and a bump in z, 1.5 clearance high mid-step, at rest at both ends."""
+        walk = self.walk
+        t_ds = walk.double_support_fraction * walk.step_time
+        p = np.zeros(self.n_params)
+        p[-1] = t_ds
+        times = self._knot_times(t_ds)
+        pelvis = np.zeros_like(self.pelvis_fixed)
+        for k, t in enumerate(times):
+            pelvis[k, 0] = walk.guess_pelvis(t)
+            pelvis[k, 1] = (walk.guess_pelvis(t + 1e-3) - walk.guess_pelvis(t - 1e-3)) / 2e-3
+        free = self.pelvis_index >= 0
+        p[self.pelvis_index[free]] = (pelvis - self.pelvis_fixed)[free]  # the end knot: the start's, moved on
+        for j, seg in enumerate(walk.segments):
+            if self.swing_index[j] is None:
+                continue
+            n, T = seg.n_phases, walk.durations(t_ds)[j]
+            tau = np.arange(n + 1) / n
+            x0, x1 = seg.phase.z_start[3], seg.phase.z_end[3]
+            s = [10 * tau**3 - 15 * tau**4 + 6 * tau**5, (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T]
+            s.append((60 * tau - 180 * tau**2 + 120 * tau**3) / T**2)
+            bump = [64 * tau**3 * (1 - tau) ** 3]
+            bump.append(64 * (3 * tau**2 * (1 - tau) ** 3 - 3 * tau**3 * (1 - tau) ** 2) / T)
+            bump.append(64 * (6 * tau * (1 - tau) ** 3 - 18 * tau**2 * (1 - tau) ** 2 + 6 * tau**3 * (1 - tau)) / T**2)
+            knots = np.zeros((n + 1, 3, 3))
+            for r in range(3):
+                knots[:, r, 0] = (x0 if r == 0 else 0.0) + (x1 - x0) * s[r]
+                knots[:, r, 1] = (seg.phase.ankle_height if r == 0 else 0.0) + 1.5 * walk.clearance * bump[r]
+            idx = self.swing_index[j]
+            p[idx[idx >= 0]] = knots[idx >= 0]
+        return p
+
+    def scale(self) -> np.ndarray:
+        """Pelvis knots: the stride (x), 0.05 m (z), 0.1 rad (pitch); swing knots: 2L, the
+        clearance, 0.1 rad; per derivative order r times (knots per second)^r; t_ds: a step's time."""
+        walk = self.walk
+        rate = sum(s.n_phases for s in walk.segments) / walk.period
+        per_order = rate ** np.arange(3)
+        scale = np.ones(self.n_params)
+        pelvis = np.array([max(walk.stride, 0.05), 0.05, 0.1])
+        swing = np.array([2 * walk.step, max(walk.clearance, 0.02), 0.1])
+        for index, size in [(self.pelvis_index, pelvis)] + [(i, swing) for i in self.swing_index if i is not None]:
+            values = per_order[None, :, None] * size[None, None, :] * np.ones(index.shape)
+            scale[index[index >= 0]] = values[index >= 0]
+        scale[-1] = walk.step_time
+        return scale
+
+    # --- the problem ------------------------------------------------------------------------
+    def domain(self, p: np.ndarray, jacobian: bool = True):
+        self.counters.domain_evaluations += 1
+        values, grads = [], []
+        for seg, (A, _), pj in zip(self.segments, self.maps, self.local(p), strict=True):
+            d, D = seg.domain(pj, jacobian)
+            values.append(d)
+            if jacobian:
+                grads.append(D @ A)
+        return np.concatenate(values), np.concatenate(grads) if jacobian else None
+
+    def evaluate(self, p: np.ndarray, jacobian: bool = True) -> Evaluation:
+        self.counters.evaluations += 1
+        self.counters.gradient_evaluations += jacobian
+        f, df, c, dc = 0.0, np.zeros(p.size), [], []
+        try:
+            for seg, (A, _), pj in zip(self.segments, self.maps, self.local(p), strict=True):
+                e = seg.evaluate(pj, jacobian)
+                f += e.f
+                c.append(e.c)
+                if jacobian:
+                    df += e.df @ A
+                    dc.append(e.dc @ A)
+        except OutOfDomainError:
+            self.counters.out_of_domain += 1
+            raise
+        empty = np.zeros((0, p.size))
+        return Evaluation(
+            f,
+            df if jacobian else None,
+            np.concatenate(c),
+            np.concatenate(dc) if jacobian else None,
+            np.zeros(0),
+            empty if jacobian else None,
+        )
+
+    def curvature(self, p: np.ndarray) -> np.ndarray:
+        """Σ_j A_jᵀ B_j A_j of the segments' Gauss-Newton matrices of (28)."""
+        return sum(
+            A.T @ seg.curvature(pj) @ A for seg, (A, _), pj in zip(self.segments, self.maps, self.local(p), strict=True)
+        )
+
+    def verify(self, p: np.ndarray, factor: int = 10) -> Verification:
+        """The segments' verifications on their 10x grids: energies summed, violations maxed."""
+        parts = [seg.verify(pj, factor) for seg, pj in zip(self.segments, self.local(p), strict=True)]
+        kinds: dict[str, float] = {}
+        for v in parts:
+            for k, x in v.constraint_violation_by_kind.items():
+                kinds[k] = max(kinds.get(k, 0.0), x)
+        return Verification(
+            energy=float(sum(v.energy for v in parts)),
+            energy_smoothed=float(sum(v.energy_smoothed for v in parts)),
+            path_violation=float(max(v.path_violation for v in parts)),
+            constraint_violation=float(max(v.constraint_violation for v in parts)),
+            constraint_violation_by_kind=kinds,
+        )
+
+    @property
+    def n_phases(self) -> list[int]:
+        return [s.n_phases for s in self.walk.segments]
+
+    def report(self, p: np.ndarray, verification: Verification) -> dict:
+        """The ``walk`` part of the optimization block: timing, cost of transport, per segment."""
+        walk = self.walk
+        weight = self.robot.total_mass * GRAVITY
+        starts, durations = self.switch_times(p), self.durations(p)
+        segments = []
+        for j, (seg, pj) in enumerate(zip(self.segments, self.local(p), strict=True)):
+            segments.append(
+                {
+                    "kind": walk.segments[j].kind,
+                    "start": float(starts[j]),
+                    "duration": float(durations[j]),
+                    "phases": seg.n_phases,
+                    "energy": seg.verify(pj).energy,
+                }
+            )
+        energy = verification.energy
+        return {
+            "steps": walk.steps,
+            "step_length": walk.step,
+            "speed": walk.speed,
+            "periodic": walk.periodic,
+            "distance": walk.stride,
+            "period": self.duration(p),
+            "double_support_time": float(p[-1]),
+            "single_support_time": float(walk.step_time - p[-1]),
+            "energy_per_metre": energy / walk.stride,  # J/m
+            "cost_of_transport": energy / (weight * walk.stride),  # E / (m g d)
+            "segments": segments,
+        }
+
+    # --- the plan ---------------------------------------------------------------------------
+    def segment_motion(self, p: np.ndarray, factor: int = 10) -> list[tuple[np.ndarray, JointSamples, object]]:
+        """Per segment on its grid ``factor`` times denser: times in the cycle, joint samples, and
+        the phase's dynamics (torques, contact forces)."""
+        out = []
+        starts = self.switch_times(p)
+        for seg, pj, t0 in zip(self.segments, self.local(p), starts, strict=False):
+            grid = seg.grid.denser(factor)
+            s, dyn = seg.torques(pj, grid)
+            out.append((t0 + grid.times(pj[-1]), s, dyn))
+        return out
+
+    def joint_motion(self, p: np.ndarray, factor: int = 10) -> tuple[np.ndarray, np.ndarray]:
+        """Times (S,) and joint positions (S, nq) along the cycle, the switch samples once."""
+        parts = self.segment_motion(p, factor)
+        t = np.concatenate([parts[0][0]] + [t[1:] for t, _, _ in parts[1:]])
+        q = np.concatenate([parts[0][1].q] + [s.q[1:] for _, s, _ in parts[1:]])
+        return t, q
+
+    def plan_arrays(self, p: np.ndarray, factor: int = 10, periods: int = 1) -> dict[str, np.ndarray]:
+        """The plan on the 10x grids, over ``periods`` repetitions of the optimized steps (each
+        repetition mirrored for a half cycle and moved on by the stride).
+
+        A sample at a switch appears once, as the end of the segment before it (its torques and
+        forces are that segment's; those of the next start one sample later). Forces are given at
+        every contact point of the walk, (f_x, f_z) in world coordinates, zero where the point is
+        off the floor, with ``contact_active`` (S, 4) saying which are on it."""
+        walk = self.walk
+        sites = walk.sites
+        t_all, q_all, v_all, a_all, u_all, f_all, on_all, seg_all = [], [], [], [], [], [], [], []
+        for j, (t, s, dyn) in enumerate(self.segment_motion(p, factor)):
+            first = 0 if j == 0 else 1
+            phase = walk.segments[j].phase
+            cols = [sites.index(x) for x in phase.sites]
+            f = np.zeros((len(t), len(sites), 2))
+            f[:, cols] = dyn.forces.reshape(len(t), len(cols), 2)
+            on = np.zeros((len(t), len(sites)), dtype=bool)
+            on[:, cols] = True
+            for store, x in zip(
+                (t_all, q_all, v_all, a_all, u_all, f_all, on_all), (t, s.q, s.v, s.a, dyn.u, f, on), strict=True
+            ):
+                store.append(x[first:])
+            seg_all.append(np.full(len(t) - first, j))
+        t, q, v, a, u, f, on, seg = (
+            np.concatenate(x) for x in (t_all, q_all, v_all, a_all, u_all, f_all, on_all, seg_all)
+        )
+        period = self.duration(p)
+        mq, mu_, ms = walk.mirror_q, walk.mirror_u, walk.mirror_sites()
+        reps = {k: [] for k in ("t", "q", "qd", "qdd", "u", "f", "on", "seg")}
+        for r in range(periods):
+            mirrored = walk.steps == 1 and r % 2 == 1
+            qr, vr, ar, ur, fr, onr = (
+                (q, v, a, u, f, on) if not mirrored else (q[:, mq], v[:, mq], a[:, mq], u[:, mu_], f[:, ms], on[:, ms])
+            )
+            qr = qr.copy()
+            qr[:, walk.root_x] += r * walk.stride
+            first = 0 if r == 0 else 1
+            for key, x in zip(
+                reps, (t + r * period, qr, vr, ar, ur, fr, onr, seg + r * len(self.segments)), strict=True
+            ):
+                reps[key].append(x[first:])
+        out = {k: np.concatenate(x) for k, x in reps.items()}
+        kinds = [s.kind for s in walk.segments] * periods
+        starts = np.concatenate([self.switch_times(p)[:-1] + r * period for r in range(periods)])
+        return {
+            "t": out["t"],
+            "q": out["q"],
+            "qd": out["qd"],
+            "qdd": out["qdd"],
+            "u": out["u"],
+            "params": p,
+            "joint_names": np.array(self.robot.pin_model.names[1:]),
+            "actuated_joints": np.array(self.robot.actuated_joints),
+            "contact_sites": np.array(sites),
+            "mu": np.array(walk.mu),
+            "f_min": np.array(walk.f_min),
+            "contact_forces": out["f"],
+            "contact_active": out["on"],
+            "segment": out["seg"],  # index of the segment each sample belongs to
+            "segment_kinds": np.array(kinds),
+            "segment_start": starts,
+            "period": np.array(period),
+            "stride": np.array(walk.stride),
+        }

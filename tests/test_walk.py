@@ -1,0 +1,195 @@
+"""The planar walk: phases chained across contact switches (issue 8).
+
+Continuity of q, q̇, q̈ at every switch and across the period on the dense grid, the derivatives
+of the chained problem against central differences, the load transfer of QP (14) at the
+switches, the shipped task optimized and walked for two cycles in MuJoCo.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mjtraj.contact import GRAVITY
+from mjtraj.optimize import build_formulation
+from mjtraj.run import validate_plan
+from mjtraj.sim.plan import Plan
+from mjtraj.sim.simulation import SimResult
+from mjtraj.task import load_task
+
+from .conftest import ROOT
+
+WALK = ROOT / "tasks" / "planar_walk.toml"
+
+
+@pytest.fixture(scope="module")
+def walk_task():
+    return load_task(WALK)
+
+
+@pytest.fixture(scope="module")
+def cycle(walk_task):
+    return build_formulation(walk_task)
+
+
+def _perturbed(fm, rng, size=0.05):
+    """A point near the initial guess, inside the legs' domain (23)."""
+    p0 = fm.initial_guess()
+    for _ in range(20):
+        p = p0 + size * fm.scale() * rng.uniform(-1, 1, p0.size) * np.r_[np.ones(p0.size - 1), 0.0]
+        if fm.domain(p, jacobian=False)[0].max() < 0:
+            return p
+        size *= 0.5
+    raise AssertionError("no perturbed point inside the domain")
+
+
+def test_q_qd_qdd_are_continuous_at_every_switch_and_across_the_period(cycle, rng):
+    walk = cycle.walk
+    for p in (cycle.initial_guess(), _perturbed(cycle, rng)):
+        parts = cycle.segment_motion(p)
+        for (t0, a, _), (t1, b, _) in zip(parts[:-1], parts[1:], strict=True):
+            assert t0[-1] == pytest.approx(t1[0], abs=1e-12)
+            for x, y in ((a.q, b.q), (a.v, b.v), (a.a, b.a)):
+                np.testing.assert_allclose(x[-1], y[0], atol=1e-9)
+        # periodic: the end is the start mirrored (left and right legs swapped) one stride on
+        end, start = parts[-1][1], parts[0][1]
+        q_end = end.q[-1].copy()
+        q_end[walk.root_x] -= walk.stride
+        np.testing.assert_allclose(q_end, start.q[0][walk.mirror_q], atol=1e-9)
+        np.testing.assert_allclose(end.v[-1], start.v[0][walk.mirror_q], atol=1e-9)
+        np.testing.assert_allclose(end.a[-1], start.a[0][walk.mirror_q], atol=1e-9)
+
+
+def test_the_repeated_plan_is_continuous_where_periods_meet(cycle):
+    p = cycle.initial_guess()
+    arrays = cycle.plan_arrays(p, periods=4)
+    t, q = arrays["t"], arrays["q"]
+    assert np.all(np.diff(t) > 0)
+    assert t[-1] == pytest.approx(4 * cycle.duration(p))
+    # the largest change of q between two samples, at the period boundaries and elsewhere
+    steps = np.abs(np.diff(q, axis=0)).max(axis=1)
+    boundary = np.searchsorted(t, cycle.duration(p) * np.arange(1, 4)) - 1
+    assert steps[boundary].max() < 1.5 * np.delete(steps, boundary).max()
+    # the swing foot leaves and lands where the phases expect it: at rest
+    walk = cycle.walk
+    for seg, pj in zip(cycle.segments, cycle.local(p), strict=True):
+        if walk.segments[cycle.segments.index(seg)].kind != "single_support":
+            continue
+        z = seg.spline(seg.grid).evaluate(pj, jacobian=False)[0]
+        for k in (0, -1):
+            np.testing.assert_allclose(z[1][k, 3:], 0.0, atol=1e-12)  # ankle velocity
+            np.testing.assert_allclose(z[2][k, 3:], 0.0, atol=1e-12)  # and acceleration
+
+
+def test_cycle_derivatives_match_central_differences(cycle, rng):
+    p = _perturbed(cycle, rng, 0.02)
+    e = cycle.evaluate(p)
+    d, D = cycle.domain(p)
+    direction = cycle.scale() * rng.standard_normal(p.size) * 1e-3
+    eps = 1e-3
+    plus, minus = cycle.evaluate(p + eps * direction, False), cycle.evaluate(p - eps * direction, False)
+    assert (plus.f - minus.f) / (2 * eps) == pytest.approx(e.df @ direction, rel=1e-5)
+    dc = (plus.c - minus.c) / (2 * eps)
+    assert np.abs(dc - e.dc @ direction).max() < 1e-4 * max(np.abs(dc).max(), 1.0)
+    dp, dm = cycle.domain(p + eps * direction, False)[0], cycle.domain(p - eps * direction, False)[0]
+    np.testing.assert_allclose((dp - dm) / (2 * eps), D @ direction, atol=1e-9)
+
+
+def test_the_weight_moves_between_feet_without_a_jump_at_the_switches(walked):
+    """QP (14)'s load caps on the optimized walk: the foot that lands takes over from ~2 f_min,
+    the one that lifts off is down to it (where (14) is feasible, as it is at a solution)."""
+    run, arrays, _, _ = walked
+    walk = run.formulation.walk
+    weight = run.formulation.robot.total_mass * GRAVITY
+    fz, seg, sites = arrays["contact_forces"][:, :, 1], arrays["segment"], list(walk.sites)
+    ds = walk.segments[0].phase
+    landing, lifting = ds.transfer
+    least = 2 * walk.f_min + ds.transfer_slack * weight
+    first, last = np.flatnonzero(seg == 0)[[0, -1]]
+    load = {s: fz[:, [sites.index(f"heel_{s}"), sites.index(f"toe_{s}")]].sum(axis=1) for s in "lr"}
+    assert load[landing][first] <= least * (1 + 1e-6)
+    assert load[lifting][last] <= least * (1 + 1e-6)
+    assert load[lifting][last + 1] == 0.0  # the next sample is in single support: that foot is off
+    assert np.all(arrays["contact_active"][seg == 1][:, [sites.index(f"heel_{lifting}")]] == 0)
+
+
+def test_slip_counts_each_contact_from_where_it_began():
+    """A foot that lands elsewhere each step has not slipped; one that drifts while on the floor has."""
+    T = 6
+    pos = np.zeros((T, 3))
+    pos[3:, 0] = 0.6  # stepped 0.6 m on while off the floor
+    pos[5, 0] = 0.601  # then drifted 1 mm on it
+    planned = np.array([1, 1, 0, 1, 1, 1], dtype=bool)
+    sim = SimResult(
+        *([None] * 10),
+        site_positions={"toe": pos},
+        wall_seconds=1.0,
+        controller="qp",
+        controller_failures=0,
+        timestep=1e-3,
+    )
+    assert sim.slip("toe", planned) == pytest.approx(0.001)
+    assert sim.slip("toe") == pytest.approx(0.601)  # a plan that never switches: from the start
+
+
+def test_a_plan_says_which_contacts_are_on_the_floor_between_its_samples():
+    t = np.array([0.0, 1.0, 2.0])
+    active = np.array([[1, 1], [1, 1], [1, 0]], dtype=bool)
+    plan = Plan(t, *(np.zeros((3, 1)) for _ in range(4)), sites=("a", "b"), active=active)
+    assert plan.switches
+    on = plan.active_at(np.array([0.0, 1.0, 1.5, 2.0]))
+    np.testing.assert_array_equal(on[:, 1], [True, True, False, False])  # the switch after t = 1
+    assert not dataclasses.replace(plan, active=None).switches
+
+
+@pytest.fixture(scope="module")
+def walked(shipped_run, walk_task):
+    """The shipped walk optimized, and its plan over two cycles simulated in MuJoCo."""
+    from mjtraj.run import trajectory_arrays
+
+    run = shipped_run("planar_walk")
+    arrays = trajectory_arrays(run, periods=walk_task.walk.simulated_cycles * 2 // walk_task.walk.steps)
+    block, result = validate_plan(run.formulation.robot, arrays, walk_task.validation)
+    return run, arrays, block, result
+
+
+def test_the_shipped_walk_converges_at_its_speed(walked, walk_task):
+    run, arrays, _, _ = walked
+    summary = run.summary()
+    w = summary["walk"]
+    assert summary["status"] == "converged"
+    assert summary["out_of_domain_evaluations"] == 0
+    assert summary["path_violation"] < 1e-12  # the stance feet stay put, by construction
+    lo, hi = walk_task.walk.double_support_fraction_bounds
+    step_time = walk_task.walk.step / walk_task.walk.speed
+    assert lo * step_time - 1e-9 <= w["double_support_time"] <= hi * step_time + 1e-9
+    assert w["double_support_time"] + w["single_support_time"] == pytest.approx(step_time)
+    assert sum(s["energy"] for s in w["segments"]) == pytest.approx(summary["energy"], rel=1e-9)
+    weight = run.formulation.robot.total_mass * GRAVITY
+    assert w["cost_of_transport"] == pytest.approx(summary["energy"] / (weight * w["distance"]))
+    assert arrays["t"][-1] == pytest.approx(4 * step_time)  # two cycles of two steps
+
+
+def test_two_simulated_cycles_walk_and_do_not_fall(walked):
+    _, _, block, result = walked
+    assert block["controller_failures"] == 0
+    assert block["base_position_error_max"] < 0.01  # m: height and progress as planned
+    assert block["base_orientation_error_max"] < 0.05  # rad: upright
+    assert block["distance_simulated"] == pytest.approx(4 * 0.3, abs=0.01)
+    assert block["energy_relative_error"] < 0.05
+    assert block["energy_per_metre_simulated"] == pytest.approx(block["energy_simulated"] / block["distance_simulated"])
+    assert len(block["segments"]) == 8
+    for seg in block["segments"]:  # each phase, planned vs simulated
+        assert seg["contact_force_rms_error"] < 0.15 and seg["tracking_rms"] < 0.01
+    # the torso stays up over the whole simulation, not only at the samples compared
+    assert np.all(result.sim.q[:, 1] > 0.55)
+
+
+def test_two_simulated_cycles_pass_every_bound_but_the_centre_of_pressure(walked):
+    """Known shortfall (issue 8 note): as the rear foot unloads at the end of a double support,
+    MuJoCo drops one end of the flat foot's contact for single steps, and the CoP error reaches
+    0.15 m (a foot's length) there. Every other bound of the task holds."""
+    _, _, block, _ = walked
+    assert block["failed"] == ["cop_error_max"]
