@@ -209,6 +209,8 @@ class ContactDynamics:
             lp, qp, active = self._solve_sample(P, c, G, h, w, E, e)
         self._current[key] = (lp, qp, active)
         f_lp, t = lp.x[:nf] * weight, float(lp.x[-1])
+        if dtau is not None and active.any():
+            active = _independent(E, G, qp.z, active)
         G_act, z_act = G[active], qp.z[active] if active.any() else np.zeros(0)
         f = qp.x
         u = tau_a - J_a.T @ f
@@ -325,3 +327,22 @@ class ContactDynamics:
         dG = np.concatenate([np.zeros((n_force_rows, self.n_forces, D)), dG_env.reshape(4 * nu, self.n_forces, D)])
         dh = np.concatenate([np.zeros((n_force_rows, D)), dh_env.reshape(4 * nu, D)])
         return dG, dh
+
+
+def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """The active rows to differentiate through: a largest set independent of each other and of
+    the balance rows E, taken by decreasing multiplier. Where (14) is barely feasible (t* = 0,
+    a vertex: e.g. a foot at its load cap with both points at f_min and a cone edge), more rows
+    are active than f has unknowns; with all of them the KKT matrix is singular and its solve
+    returned derivatives of 1e17. Without the dependent ones it gives a one-sided derivative."""
+    rows = np.flatnonzero(active)
+    rows = rows[np.argsort(-z[rows])]
+    basis = E
+    rank = np.linalg.matrix_rank(basis)
+    keep = np.zeros_like(active)
+    for i in rows:
+        trial = np.vstack([basis, G[i]])
+        scale = np.linalg.norm(trial, axis=1).max()
+        if np.linalg.matrix_rank(trial, tol=1e-9 * scale) > rank:
+            basis, rank, keep[i] = trial, rank + 1, True
+    return keep

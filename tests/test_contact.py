@@ -131,3 +131,53 @@ def test_a_load_cap_holds_and_keeps_the_derivatives_right(biped, rng):
         minus = capped.solve(*(x - e).reshape(3, 1, 9), derivatives=False, caps=caps)
         fd_u[:, k] = (plus.u[0] - minus.u[0]) / (2 * step)
     np.testing.assert_allclose(sol.du[0], fd_u, atol=2e-7 * biped.total_mass * GRAVITY)
+
+
+def test_a_vertex_of_the_feasible_set_gives_finite_derivatives(biped):
+    """A state of the full walking cycle's second double support (steps = 2) where (14) is only
+    just feasible (t* = -4e-6): more rows are active than f has unknowns, and with all of them
+    the KKT solve gave du of 1e17, which made the SQP's QP fail. From independent rows: bounded."""
+    contact = ContactDynamics(biped, FEET, mu=0.8, f_min=10.0, load_groups=((0, 1), (2, 3)))
+    q = np.array(
+        [
+            0.47785407712091288,
+            0.60512454814380445,
+            -1.1671543735058757e-04,
+            0.59400912513489679,
+            -0.74692713199004224,
+            0.15303472229249593,
+            -0.016402667112391800,
+            -0.59770921849815495,
+            0.61422860104789745,
+        ]
+    )
+    v = np.array(
+        [
+            0.6355626366444059,
+            0.009224550708284185,
+            0.07952475724583793,
+            -0.5996047203622547,
+            -1.1873912879618256,
+            1.7074712510782422,
+            -2.2938353233999185,
+            2.3311291969753207,
+            -0.11681863082124,
+        ]
+    )
+    a = np.array(
+        [
+            2.24134927293793,
+            -4.115376435656038,
+            7.616138449815732,
+            6.079700603581556,
+            -33.03679159636515,
+            19.340952542967862,
+            -2.573133463040798,
+            -20.464025570591634,
+            15.4210205838167,
+        ]
+    )
+    caps = np.array([[940.2761000000002, 160.38110000000003]])
+    sol = contact.solve(q[None], v[None], a[None], caps=caps)
+    assert -1e-4 < sol.margin[0] < 0
+    assert np.all(np.isfinite(sol.du)) and np.abs(sol.du).max() < 1e4
