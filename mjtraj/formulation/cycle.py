@@ -107,6 +107,7 @@ class CycleFormulation:
         self.n_params = count + 1  # + t_ds
         self.knot_offsets = np.cumsum([0] + [s.n_phases for s in walk.segments])
         self.maps = []
+        self._scatter = []  # per segment: local knot columns, their global columns, d t_j / d t_ds
         for j, seg in enumerate(walk.segments):
             g, n = self.knot_offsets[j], seg.n_phases
             idx, val = self.pelvis_index[g : g + n + 1], self.pelvis_fixed[g : g + n + 1]
@@ -123,6 +124,17 @@ class CycleFormulation:
             else:
                 A[-1, -1], b[-1] = -1.0, walk.step_time
             self.maps.append((A, b))
+            knots = np.flatnonzero(idx >= 0)
+            self._scatter.append((knots, idx[knots], A[-1, -1]))
+
+    def _global(self, j: int, jac: np.ndarray) -> np.ndarray:
+        """jac @ A_j for a Jacobian with respect to segment j's parameters: A_j selects (each knot
+        parameter is one cycle parameter or fixed, t_j is ±t_ds), so a scatter of columns."""
+        knots, columns, sign = self._scatter[j]
+        out = np.zeros(jac.shape[:-1] + (self.n_params,))
+        out[..., columns] = jac[..., knots]
+        out[..., -1] += sign * jac[..., -1]
+        return out
 
     def local(self, p: np.ndarray) -> list[np.ndarray]:
         """Every segment's parameters p_j = A_j p + b_j."""
@@ -209,11 +221,11 @@ class CycleFormulation:
     def domain(self, p: np.ndarray, jacobian: bool = True):
         self.counters.domain_evaluations += 1
         values, grads = [], []
-        for seg, (A, _), pj in zip(self.segments, self.maps, self.local(p), strict=True):
+        for j, (seg, pj) in enumerate(zip(self.segments, self.local(p), strict=True)):
             d, D = seg.domain(pj, jacobian)
             values.append(d)
             if jacobian:
-                grads.append(D @ A)
+                grads.append(self._global(j, D))
         return np.concatenate(values), np.concatenate(grads) if jacobian else None
 
     def evaluate(self, p: np.ndarray, jacobian: bool = True) -> Evaluation:
@@ -221,13 +233,13 @@ class CycleFormulation:
         self.counters.gradient_evaluations += jacobian
         f, df, c, dc = 0.0, np.zeros(p.size), [], []
         try:
-            for seg, (A, _), pj in zip(self.segments, self.maps, self.local(p), strict=True):
+            for j, (seg, pj) in enumerate(zip(self.segments, self.local(p), strict=True)):
                 e = seg.evaluate(pj, jacobian)
                 f += e.f
                 c.append(e.c)
                 if jacobian:
-                    df += e.df @ A
-                    dc.append(e.dc @ A)
+                    df += self._global(j, e.df)
+                    dc.append(self._global(j, e.dc))
         except OutOfDomainError:
             self.counters.out_of_domain += 1
             raise
