@@ -52,8 +52,9 @@ def _build_phase(task: Task, robot: Robot):
         elbow = 1 if spec.elbow == "positive" else -1
         return LinePath(robot, spec.site, spec.x, spec.z_start, spec.z_end, elbow=elbow, epsilon=spec.epsilon)
     c = task.contacts
-    if task.phase == "humanoid_double_support":
+    if task.phase.startswith("humanoid_"):
         from mjtraj.phases.humanoid_double_support import CORNERS, HumanoidDoubleSupport
+        from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport
 
         for site in [f"{k}_{s}" for s in "lr" for k in (*CORNERS, "ankle")]:
             try:
@@ -61,6 +62,20 @@ def _build_phase(task: Task, robot: Robot):
             except ModelError as exc:
                 raise TaskError(f"task.model: a humanoid phase needs the sole corner and ankle sites: {exc}") from None
         mu = _friction(task, robot)
+        if task.phase == "humanoid_single_support":
+            return HumanoidSingleSupport(
+                robot,
+                {task.stance.foot: task.stance.ankle},
+                task.pelvis.start,
+                task.pelvis.end,
+                mu=mu,
+                f_min=c.f_min,
+                epsilon=c.epsilon,
+                stance=task.stance.foot,
+                swing_start=task.swing.start,
+                step=task.swing.step,
+                clearance=task.swing.clearance,
+            )
         return HumanoidDoubleSupport(
             robot,
             {"l": task.feet.left, "r": task.feet.right},

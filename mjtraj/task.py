@@ -25,6 +25,10 @@ file. Every error names the file, the key and what is wrong, in one line (TaskEr
       [contacts]      as above
       [feet]          left, right: ankle [x, y] of each flat foot (m)
       [pelvis]        start, end: [x, y, z (m), roll, pitch, yaw (rad)], at rest
+    humanoid_single_support:
+      [contacts], [pelvis] as above
+      [stance]        foot ("l" | "r"), ankle: [x, y] (m)
+      [swing]         start: swing ankle [x, y] at lift-off (m), step (m, forward in x), clearance (m)
     [discretization]  phases, samples_per_phase, final_time_initial (s), final_time_bounds ([s, s])
     [criterion]       kind ("energy"), smoothing (W)
     [optimization]    formulation ("reduced" | "full"), solver ("sqp" | "slsqp"), max_iterations, tolerance,
@@ -43,7 +47,7 @@ from typing import Any
 
 from mjtraj.errors import TaskError
 
-PHASES = ("line_path", "double_support", "single_support", "walk", "humanoid_double_support")
+PHASES = ("line_path", "double_support", "single_support", "walk", "humanoid_double_support", "humanoid_single_support")
 FORMULATIONS = ("reduced", "full")
 SOLVERS = ("sqp", "slsqp")
 CONTROLLERS = ("qp", "pd")
@@ -98,6 +102,19 @@ class HumanoidPelvisSpec:
 class StanceSpec:
     foot: str  # "l" or "r"
     x: float  # its ankle x (m)
+
+
+@dataclass(frozen=True)
+class HumanoidStanceSpec:
+    foot: str  # "l" or "r"
+    ankle: tuple[float, float]  # its ankle (x, y), m
+
+
+@dataclass(frozen=True)
+class HumanoidSwingSpec:
+    start: tuple[float, float]  # swing ankle (x, y) at lift-off, m
+    step: float  # m, forward in x
+    clearance: float = 0.04  # m, least height of the sole corners at mid-step (obstacle (4))
 
 
 @dataclass(frozen=True)
@@ -199,8 +216,8 @@ class Task:
     contacts: ContactSpec | None = None
     pelvis: PelvisSpec | HumanoidPelvisSpec | None = None
     feet: FeetSpec | HumanoidFeetSpec | None = None
-    stance: StanceSpec | None = None
-    swing: SwingSpec | None = None
+    stance: StanceSpec | HumanoidStanceSpec | None = None
+    swing: SwingSpec | HumanoidSwingSpec | None = None
     walk: WalkSpec | None = None
 
     @property
@@ -219,6 +236,12 @@ PHASE_SECTIONS = {
     "single_support": {"contacts": ContactSpec, "pelvis": PelvisSpec, "stance": StanceSpec, "swing": SwingSpec},
     "walk": {"contacts": ContactSpec, "walk": WalkSpec, "pelvis": PelvisSpec},
     "humanoid_double_support": {"contacts": ContactSpec, "pelvis": HumanoidPelvisSpec, "feet": HumanoidFeetSpec},
+    "humanoid_single_support": {
+        "contacts": ContactSpec,
+        "pelvis": HumanoidPelvisSpec,
+        "stance": HumanoidStanceSpec,
+        "swing": HumanoidSwingSpec,
+    },
 }
 
 
@@ -429,3 +452,5 @@ def _check_specs(specs: dict, path: Path) -> None:
             raise TaskError(f"{path}: swing.clearance: must be ≥ 0 m, got {swing.clearance}")
         if swing.step == 0:
             raise TaskError(f"{path}: swing.step: must not be 0 (a step goes somewhere)")
+        if isinstance(swing, HumanoidSwingSpec) and swing.step < 0:
+            raise TaskError(f"{path}: swing.step: the humanoid steps forward (positive x), got {swing.step}")

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from mjtraj.contact import GRAVITY, ContactDynamics
+from mjtraj.ik.humanoid_stance import FixedFeet
 from mjtraj.model import load_robot
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import SimOptions
@@ -145,8 +146,6 @@ def test_contact_qp_14_in_3d_and_its_derivatives(humanoid, rng):
 
 @pytest.fixture(scope="module")
 def fixed_feet(humanoid):
-    from mjtraj.ik.humanoid_stance import FixedFeet
-
     m = humanoid.mj_model
     d = mujoco.MjData(m)
     d.qpos[:] = m.key("stand").qpos
@@ -282,3 +281,104 @@ def test_humanoid_double_support_task_is_feasible_balanced_and_passes_in_mujoco(
     result = validate(humanoid, Plan.from_arrays(arrays), SimOptions(controller="qp"), ValidationSpec().thresholds)
     assert result.passed, result.summary()["failed"]
     assert result.metrics["contact_force_rms_error"] < 0.05 and result.metrics["slip_max"] < 2e-3
+
+
+@pytest.fixture(scope="module")
+def swinging(humanoid):
+    """The left foot fixed flat, the right one moving in 6D (single support)."""
+    h = 0.08
+    ankles = {"l": np.array([0.0, 0.07, h]), "r": np.array([-0.15, -0.07, h])}
+    return FixedFeet(humanoid, ankles, {s: np.eye(3) for s in "lr"}, 0.01, swing="r")
+
+
+def _step_motion(t):
+    """Pelvis and swing-foot poses along a smooth motion, with their rates: (S, 12) each."""
+    z, zd, zdd = _pelvis_motion(t)
+    amp = np.array([0.1, 0.01, 0.04, 0.1, 0.15, 0.08])
+    w = np.array([1.1, 0.8, 1.5, 1.2, 0.9, 1.3])
+    base = np.array([0.0, -0.07, 0.1, 0.0, 0.0, 0.0])
+    tt = np.asarray(t)[:, None]
+    foot = (base + amp * np.sin(w * tt), amp * w * np.cos(w * tt), -amp * w * w * np.sin(w * tt))
+    return tuple(np.hstack([a, b]) for a, b in zip((z, zd, zdd), foot, strict=True))
+
+
+def test_the_swing_foot_pose_drives_its_fixture_rows_with_the_right_derivatives(swinging, rng):
+    """G (the forward model's rows of the swing foot) of its 6D pose: F(θ(z)) = G(z), and G1, G2,
+    G3 equal central differences of G, G1, G2."""
+    pose = np.array([[0.02, -0.07, 0.12, 0.1, -0.15, 0.08]])
+    G, G1, G2, G3 = swinging.swing_fixture(pose)
+    z = np.hstack([[[0.0, 0.02, 0.62, 0.03, 0.02, -0.02]], pose])
+    y = swinging.forward_tensors(swinging.theta(z))[0]
+    np.testing.assert_allclose(y[0, 12:], G[0], atol=1e-12)
+    step = 1e-6
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = step
+        plus, minus = swinging.swing_fixture(pose + e), swinging.swing_fixture(pose - e)
+        for n, got in enumerate((G1, G2, G3)):
+            np.testing.assert_allclose(got[0][..., k], (plus[n][0] - minus[n][0]) / (2 * step), atol=1e-8)
+
+
+def test_single_support_joint_motion_moves_the_swing_foot_and_keeps_the_stance_foot(swinging, humanoid):
+    """Along a motion of pelvis and swing foot, pinocchio puts the stance ankle where it is fixed
+    and the swing ankle and sole where z says (1e-9); θ̇, θ̈ are time differences of θ(t), and
+    the Jacobians with respect to (z, ż) equal central differences (1e-7)."""
+    import pinocchio as pin
+
+    from mjtraj.ik.humanoid_stance import pelvis_rotation
+
+    t = np.array([0.2, 0.9, 1.6])
+    z, zd, zdd = _step_motion(t)
+    motion = swinging.motion(z, zd, zdd)
+    model, data = humanoid.pin_model, humanoid.pin_model.createData()
+    R = pelvis_rotation(z[:, 9], z[:, 10], z[:, 11])
+    for i, q in enumerate(swinging.to_pinocchio(motion.q)):
+        pin.framesForwardKinematics(model, data, q)
+        np.testing.assert_allclose(data.oMf[humanoid.frame_id("ankle_l")].translation, swinging.ankles["l"], atol=1e-9)
+        np.testing.assert_allclose(data.oMf[humanoid.frame_id("ankle_r")].translation, z[i, 6:9], atol=1e-9)
+        np.testing.assert_allclose(data.oMf[humanoid.frame_id("ankle_r")].rotation, R[i], atol=1e-9)
+    h = 1e-5
+    plus, minus = swinging.theta(_step_motion(t + h)[0]), swinging.theta(_step_motion(t - h)[0])
+    np.testing.assert_allclose(motion.qd, (plus - minus) / (2 * h), atol=1e-8)
+    np.testing.assert_allclose(motion.qdd, (plus - 2 * motion.q + minus) / h**2, atol=1e-3)
+    step = 1e-6
+    for k in range(12):
+        e = np.zeros(12)
+        e[k] = step
+        p, m = swinging.motion(z + e, zd, zdd), swinging.motion(z - e, zd, zdd)
+        np.testing.assert_allclose(motion.dq_dz[:, :, k], (p.q - m.q) / (2 * step), atol=1e-7)
+        np.testing.assert_allclose(motion.dqd_dz[:, :, k], (p.qd - m.qd) / (2 * step), atol=1e-7)
+        np.testing.assert_allclose(motion.dqdd_dz[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-6)
+        p, m = swinging.motion(z, zd + e, zdd), swinging.motion(z, zd - e, zdd)
+        np.testing.assert_allclose(motion.dqdd_dzd[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-7)
+
+
+def test_humanoid_single_support_task_steps_over_and_passes_in_mujoco(shipped_run, humanoid):
+    """The shipped step: converged, zero evaluations outside (23), the stance corners in place
+    (1e-12 m), the swing foot from flat to flat 0.3 m on, clearing 4 cm mid-step and never
+    closer than 1 cm to the stance sole's side; tracked in MuJoCo it meets every bound."""
+    import pinocchio as pin
+
+    from mjtraj.run import trajectory_arrays
+
+    run = shipped_run("humanoid_single_support")
+    assert run.result.status == "converged" and run.result.out_of_domain == 0
+    assert run.verification.path_violation < 1e-12
+    arrays = trajectory_arrays(run)
+    model, data = humanoid.pin_model, humanoid.pin_model.createData()
+    corners = [humanoid.frame_id(f"{c}_r") for c in ("front_left", "front_right", "back_left", "back_right")]
+    heights, ys, xs = [], [], []
+    for q in arrays["q"]:
+        pin.framesForwardKinematics(model, data, q)
+        p = np.array([data.oMf[f].translation for f in corners])
+        heights.append(p[:, 2].min())
+        ys.append(p[:, 1].max())
+        xs.append(p[:, 0].mean())
+    heights, ys, xs = map(np.array, (heights, ys, xs))
+    assert heights[0] == pytest.approx(0.0, abs=1e-9) and heights[-1] == pytest.approx(0.0, abs=1e-9)
+    assert xs[-1] - xs[0] == pytest.approx(0.3, abs=1e-9)
+    middle = np.argmin(np.abs(xs - 0.5 * (xs[0] + xs[-1])))
+    assert heights[middle] >= 0.04 - 1e-3
+    assert ys.max() <= 0.07 - 0.06 - 0.01 + 1e-3  # stance sole's inner edge, less the gap
+    result = validate(humanoid, Plan.from_arrays(arrays), SimOptions(controller="qp"), ValidationSpec().thresholds)
+    assert result.passed, result.summary()["failed"]

@@ -1,4 +1,5 @@
-"""The humanoid's joint motion with both feet fixed, from its pelvis motion (reduced coordinates).
+"""The humanoid's joint motion from its pelvis motion with both feet fixed (double support), or
+with one foot fixed and the other moving (single support): reduced coordinates.
 
 The pelvis pose z = (x, y, z, roll, pitch, yaw) is the task: R = Rz(yaw) Ry(pitch) Rx(roll).
 ZYX angles are singular only at pitch = ±π/2, far from any walking posture. The joint
@@ -21,6 +22,14 @@ chain order i ≤ j ≤ k,
 
 where a and o are each hinge's world axis and a point on it. A world slide contributes its axis
 to the first derivative and nothing to the higher ones.
+
+Single support (``swing`` = the moving foot's side): the task is z = (pelvis pose, swing foot
+pose), both (x, y, z, roll, pitch, yaw) with ZYX angles. The forward model's rows for the swing
+foot (its fixture coordinates) are then a nonlinear function G of the foot's pose,
+G = (a, (a + R c_fl)_{y,z}, (a + R c_br)_z), whose derivatives up to the third come from those of
+R = Rz Ry Rx (each factor's k-th derivative is [e]×^k times it); ``joint_motion`` takes them.
+(The fixture coordinates themselves as the task were tried first: near 10° of roll their chart
+is singular, since the front-left corner's y moves with roll as with yaw.)
 """
 
 from __future__ import annotations
@@ -55,13 +64,19 @@ def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class FixedFeet:
-    """Both feet fixed at ankle points ``ankles`` (side → (3,)) with orientations ``feet``
-    (side → (3, 3)); ``epsilon`` is the legs' existence margin (23), m."""
+    """Feet fixed at ankle points ``ankles`` (side → (3,)) with orientations ``feet``
+    (side → (3, 3)); ``epsilon`` is the legs' existence margin (23), m. With ``swing`` ("l" or
+    "r") that foot moves instead, by the last six task coordinates (module docstring)."""
 
     robot: Robot
     ankles: dict
     feet: dict
     epsilon: float = 1e-3
+    swing: str | None = None
+
+    @property
+    def n_z(self) -> int:
+        return 6 if self.swing is None else 12
 
     @cached_property
     def legs(self) -> dict[str, Leg6]:
@@ -80,33 +95,84 @@ class FixedFeet:
         model = self.robot.pin_model
         return {s: np.array([model.joints[model.getJointId(f"{j}_{s}")].idx_v for j in LEG]) for s in SIDES}
 
+    @cached_property
+    def corners(self) -> tuple[np.ndarray, np.ndarray]:
+        """The front-left and back-right sole corners relative to the ankle, in the foot frame."""
+        ankle = self.robot.site_position_in_body("ankle_l")
+        return tuple(self.robot.site_position_in_body(f"{c}_l") - ankle for c in ("front_left", "back_right"))
+
+    def foot_poses(self, z: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Every foot's ankle (S, 3) and orientation (S, 3, 3) for task coordinates z."""
+        S = z.shape[0]
+        out = {
+            s: (np.broadcast_to(self.ankles[s], (S, 3)), np.broadcast_to(self.feet[s], (S, 3, 3)))
+            for s in SIDES
+            if s != self.swing
+        }
+        if self.swing is not None:
+            out[self.swing] = (z[:, 6:9], pelvis_rotation(z[:, 9], z[:, 10], z[:, 11]))
+        return out
+
+    def swing_fixture(self, pose: np.ndarray):
+        """The swing foot's fixture coordinates G (S, 6) for its pose (S, 6) = (x, y, z, roll,
+        pitch, yaw), and their derivatives G1 (S, 6, 6), G2 (S, 6, 6, 6), G3 (S, 6, 6, 6, 6)."""
+        S = pose.shape[0]
+        roll, pitch, yaw = pose[:, 3], pose[:, 4], pose[:, 5]
+        factors = (rot_z(yaw), rot_y(pitch), rot_x(roll))
+        hats = [np.cross(np.eye(3)[k], -np.eye(3)) for k in (2, 1, 0)]  # [e_z]×, [e_y]×, [e_x]×
+
+        def R_derivative(orders):  # ∂^(i+j+k) R / ∂yaw^i ∂pitch^j ∂roll^k
+            out = np.broadcast_to(np.eye(3), (S, 3, 3))
+            for factor, hat, k in zip(factors, hats, orders, strict=True):
+                out = out @ np.linalg.matrix_power(hat, k) @ factor
+            return out
+
+        fl, br = self.corners
+        # the three rows that move with the angles: (corner, coordinate)
+        moving = ((fl, 1), (fl, 2), (br, 2))
+        angle_order = {3: 2, 4: 1, 5: 0}  # pose index -> position in (yaw, pitch, roll) orders
+        G = np.zeros((S, 6))
+        G1, G2, G3 = np.zeros((S, 6, 6)), np.zeros((S, 6, 6, 6)), np.zeros((S, 6, 6, 6, 6))
+        G[:, :3] = pose[:, :3]
+        G1[:, np.arange(3), np.arange(3)] = 1.0
+        R = R_derivative((0, 0, 0))
+        for row, (c, k) in enumerate(moving, start=3):
+            G[:, row] = pose[:, k] + (R @ c)[:, k]
+            G1[:, row, k] = 1.0
+        cache = {}
+        for indices in (
+            [(a,) for a in range(3, 6)]
+            + [(a, b) for a in range(3, 6) for b in range(3, 6)]
+            + [(a, b, c) for a in range(3, 6) for b in range(3, 6) for c in range(3, 6)]
+        ):
+            orders = [0, 0, 0]
+            for a in indices:
+                orders[angle_order[a]] += 1
+            key = tuple(orders)
+            if key not in cache:
+                cache[key] = R_derivative(key)
+            for row, (c, k) in enumerate(moving, start=3):
+                value = (cache[key] @ c)[:, k]
+                (G1, G2, G3)[len(indices) - 1][(slice(None), row, *indices)] = value
+        return G, G1, G2, G3
+
     def theta(self, z: np.ndarray) -> np.ndarray:
-        """Joint coordinates θ (S, 18) for pelvis poses z (S, 6); NaN legs where out of reach."""
+        """Joint coordinates θ (S, 18) for task coordinates z (S, 6 or 12); NaN legs where out of reach."""
         z = np.atleast_2d(z)
         R = pelvis_rotation(z[:, 3], z[:, 4], z[:, 5])
         theta = np.zeros((z.shape[0], 18))
         theta[:, :6] = z[:, TASK_TO_BASE]
+        poses = self.foot_poses(z)
         for i, side in enumerate(SIDES):
-            S = z.shape[0]
-            ankle = np.broadcast_to(self.ankles[side], (S, 3))
-            foot = np.broadcast_to(self.feet[side], (S, 3, 3))
-            theta[:, 6 + 6 * i : 12 + 6 * i] = self.legs[side].inverse(z[:, :3], R, ankle, foot)
+            theta[:, 6 + 6 * i : 12 + 6 * i] = self.legs[side].inverse(z[:, :3], R, *poses[side])
         return theta
 
     def margin(self, z: np.ndarray) -> np.ndarray:
         """(23) per leg (S, 2): ≤ 0 where both legs reach their ankles with room ε."""
         z = np.atleast_2d(z)
         R = pelvis_rotation(z[:, 3], z[:, 4], z[:, 5])
-        S = z.shape[0]
-        return np.stack(
-            [
-                self.legs[s].margin(
-                    z[:, :3], R, np.broadcast_to(self.ankles[s], (S, 3)), np.broadcast_to(self.feet[s], (S, 3, 3))
-                )
-                for s in SIDES
-            ],
-            axis=1,
-        )
+        poses = self.foot_poses(z)
+        return np.stack([self.legs[s].margin(z[:, :3], R, *poses[s]) for s in SIDES], axis=1)
 
     def to_pinocchio(self, theta: np.ndarray) -> np.ndarray:
         """pinocchio's q (S, 19): base position, quaternion (xyzw), the legs at their addresses."""
@@ -190,12 +256,26 @@ class FixedFeet:
         return TaskMotion(self.to_pinocchio(m.q), m.qd, m.qdd, m.dq_dz, m.dqd_dz, m.dqdd_dz, m.dqdd_dzd)
 
     def motion(self, z: np.ndarray, zd: np.ndarray, zdd: np.ndarray) -> TaskMotion:
-        """θ, θ̇, θ̈ (S, 18) for the pelvis motion (z, ż, z̈) (S, 6), and their Jacobians (21)-(22)."""
+        """θ, θ̇, θ̈ (S, 18) for the task motion (z, ż, z̈) (S, 6 or 12), and their Jacobians (21)-(22)."""
         theta = self.theta(z)
         _, F1, F2, F3 = self.forward_tensors(theta)
-        Y = np.zeros((18, 6))
+        Y = np.zeros((18, self.n_z))
         Y[np.arange(6), TASK_TO_BASE] = 1.0
-        return joint_motion(theta, F1, F2, F3, Y, z, zd, zdd)
+        if self.swing is None:
+            return joint_motion(theta, F1, F2, F3, Y, z, zd, zdd)
+        # the swing foot's fixture rows: G(pose) with its derivatives
+        S, m = z.shape[0], self.n_z
+        rows = 6 + 6 * SIDES.index(self.swing) + np.arange(6)
+        _, G1s, G2s, G3s = self.swing_fixture(z[:, 6:12])
+        G1 = np.broadcast_to(Y, (S, 18, m)).copy()
+        G2, G3 = np.zeros((S, 18, m, m)), np.zeros((S, 18, m, m, m))
+        sw = 6 + np.arange(6)
+        G1[:, rows[:, None], sw[None, :]] = G1s
+        G2[:, rows[:, None, None], sw[None, :, None], sw[None, None, :]] = G2s
+        G3[:, rows[:, None, None, None], sw[None, :, None, None], sw[None, None, :, None], sw[None, None, None, :]] = (
+            G3s
+        )
+        return joint_motion(theta, F1, F2, F3, G1, z, zd, zdd, G2, G3)
 
 
 def euler_rates(yaw, pitch, roll):

@@ -1,11 +1,12 @@
 """Joint motion from task motion through an inverse geometric model, with derivatives (21)-(22).
 
-Let q = h(y) invert a forward model y = F(q) (square, n = m), and let the task coordinates be an
-affine function y = y0 + Y z of the parameters' coordinates z. Differentiating F(h(y)) = y:
+Let q = h(y) invert a forward model y = F(q) (square, n = m), and let the task coordinates be a
+function y = G(z) of the parameters' coordinates z, most often affine (y = y0 + Y z: G1 = Y, G2 =
+G3 = 0). Differentiating F(q(z)) = G(z), with q's derivatives h1, h2, h3 with respect to z:
 
-    h1 = F1⁻¹ Y
-    h2 = -F1⁻¹ F2[h1, h1]
-    h3 = -F1⁻¹ (F2[h1, h2] (three terms) + F3[h1, h1, h1])
+    h1 = F1⁻¹ G1
+    h2 = F1⁻¹ (G2 - F2[h1, h1])
+    h3 = F1⁻¹ (G3 - F2[h1, h2] (three terms) - F3[h1, h1, h1])
 
 and along a motion z(t):  q̇ = h1 ż,  q̈ = h1 z̈ + h2[ż, ż]. The Jacobians of (q, q̇, q̈) with
 respect to (z, ż, z̈) then need h1, h2 and h3. Everything is batched over samples (leading axis).
@@ -35,11 +36,13 @@ class TaskMotion:
     dqdd_dzd: np.ndarray
 
 
-def joint_motion(q, F1, F2, F3, Y, z, zd, zdd) -> TaskMotion:
+def joint_motion(q, F1, F2, F3, Y, z, zd, zdd, G2=None, G3=None) -> TaskMotion:
     """Joint motion and its Jacobians from the forward model's derivative tensors at q = h(y).
 
     F1 (S, n, n), F2 (S, n, n, n), F3 (S, n, n, n, n): derivatives of the forward model;
-    Y (n, m): task coordinates per parameter coordinate; z, zd, zdd (S, m).
+    Y (n, m) or (S, n, m): the task's first derivative G1 with respect to the parameter
+    coordinates; G2 (S, n, m, m), G3 (S, n, m, m, m): its higher ones where it is not affine;
+    z, zd, zdd (S, m).
     """
     F1inv = np.linalg.inv(F1)
     h1 = F1inv @ Y  # (S, n, m)
@@ -48,13 +51,18 @@ def joint_motion(q, F1, F2, F3, Y, z, zd, zdd) -> TaskMotion:
     # but its planning costs more than a 2-joint arm's whole contraction)
     big = F1.shape[1] >= 6
     F2h1 = np.einsum("sjkl,ska->sjal", F2, h1)
-    h2 = -np.einsum("sij,sjab->siab", F1inv, np.einsum("sjal,slb->sjab", F2h1, h1))
+    rhs2 = -np.einsum("sjal,slb->sjab", F2h1, h1)
+    if G2 is not None:
+        rhs2 = rhs2 + G2
+    h2 = np.einsum("sij,sjab->siab", F1inv, rhs2)
     t = np.einsum("sjkl,slbc->sjkbc", F2, h2, optimize=big)
     t = np.einsum("sjkbc,ska->sjabc", t, h1, optimize=big)
     rhs = t + t.transpose(0, 1, 3, 4, 2) + t.transpose(0, 1, 4, 2, 3)
     F3h1 = np.einsum("sjklr,ska->sjalr", F3, h1, optimize=big)
     F3h1h1 = np.einsum("sjalr,slb->sjabr", F3h1, h1, optimize=big)
     rhs += np.einsum("sjabr,src->sjabc", F3h1h1, h1, optimize=big)
+    if G3 is not None:
+        rhs = rhs - G3
     h3 = -np.einsum("sij,sjabc->siabc", F1inv, rhs)
     qd = np.einsum("sia,sa->si", h1, zd)
     h2zd = np.einsum("siab,sb->sia", h2, zd)
