@@ -10,6 +10,7 @@ from mjtraj.formulation.cycle import CycleFormulation
 from mjtraj.model import Robot, load_robot
 from mjtraj.phases import LinePath
 from mjtraj.phases.double_support import DoubleSupport
+from mjtraj.phases.humanoid_walk import HumanoidWalk
 from mjtraj.phases.single_support import SingleSupport
 from mjtraj.phases.walk import PlanarWalk
 from mjtraj.solver import SolverResult, SQPOptions, solve
@@ -62,6 +63,8 @@ def _build_phase(task: Task, robot: Robot):
             except ModelError as exc:
                 raise TaskError(f"task.model: a humanoid phase needs the sole corner and ankle sites: {exc}") from None
         mu = _friction(task, robot)
+        if task.phase == "humanoid_walk":
+            return _walk(task, robot, mu, HumanoidWalk)
         if task.phase == "humanoid_single_support":
             return HumanoidSingleSupport(
                 robot,
@@ -94,31 +97,36 @@ def _build_phase(task: Task, robot: Robot):
             ) from None
     mu = _friction(task, robot)
     if task.phase == "walk":
-        w = task.walk
-        return PlanarWalk(
-            robot,
-            mu=mu,
-            f_min=c.f_min,
-            epsilon=c.epsilon,
-            step=w.step,
-            speed=w.speed,
-            steps=w.steps,
-            periodic=w.periodic,
-            clearance=w.clearance,
-            height=w.height,
-            double_support_fraction=w.double_support_fraction,
-            double_support_fraction_bounds=w.double_support_fraction_bounds,
-            double_support_phases=w.double_support_phases,
-            single_support_phases=w.single_support_phases,
-            start=task.pelvis.start if task.pelvis else None,
-            end=task.pelvis.end if task.pelvis else None,
-        )
+        return _walk(task, robot, mu, PlanarWalk)
     common = dict(robot=robot, mu=mu, f_min=c.f_min, epsilon=c.epsilon, start=task.pelvis.start, end=task.pelvis.end)
     if task.phase == "double_support":
         return DoubleSupport(ankle_x=(task.feet.left_x, task.feet.right_x), **common)
     s = task.swing
     return SingleSupport(
         stance=task.stance.foot, stance_x=task.stance.x, swing_x=s.start_x, step=s.step, clearance=s.clearance, **common
+    )
+
+
+def _walk(task: Task, robot: Robot, mu: float, cls):
+    """A walk's phases from its [walk] section: the planar biped's or the humanoid's."""
+    c, w = task.contacts, task.walk
+    return cls(
+        robot,
+        mu=mu,
+        f_min=c.f_min,
+        epsilon=c.epsilon,
+        step=w.step,
+        speed=w.speed,
+        steps=w.steps,
+        periodic=w.periodic,
+        clearance=w.clearance,
+        height=w.height,
+        double_support_fraction=w.double_support_fraction,
+        double_support_fraction_bounds=w.double_support_fraction_bounds,
+        double_support_phases=w.double_support_phases,
+        single_support_phases=w.single_support_phases,
+        start=task.pelvis.start if task.pelvis else None,
+        end=task.pelvis.end if task.pelvis else None,
     )
 
 

@@ -19,7 +19,6 @@ import shutil
 import time
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 from mjtraj.errors import MjtrajError
@@ -87,7 +86,7 @@ def trajectory_arrays(run: Optimization, factor: int = 10, periods: int = 1) -> 
     if isinstance(fm, CycleFormulation):
         out = fm.plan_arrays(run.result.x, factor, periods)
         contact = fm.walk.segments[0].phase.contact  # a double support: every contact point of the walk
-        positions = contact.jacobians(out["q"])[0].reshape(len(out["t"]), len(fm.walk.sites), 2)
+        positions = contact.jacobians(out["q"])[0].reshape(len(out["t"]), len(fm.walk.sites), contact.dim)
         return out | _cop(fm.walk.sites, out["contact_forces"], positions)
     grid = fm.grid.denser(factor)
     samples, dyn = fm.torques(run.result.x, grid)
@@ -281,9 +280,9 @@ def validate_plan(robot: Robot, arrays: dict, spec: ValidationSpec, **overrides)
     block = {"passed": block.pop("passed"), "floor_mu": floor_mu, "hold": options.hold, **block}
     if "segment_start" in arrays:  # a walk: per phase, and what it cost per metre
         block["segments"] = segment_metrics(robot, result, arrays["segment_start"], arrays["segment_kinds"])
-        m = robot.mj_model
-        root_x = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "root_x")])
-        block |= walk_metrics(robot, result, root_x)
+        # the walking direction is the first coordinate of the root joint: the planar biped's
+        # root_x slide, the humanoid's free joint
+        block |= walk_metrics(robot, result, int(robot.mj_model.jnt_qposadr[0]))
     return block, result
 
 

@@ -21,6 +21,7 @@ file. Every error names the file, the key and what is wrong, in one line (TaskEr
                       initial guess) and its _bounds, double_support_phases, single_support_phases (N of
                       each), simulated_cycles (validated in MuJoCo)
       [pelvis]        start, end: rest states, only for a walk that is not periodic
+    humanoid_walk (the humanoid's walk: mjtraj.phases.humanoid_walk): [contacts], [walk], [pelvis] (6D) as above
     humanoid_double_support (the 3D humanoid):
       [contacts]      as above
       [feet]          left, right: ankle [x, y] of each flat foot (m)
@@ -47,7 +48,15 @@ from typing import Any
 
 from mjtraj.errors import TaskError
 
-PHASES = ("line_path", "double_support", "single_support", "walk", "humanoid_double_support", "humanoid_single_support")
+PHASES = (
+    "line_path",
+    "double_support",
+    "single_support",
+    "walk",
+    "humanoid_double_support",
+    "humanoid_single_support",
+    "humanoid_walk",
+)
 FORMULATIONS = ("reduced", "full")
 SOLVERS = ("sqp", "slsqp")
 CONTROLLERS = ("qp", "pd")
@@ -235,6 +244,7 @@ PHASE_SECTIONS = {
     "double_support": {"contacts": ContactSpec, "pelvis": PelvisSpec, "feet": FeetSpec},
     "single_support": {"contacts": ContactSpec, "pelvis": PelvisSpec, "stance": StanceSpec, "swing": SwingSpec},
     "walk": {"contacts": ContactSpec, "walk": WalkSpec, "pelvis": PelvisSpec},
+    "humanoid_walk": {"contacts": ContactSpec, "walk": WalkSpec, "pelvis": HumanoidPelvisSpec},
     "humanoid_double_support": {"contacts": ContactSpec, "pelvis": HumanoidPelvisSpec, "feet": HumanoidFeetSpec},
     "humanoid_single_support": {
         "contacts": ContactSpec,
@@ -348,13 +358,14 @@ def load_task(path: str | Path) -> Task:
         raise TaskError(f"{path}: task.model: file {model} does not exist")
     specs = {}
     for name, cls in sections.items():
-        if phase == "walk" and name == "pelvis":
+        if phase in ("walk", "humanoid_walk") and name == "pelvis":
             continue  # rest states of a walk that is not periodic: read with [walk] below
         if name not in data and _required(cls):
             raise TaskError(f"{path}: [{name}]: missing (a {phase} phase needs {', '.join(_required(cls))})")
         specs[name] = _section(cls, data.get(name, {}), f"{path}: {name}")
-    if phase == "walk":
-        specs["pelvis"] = _walk_pelvis(specs["walk"], data.get("pelvis"), path)
+    if phase in ("walk", "humanoid_walk"):
+        pelvis = PelvisSpec if phase == "walk" else HumanoidPelvisSpec
+        specs["pelvis"] = _walk_pelvis(specs["walk"], data.get("pelvis"), path, pelvis)
         for key in ("phases", "final_time_initial", "final_time_bounds"):
             if key in data.get("discretization", {}):
                 raise TaskError(
@@ -408,7 +419,7 @@ def load_task(path: str | Path) -> Task:
     return Task(head["name"], path, model, phase, disc, crit, opt, val, rec, description, **specs)
 
 
-def _walk_pelvis(walk: WalkSpec, table, path: Path) -> PelvisSpec | None:
+def _walk_pelvis(walk: WalkSpec, table, path: Path, cls) -> PelvisSpec | HumanoidPelvisSpec | None:
     """A periodic walk has no rest states; one that is not needs them."""
     if walk.periodic:
         if table is not None:
@@ -416,7 +427,7 @@ def _walk_pelvis(walk: WalkSpec, table, path: Path) -> PelvisSpec | None:
         return None
     if table is None:
         raise TaskError(f"{path}: [pelvis]: missing (a walk with periodic = false starts and ends at rest)")
-    return _section(PelvisSpec, table, f"{path}: pelvis")
+    return _section(cls, table, f"{path}: pelvis")
 
 
 def _check_specs(specs: dict, path: Path) -> None:

@@ -14,6 +14,7 @@ import pytest
 
 from mjtraj.contact import GRAVITY
 from mjtraj.optimize import build_formulation
+from mjtraj.phases.transfer import SLACK
 from mjtraj.run import validate_plan
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import SimResult
@@ -106,7 +107,7 @@ def test_the_weight_moves_between_feet_without_a_jump_at_the_switches(walked):
     fz, seg, sites = arrays["contact_forces"][:, :, 1], arrays["segment"], list(walk.sites)
     ds = walk.segments[0].phase
     landing, lifting = ds.transfer
-    least = 2 * walk.f_min + ds.transfer_slack * weight
+    least = 2 * walk.f_min + SLACK * weight
     first, last = np.flatnonzero(seg == 0)[[0, -1]]
     load = {s: fz[:, [sites.index(f"heel_{s}"), sites.index(f"toe_{s}")]].sum(axis=1) for s in "lr"}
     assert load[landing][first] <= least * (1 + 1e-6)
@@ -193,3 +194,79 @@ def test_two_simulated_cycles_pass_every_bound_but_the_centre_of_pressure(walked
     0.15 m (a foot's length) there. Every other bound of the task holds."""
     _, _, block, _ = walked
     assert block["failed"] == ["cop_error_max"]
+
+
+# --- the humanoid's walk ------------------------------------------------------------------------
+HUMANOID_WALK = ROOT / "tasks" / "humanoid_walk.toml"
+
+
+@pytest.fixture(scope="module")
+def humanoid_cycle():
+    return build_formulation(load_task(HUMANOID_WALK))
+
+
+def test_humanoid_walk_is_continuous_at_the_switch_and_periodic_mirrored(humanoid_cycle, rng):
+    """q, v, a (pinocchio's, the free flyer's in the tangent space) equal at the switch, and the
+    end of the half cycle is its start mirrored in the sagittal plane, one step on (1e-9)."""
+    fm, walk = humanoid_cycle, humanoid_cycle.walk
+    for p in (fm.initial_guess(), _perturbed(fm, rng, 0.02)):
+        parts = fm.segment_motion(p)
+        (_, a, _), (_, b, _) = parts
+        for x, y in ((a.q, b.q), (a.v, b.v), (a.a, b.a)):
+            np.testing.assert_allclose(x[-1], y[0], atol=1e-9)
+        first, last = parts[0][1], parts[-1][1]
+        none = np.zeros((1, 8, 3)), np.ones((1, 8), dtype=bool)
+        q, v, acc, _, _, _ = walk.mirror(first.q[:1], first.v[:1], first.a[:1], np.zeros((1, 12)), *none)
+        np.testing.assert_allclose(walk.moved_on(q, walk.stride), last.q[-1:], atol=1e-9)
+        np.testing.assert_allclose(v, last.v[-1:], atol=1e-9)
+        np.testing.assert_allclose(acc, last.a[-1:], atol=1e-9)
+
+
+def test_the_sagittal_mirror_is_a_symmetry_of_the_humanoids_dynamics(humanoid_cycle, rng):
+    """RNEA of a mirrored motion is the mirrored RNEA: the leg torques swap sides with the signs of
+    their axes (what the repeated plan's torques use), the base wrench mirrors."""
+    import pinocchio as pin
+
+    fm, walk = humanoid_cycle, humanoid_cycle.walk
+    robot = fm.robot
+    model, data = robot.pin_model, robot.pin_model.createData()
+    s = fm.segment_motion(_perturbed(fm, rng, 0.02))[1][1]
+    va = robot.actuated_v_index
+    for i in (0, 7, 19):
+        q, v, a = s.q[i : i + 1], s.v[i : i + 1], s.a[i : i + 1]
+        tau = pin.rnea(model, data, q[0], v[0], a[0])
+        none = np.zeros((1, 8, 3)), np.ones((1, 8), dtype=bool)
+        qm, vm, am, um, _, _ = walk.mirror(q, v, a, tau[va][None], *none)
+        tau_m = pin.rnea(model, data, qm[0], vm[0], am[0])
+        np.testing.assert_allclose(tau_m[va], um[0], atol=1e-8 * np.abs(tau).max())
+        np.testing.assert_allclose(tau_m[:6], tau[:6] * np.array([1, -1, 1, -1, 1, -1]), atol=1e-8 * np.abs(tau).max())
+
+
+def test_humanoid_cycle_derivatives_match_central_differences(humanoid_cycle, rng):
+    fm = humanoid_cycle
+    p = _perturbed(fm, rng, 0.02)
+    e = fm.evaluate(p)
+    direction = fm.scale() * rng.standard_normal(p.size) * 1e-3
+    eps = 1e-3
+    plus, minus = fm.evaluate(p + eps * direction, False), fm.evaluate(p - eps * direction, False)
+    assert (plus.f - minus.f) / (2 * eps) == pytest.approx(e.df @ direction, rel=1e-5)
+    dc = (plus.c - minus.c) / (2 * eps)
+    assert np.abs(dc - e.dc @ direction).max() < 1e-4 * max(np.abs(dc).max(), 1.0)
+
+
+@pytest.mark.slow
+def test_the_humanoid_walks_two_cycles_in_mujoco(tmp_path):
+    """mjtraj run tasks/humanoid_walk.toml: optimized (about 2 min) and tracked for two cycles:
+    it walks 0.8 m upright on its plan; every bound holds but the CoP's (as for the planar walk)."""
+    import json
+
+    from mjtraj.cli import main
+
+    out = tmp_path / "hw"
+    main(["run", str(HUMANOID_WALK), "-o", str(out), "-q"])
+    report = json.loads((out / "report.json").read_text())
+    v = report["validation"]
+    assert report["optimization"]["status"] == "converged"
+    assert v["failed"] == ["cop_error_max"]
+    assert v["distance_simulated"] == pytest.approx(0.8, abs=0.01)
+    assert v["base_position_error_max"] < 0.01 and v["base_orientation_error_max"] < 0.05

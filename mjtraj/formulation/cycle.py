@@ -74,8 +74,10 @@ class CycleFormulation:
     def _build_maps(self) -> None:
         walk = self.walk
         K = sum(s.n_phases for s in walk.segments)  # pelvis knots 0..K
-        index = np.full((K + 1, 3, 3), -1)
-        fixed = np.zeros((K + 1, 3, 3))
+        P = walk.pelvis_dims
+        index = np.full((K + 1, 3, P), -1)
+        fixed = np.zeros((K + 1, 3, P))
+        sign = np.ones((K + 1, 3, P))
         count = 0
 
         def take(n: int) -> np.ndarray:
@@ -84,24 +86,25 @@ class CycleFormulation:
             count += n
             return out
 
-        if walk.periodic:
-            index[:K] = take(9 * K).reshape(K, 3, 3)
+        if walk.periodic:  # the end knot: the start's mirrored (signs) and moved on (offset)
+            index[:K] = take(3 * P * K).reshape(K, 3, P)
             index[K] = index[0]
-            fixed[K, 0, 0] = walk.stride
+            sign[K] = walk.period_signs
+            fixed[K, 0] = walk.period_offset
         else:
-            index[1:K] = take(9 * (K - 1)).reshape(K - 1, 3, 3)
+            index[1:K] = take(3 * P * (K - 1)).reshape(K - 1, 3, P)
             fixed[0, 0], fixed[K, 0] = walk.start, walk.end
-        self.pelvis_index, self.pelvis_fixed = index, fixed
+        self.pelvis_index, self.pelvis_fixed, self.pelvis_sign = index, fixed, sign
         self.swing_index, self.swing_fixed = [], []
         for seg in walk.segments:
             if seg.kind != "single_support":
                 self.swing_index.append(None)
                 self.swing_fixed.append(None)
                 continue
-            n = seg.n_phases
-            si, sf = np.full((n + 1, 3, 3), -1), np.zeros((n + 1, 3, 3))
-            si[1:n] = take(9 * (n - 1)).reshape(n - 1, 3, 3)
-            sf[0, 0], sf[n, 0] = seg.phase.z_start[3:], seg.phase.z_end[3:]
+            n, W = seg.n_phases, seg.n_z - P
+            si, sf = np.full((n + 1, 3, W), -1), np.zeros((n + 1, 3, W))
+            si[1:n] = take(3 * W * (n - 1)).reshape(n - 1, 3, W)
+            sf[0, 0], sf[n, 0] = seg.phase.z_start[P:], seg.phase.z_end[P:]
             self.swing_index.append(si)
             self.swing_fixed.append(sf)
         self.n_params = count + 1  # + t_ds
@@ -111,29 +114,31 @@ class CycleFormulation:
         for j, seg in enumerate(walk.segments):
             g, n = self.knot_offsets[j], seg.n_phases
             idx, val = self.pelvis_index[g : g + n + 1], self.pelvis_fixed[g : g + n + 1]
+            sgn = self.pelvis_sign[g : g + n + 1]
             if self.swing_index[j] is not None:
                 idx = np.concatenate([idx, self.swing_index[j]], axis=2)
                 val = np.concatenate([val, self.swing_fixed[j]], axis=2)
-            idx, val = idx.ravel(), val.ravel()  # (k, r, coord) order: KnotLayout's
+                sgn = np.concatenate([sgn, np.ones(self.swing_index[j].shape)], axis=2)
+            idx, val, sgn = idx.ravel(), val.ravel(), sgn.ravel()  # (k, r, coord) order: KnotLayout's
             A = np.zeros((idx.size + 1, self.n_params))
             rows = np.flatnonzero(idx >= 0)
-            A[rows, idx[rows]] = 1.0
+            A[rows, idx[rows]] = sgn[rows]
             b = np.append(val, 0.0)
             if seg.kind == "double_support":
                 A[-1, -1] = 1.0
             else:
                 A[-1, -1], b[-1] = -1.0, walk.step_time
             self.maps.append((A, b))
-            knots = np.flatnonzero(idx >= 0)
-            self._scatter.append((knots, idx[knots], A[-1, -1]))
+            self._scatter.append((rows, idx[rows], sgn[rows], A[-1, -1]))
 
     def _global(self, j: int, jac: np.ndarray) -> np.ndarray:
         """jac @ A_j for a Jacobian with respect to segment j's parameters: A_j selects (each knot
-        parameter is one cycle parameter or fixed, t_j is ±t_ds), so a scatter of columns."""
-        knots, columns, sign = self._scatter[j]
+        parameter is ± one cycle parameter or fixed, t_j is ±t_ds), so a scatter of columns (a
+        segment touches each cycle parameter once)."""
+        knots, columns, signs, time_sign = self._scatter[j]
         out = np.zeros(jac.shape[:-1] + (self.n_params,))
-        out[..., columns] = jac[..., knots]
-        out[..., -1] += sign * jac[..., -1]
+        out[..., columns] = jac[..., knots] * signs
+        out[..., -1] += time_sign * jac[..., -1]
         return out
 
     def local(self, p: np.ndarray) -> list[np.ndarray]:
@@ -182,22 +187,27 @@ class CycleFormulation:
             pelvis[k, 0] = walk.guess_pelvis(t)
             pelvis[k, 1] = (walk.guess_pelvis(t + 1e-3) - walk.guess_pelvis(t - 1e-3)) / 2e-3
         free = self.pelvis_index >= 0
-        p[self.pelvis_index[free]] = (pelvis - self.pelvis_fixed)[free]  # the end knot: the start's, moved on
+        # the end knot is the start's mirrored and moved on: sign (start) + offset
+        p[self.pelvis_index[free]] = ((pelvis - self.pelvis_fixed) * self.pelvis_sign)[free]
         for j, seg in enumerate(walk.segments):
             if self.swing_index[j] is None:
                 continue
             n, T = seg.n_phases, walk.durations(t_ds)[j]
             tau = np.arange(n + 1) / n
-            x0, x1 = seg.phase.z_start[3], seg.phase.z_end[3]
+            P = walk.pelvis_dims
+            ax, az = walk.swing_axes  # the swing coordinates of x and of the height
+            x0, x1 = seg.phase.z_start[P + ax], seg.phase.z_end[P + ax]
+            z0 = seg.phase.z_start[P + az]
             s = [10 * tau**3 - 15 * tau**4 + 6 * tau**5, (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T]
             s.append((60 * tau - 180 * tau**2 + 120 * tau**3) / T**2)
             bump = [64 * tau**3 * (1 - tau) ** 3]
             bump.append(64 * (3 * tau**2 * (1 - tau) ** 3 - 3 * tau**3 * (1 - tau) ** 2) / T)
             bump.append(64 * (6 * tau * (1 - tau) ** 3 - 18 * tau**2 * (1 - tau) ** 2 + 6 * tau**3 * (1 - tau)) / T**2)
-            knots = np.zeros((n + 1, 3, 3))
+            knots = np.zeros((n + 1, 3, seg.n_z - P))
+            knots[:, 0] = seg.phase.z_start[P:]  # the rest (lateral place, angles) as at lift-off
             for r in range(3):
-                knots[:, r, 0] = (x0 if r == 0 else 0.0) + (x1 - x0) * s[r]
-                knots[:, r, 1] = (seg.phase.ankle_height if r == 0 else 0.0) + 1.5 * walk.clearance * bump[r]
+                knots[:, r, ax] = (x0 if r == 0 else 0.0) + (x1 - x0) * s[r]
+                knots[:, r, az] = (z0 if r == 0 else 0.0) + 1.5 * walk.clearance * bump[r]
             idx = self.swing_index[j]
             p[idx[idx >= 0]] = knots[idx >= 0]
         return p
@@ -209,8 +219,7 @@ class CycleFormulation:
         rate = sum(s.n_phases for s in walk.segments) / walk.period
         per_order = rate ** np.arange(3)
         scale = np.ones(self.n_params)
-        pelvis = np.array([max(walk.stride, 0.05), 0.05, 0.1])
-        swing = np.array([2 * walk.step, max(walk.clearance, 0.02), 0.1])
+        pelvis, swing = walk.pelvis_scale, walk.swing_scale
         for index, size in [(self.pelvis_index, pelvis)] + [(i, swing) for i in self.swing_index if i is not None]:
             values = per_order[None, :, None] * size[None, None, :] * np.ones(index.shape)
             scale[index[index >= 0]] = values[index >= 0]
@@ -343,8 +352,9 @@ class CycleFormulation:
             first = 0 if j == 0 else 1
             phase = walk.segments[j].phase
             cols = [sites.index(x) for x in phase.sites]
-            f = np.zeros((len(t), len(sites), 2))
-            f[:, cols] = dyn.forces.reshape(len(t), len(cols), 2)
+            k = phase.contact.dim
+            f = np.zeros((len(t), len(sites), k))
+            f[:, cols] = dyn.forces.reshape(len(t), len(cols), k)
             on = np.zeros((len(t), len(sites)), dtype=bool)
             on[:, cols] = True
             for store, x in zip(
@@ -356,15 +366,11 @@ class CycleFormulation:
             np.concatenate(x) for x in (t_all, q_all, v_all, a_all, u_all, f_all, on_all, seg_all)
         )
         period = self.duration(p)
-        mq, mu_, ms = walk.mirror_q, walk.mirror_u, walk.mirror_sites()
         reps = {k: [] for k in ("t", "q", "qd", "qdd", "u", "f", "on", "seg")}
         for r in range(periods):
             mirrored = walk.steps == 1 and r % 2 == 1
-            qr, vr, ar, ur, fr, onr = (
-                (q, v, a, u, f, on) if not mirrored else (q[:, mq], v[:, mq], a[:, mq], u[:, mu_], f[:, ms], on[:, ms])
-            )
-            qr = qr.copy()
-            qr[:, walk.root_x] += r * walk.stride
+            qr, vr, ar, ur, fr, onr = walk.mirror(q, v, a, u, f, on) if mirrored else (q, v, a, u, f, on)
+            qr = walk.moved_on(qr, r * walk.stride)
             first = 0 if r == 0 else 1
             for key, x in zip(
                 reps, (t + r * period, qr, vr, ar, ur, fr, onr, seg + r * len(self.segments)), strict=True

@@ -6,16 +6,8 @@ hip (x, z) to its fixed ankle. The inverse exists while each hip-ankle distance 
 thigh + shank (20); the optimizer keeps it ε below (23). Heel and toe forces of both feet come
 from QP (14).
 
-In a walk (``transfer``), the weight moves from the foot that lifts off at the end to the one
-that landed at the start, and QP (14) caps their loads along the phase's fraction s = t / t_f:
-
-    Σ f_z(landing) ≤ 2 f_min + m g (b + k s),     Σ f_z(lifting) ≤ 2 f_min + m g (b + k (1 - s)),
-
-k = ``transfer_rate``, b = ``transfer_slack``. At a touchdown the landing foot then takes over
-from near 2 f_min (its least load), and at lift-off the lifting foot is down to it, instead of
-QP (14) moving the weight at once, which a real contact (and MuJoCo's) cannot do. The slack b
-keeps (14) strictly feasible at s = 0 and 1: with b = 0 the cap and both f_min rows would pin
-that foot's forces whatever the motion, and the margin t* would sit at 0 with degenerate duals.
+In a walk (``transfer``), QP (14) caps the loads of the feet that land and lift off
+(``mjtraj.phases.transfer``).
 """
 
 from __future__ import annotations
@@ -30,6 +22,7 @@ from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
 from mjtraj.ik.inverse import TaskMotion
 from mjtraj.phases.stance import SIDES, PlanarStance
+from mjtraj.phases.transfer import capped_feet, load_caps
 
 # ankle - hip as an affine function of the pelvis (x, z, pitch)
 HIP_TO_ANKLE = np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -65,8 +58,6 @@ class DoubleSupport(PlanarStance):
     end: tuple[float, float, float] = (0.0, 0.6, 0.0)
 
     transfer: tuple[str | None, str | None] | None = None  # (landing, lifting) side, each "l", "r" or None
-    transfer_rate: float = 2.0  # k, m g per unit of s
-    transfer_slack: float = 0.02  # b, m g
 
     sites = ("heel_l", "toe_l", "heel_r", "toe_r")
     n_z = 3
@@ -139,27 +130,13 @@ class DoubleSupport(PlanarStance):
         return self.transfer is not None
 
     @cached_property
-    def _capped(self) -> list[tuple[int, ...]]:
-        """For landing, lifting: the cap's sign of s and the foot's contact points."""
-        out = []
-        for role, side in zip((1, -1), self.transfer or (), strict=False):
-            if side is not None:
-                out.append((role, tuple(i for i, s in enumerate(self.sites) if s.endswith(side))))
-        return out
-
-    @cached_property
     def contact(self) -> ContactDynamics:
-        groups = tuple(points for _, points in self._capped)
+        groups = tuple(points for _, points in capped_feet(self.sites, self.transfer))
         return ContactDynamics(self.robot, self.sites, self.mu, self.f_min, load_groups=groups)
 
-    def load_caps(self, fraction: np.ndarray) -> np.ndarray:
-        """Each capped foot's load cap at the phase fractions s (S,): (S, groups), N."""
-        weight = self.robot.total_mass * GRAVITY
-        ramps = [fraction if role > 0 else 1.0 - fraction for role, _ in self._capped]
-        return 2.0 * self.f_min + weight * (self.transfer_slack + self.transfer_rate * np.stack(ramps, axis=1))
-
     def dynamics(self, q, v, a, derivatives: bool = True, fraction: np.ndarray | None = None) -> PhaseDynamics:
-        caps = self.load_caps(fraction) if self.timed else None
+        weight = self.robot.total_mass * GRAVITY
+        caps = load_caps(capped_feet(self.sites, self.transfer), self.f_min, weight, fraction) if self.timed else None
         return self.contact_dynamics(q, v, a, derivatives, caps)
 
     def path_violation(self, q: np.ndarray) -> float:

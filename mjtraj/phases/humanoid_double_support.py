@@ -4,6 +4,8 @@ Reduced coordinates z = pelvis (x, y, z, roll, pitch, yaw); the legs follow from
 leg IK (``mjtraj.ik.humanoid_stance``), so the feet hold at every instant. Contact forces are
 3D at the four sole corners of each foot, chosen by QP (14) with the inscribed friction pyramid
 (``ContactDynamics(dim=3)``). The existence condition (23) is each leg's reach, with margin ε.
+In a walk (``transfer``), QP (14) caps the loads of the feet that land and lift off
+(``mjtraj.phases.transfer``).
 """
 
 from __future__ import annotations
@@ -15,12 +17,13 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from mjtraj.contact import ContactDynamics
+from mjtraj.contact import GRAVITY, ContactDynamics
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
 from mjtraj.ik.humanoid_stance import SIDES, TASK_TO_BASE, FixedFeet, rotation_derivatives
 from mjtraj.ik.inverse import TaskMotion
 from mjtraj.model import Robot
+from mjtraj.phases.transfer import capped_feet, load_caps
 
 CORNERS = ("front_left", "front_right", "back_left", "back_right")
 
@@ -37,6 +40,7 @@ class HumanoidDoubleSupport:
     mu: float = 0.8
     f_min: float = 10.0
     epsilon: float = 1e-3
+    transfer: tuple | None = None  # (landing, lifting) side, each "l", "r" or None: a walk's double support
 
     n_z = 6
     z_typical = (0.05, 0.05, 0.05, 0.1, 0.1, 0.1)
@@ -79,7 +83,13 @@ class HumanoidDoubleSupport:
 
     @cached_property
     def contact(self) -> ContactDynamics:
-        return ContactDynamics(self.robot, self.sites, self.mu, self.f_min, dim=3)
+        groups = tuple(points for _, points in capped_feet(self.sites, self.transfer))
+        return ContactDynamics(self.robot, self.sites, self.mu, self.f_min, dim=3, load_groups=groups)
+
+    @property
+    def timed(self) -> bool:
+        """Whether the contact model depends on the phase's fraction (the load caps of a walk)."""
+        return self.transfer is not None
 
     def domain(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(23) per leg (S, 2) and d/dz (S, 2, 6): |r| - (A + B) + ε, r = R_footᵀ (hip - ankle)
@@ -109,8 +119,12 @@ class HumanoidDoubleSupport:
     def clamp(self, z: np.ndarray) -> np.ndarray:
         raise TaskError("the humanoid phases run with the feasible SQP only (no clamped baseline yet)")
 
-    def dynamics(self, q, v, a, derivatives: bool = True) -> PhaseDynamics:
-        sol = self.contact.solve(q, v, a, derivatives)
+    def dynamics(self, q, v, a, derivatives: bool = True, fraction: np.ndarray | None = None) -> PhaseDynamics:
+        caps = None
+        if self.timed:
+            weight = self.robot.total_mass * GRAVITY
+            caps = load_caps(capped_feet(self.sites, self.transfer), self.f_min, weight, fraction)
+        sol = self.contact.solve(q, v, a, derivatives, caps)
         extra = {"contact_margin": sol.margin[:, None]}
         if not derivatives:
             return PhaseDynamics(sol.u, extra=extra, forces=sol.f)

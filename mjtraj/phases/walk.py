@@ -64,6 +64,9 @@ class PlanarWalk:
     start: tuple[float, float, float] | None = None  # pelvis at rest, not periodic
     end: tuple[float, float, float] | None = None
 
+    pelvis_dims = 3  # (x, z, pitch): the first coordinates of every phase's z
+    swing_axes = (0, 1)  # the swing ankle's x and height among its coordinates (x, z, pitch)
+
     def __post_init__(self):
         if self.steps not in (1, 2):
             raise TaskError(f"walk.steps = {self.steps}: must be 1 (half cycle, mirrored) or 2 (full cycle)")
@@ -163,6 +166,25 @@ class PlanarWalk:
             t += duration
         return tuple(out)
 
+    @property
+    def pelvis_scale(self) -> np.ndarray:
+        """Typical magnitudes of the pelvis coordinates (the solver's scaling)."""
+        return np.array([max(self.stride, 0.05), 0.05, 0.1])
+
+    @property
+    def swing_scale(self) -> np.ndarray:
+        return np.array([2 * self.step, max(self.clearance, 0.02), 0.1])
+
+    @property
+    def period_signs(self) -> np.ndarray:
+        """The end pelvis knot = signs × the start's + period_offset: a sagittal plane mirrors
+        nothing of (x, z, pitch)."""
+        return np.ones(3)
+
+    @property
+    def period_offset(self) -> np.ndarray:
+        return np.array([self.stride, 0.0, 0.0])
+
     # --- left/right symmetry ----------------------------------------------------------------
     @cached_property
     def mirror_q(self) -> np.ndarray:
@@ -200,3 +222,15 @@ class PlanarWalk:
 
     def mirror_sites(self) -> np.ndarray:
         return np.array([self.sites.index(self._other(s)) for s in self.sites])
+
+    def mirror(self, q, v, a, u, f, on):
+        """A plan's samples with the legs swapped: q, q̇, q̈ (S, n), u (S, nu), contact forces
+        (S, P, 2) and which points are on the floor (S, P)."""
+        mq, mu, ms = self.mirror_q, self.mirror_u, self.mirror_sites()
+        return q[:, mq], v[:, mq], a[:, mq], u[:, mu], f[:, ms], on[:, ms]
+
+    def moved_on(self, q: np.ndarray, distance: float) -> np.ndarray:
+        """Configurations moved ``distance`` m forward."""
+        q = q.copy()
+        q[:, self.root_x] += distance
+        return q

@@ -1,0 +1,188 @@
+"""The humanoid walking: its double and single supports chained across contact switches.
+
+As the planar walk (``mjtraj.phases.walk``), with the 3D phases: the feet under the hips (ankles
+at y = ± the hip's lateral offset), the left one at x = 0 and the right one at x = L; a double
+support (pelvis in 6D, QP (14) moving the weight to the front foot), then a single support on
+the front foot while the rear one swings 2L forward in 6D. The half cycle's next step is its
+mirror image in the sagittal plane: y, roll and yaw change sign, left and right swap. So the
+periodic half cycle ends at the start's pelvis knot mirrored (y, roll, yaw and their rates
+negated) and moved on by L.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from mjtraj.errors import TaskError
+from mjtraj.phases.humanoid_double_support import CORNERS, HumanoidDoubleSupport
+from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport
+from mjtraj.phases.walk import PlanarWalk, Segment
+
+MIRROR_POSE = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])  # (x, y, z, roll, pitch, yaw) in a sagittal mirror
+
+
+@dataclass(frozen=True)
+class HumanoidWalk(PlanarWalk):
+    """Step ``step`` (m) at ``speed`` (m/s); the fields of PlanarWalk. ``height`` and ``sway``
+    (m, the pelvis' lateral swing) shape the initial guess."""
+
+    sway: float = 0.03  # m
+
+    pelvis_dims = 6  # (x, y, z, roll, pitch, yaw)
+    swing_axes = (0, 2)  # the swing foot's x and height among (x, y, z, roll, pitch, yaw)
+
+    def __post_init__(self):
+        if self.steps not in (1, 2):
+            raise TaskError(f"walk.steps = {self.steps}: must be 1 (half cycle, mirrored) or 2 (full cycle)")
+        if not self.speed > 0:
+            raise TaskError(f"walk.speed = {self.speed}: must be positive (m/s)")
+        lo, hi = self.double_support_fraction_bounds
+        if not 0 < lo < hi < 1:
+            raise TaskError(f"walk.double_support_fraction_bounds = [{lo}, {hi}]: need 0 < low < high < 1")
+        if not lo <= self.double_support_fraction <= hi:
+            raise TaskError(
+                f"walk.double_support_fraction = {self.double_support_fraction}: outside its bounds [{lo}, {hi}]"
+            )
+        if not self.periodic and (self.start is None or self.end is None):
+            raise TaskError("walk.start, walk.end: a walk that is not periodic needs its pelvis rest states")
+        self.segments  # the phases check the reach of the legs  # noqa: B018
+
+    @cached_property
+    def foot_y(self) -> float:
+        """The ankles' lateral offset: under the hips."""
+        model = self.robot.pin_model
+        return float(abs(model.jointPlacements[model.getJointId("hip_yaw_l")].translation[1]))
+
+    def guess_pelvis(self, t: float) -> np.ndarray:
+        """Constant forward speed and height, upright, swaying over the stance foot in single
+        support: y = -sway cos(π (t - t_mid) / T_step), t_mid the single support's middle (the
+        right foot's, y < 0), which changes sign from one step to the next as the mirror does."""
+        if not self.periodic:
+            tau = t / self.period
+            return np.asarray(self.start) + tau * (np.asarray(self.end) - np.asarray(self.start))
+        T = self.step_time
+        t_ds = self.double_support_fraction * T
+        t_mid = t_ds + 0.5 * (T - t_ds)
+        y = -self.sway * np.cos(np.pi * (t - t_mid) / T)
+        return np.array([self.guess_pelvis_x0 + self.speed * t, y, self.height, 0.0, 0.0, 0.0])
+
+    @cached_property
+    def segments(self) -> tuple[Segment, ...]:
+        common = dict(mu=self.mu, f_min=self.f_min, epsilon=self.epsilon)
+        w = self.foot_y
+        feet = {"l": (0.0, w), "r": (self.step, -w)}  # ankle (x, y) of each foot
+        rear = "l"
+        out, t = [], 0.0
+        t_ds = self.double_support_fraction * self.step_time
+        for kind, duration in zip(("double_support", "single_support") * self.steps, self.durations(t_ds), strict=True):
+            start, end = (tuple(float(x) for x in self.guess_pelvis(s)) for s in (t, t + duration))
+            front = "r" if rear == "l" else "l"
+            try:
+                if kind == "double_support":
+                    landing = front if (self.periodic or out) else None
+                    phase = HumanoidDoubleSupport(
+                        self.robot, dict(feet), start, end, transfer=(landing, rear), **common
+                    )
+                    n = self.double_support_phases
+                else:
+                    phase = HumanoidSingleSupport(
+                        self.robot,
+                        {front: feet[front]},
+                        start,
+                        end,
+                        stance=front,
+                        swing_start=feet[rear],
+                        step=2 * self.step,
+                        clearance=self.clearance,
+                        **common,
+                    )
+                    n = self.single_support_phases
+                    feet[rear] = (feet[rear][0] + 2 * self.step, feet[rear][1])
+                    rear = front
+            except TaskError as exc:
+                reason = str(exc).split(": ", 1)[-1]
+                raise TaskError(
+                    f"walk.height = {self.height}, walk.step = {self.step}: the initial guess (the pelvis at constant "
+                    f"height and speed) is out of the legs' reach at t = {t:.3g} s ({reason.split('(')[-1]}"
+                ) from None
+            out.append(Segment(kind, phase, n))
+            t += duration
+        return tuple(out)
+
+    @property
+    def pelvis_scale(self) -> np.ndarray:
+        return np.array([max(self.stride, 0.05), 0.05, 0.05, 0.1, 0.1, 0.1])
+
+    @property
+    def swing_scale(self) -> np.ndarray:
+        return np.array([2 * self.step, 0.05, max(self.clearance, 0.02), 0.1, 0.1, 0.1])
+
+    @property
+    def period_signs(self) -> np.ndarray:
+        """The half cycle ends at its start mirrored (y, roll, yaw negated); the full one as it was."""
+        return MIRROR_POSE if self.steps == 1 else np.ones(6)
+
+    @property
+    def period_offset(self) -> np.ndarray:
+        return np.array([self.stride, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    @property
+    def sites(self) -> tuple[str, ...]:
+        return tuple(f"{c}_{s}" for s in "lr" for c in CORNERS)
+
+    # --- the sagittal mirror ----------------------------------------------------------------
+    @cached_property
+    def _joint_mirror(self) -> tuple[np.ndarray, np.ndarray]:
+        """For the leg joints in v order (after the free flyer's 6): the index of the mirrored
+        joint and the sign (hinges about x or z change sign, about y not)."""
+        model = self.robot.pin_model
+        names = list(model.names)
+        index, sign = [], []
+        for j in range(2, model.njoints):  # 1 is the free flyer
+            other = model.getJointId(self._other(names[j]))
+            index.append(model.joints[other].idx_v)
+            sign.append(1.0 if model.joints[j].shortname() == "JointModelRY" else -1.0)
+        return np.array(index), np.array(sign)
+
+    def mirror(self, q, v, a, u, f, on):
+        """A plan (pinocchio's coordinates) mirrored: base y and the quaternion's x, z negated, the
+        local linear velocity's y and the angular velocity's x, z; the legs swapped with the signs
+        of their axes; contact points swapped left/right (front_left_l ↔ front_right_r) with f_y
+        negated."""
+        index, sign = self._joint_mirror
+        q2, v2, a2 = q.copy(), v.copy(), a.copy()
+        q2[:, 1] *= -1.0
+        q2[:, [3, 5]] *= -1.0  # quaternion xyzw: x, z
+        legs_q = q[:, 7:]
+        q2[:, 1 + index] = legs_q * sign  # leg joint with v index i sits at q index i + 1
+        for x, x2 in ((v, v2), (a, a2)):
+            x2[:, 1] *= -1.0
+            x2[:, [3, 5]] *= -1.0
+            x2[:, index] = x[:, 6:] * sign
+        joints = list(self.robot.actuated_joints)
+        model = self.robot.pin_model
+        u_index = np.array([joints.index(self._other(j)) for j in joints])
+        u_sign = np.array(
+            [1.0 if model.joints[model.getJointId(j)].shortname() == "JointModelRY" else -1.0 for j in joints]
+        )
+        u2 = np.empty_like(u)
+        u2[:, u_index] = u * u_sign
+        sites = list(self.sites)
+        swap = {
+            "front_left": "front_right",
+            "front_right": "front_left",
+            "back_left": "back_right",
+            "back_right": "back_left",
+        }
+        m_sites = np.array([sites.index(f"{swap[s[:-2]]}_{'r' if s.endswith('_l') else 'l'}") for s in sites])
+        f2, on2 = np.empty_like(f), np.empty_like(on)
+        f2[:, m_sites], on2[:, m_sites] = f * np.array([1.0, -1.0, 1.0]), on
+        return q2, v2, a2, u2, f2, on2
+
+    def moved_on(self, q: np.ndarray, distance: float) -> np.ndarray:
+        q = q.copy()
+        q[:, 0] += distance
+        return q
