@@ -238,3 +238,17 @@ class SplineTrajectory:
         J[:, :, coord, cols] = S[:, :, rows]
         J[..., -1] = (dS @ knots) / n
         return X, J
+
+
+def bump_knots(n_phases: int, t_f: float) -> np.ndarray:
+    """b(τ) = 64 τ³ (1 - τ)³ (1 at mid-time, at rest with zero acceleration at both ends) and its
+    first two time derivatives at the N + 1 knots of a motion of duration t_f: (N + 1, 3)."""
+    tau = np.arange(n_phases + 1) / n_phases
+    return np.stack(
+        [
+            64 * tau**3 * (1 - tau) ** 3,
+            64 * (3 * tau**2 * (1 - tau) ** 3 - 3 * tau**3 * (1 - tau) ** 2) / t_f,
+            64 * (6 * tau * (1 - tau) ** 3 - 18 * tau**2 * (1 - tau) ** 2 + 6 * tau**3 * (1 - tau)) / t_f**2,
+        ],
+        axis=1,
+    )

@@ -2,8 +2,7 @@
 
     python tools/bench_humanoid.py [--phases 4-10] [--tasks humanoid_double_support]
 
-Target (issue 7): each task with N = 10 solved in ≤ 30 s on the 2-core machine. Only the
-double-support task exists so far (single support is not built yet).
+Target (issue 7): each task with N = 10 solved in ≤ 30 s on the 2-core machine.
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ from mjtraj.task import load_task  # noqa: E402
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--phases", default="4-10")
-    parser.add_argument("--tasks", default="humanoid_double_support")
+    parser.add_argument("--tasks", default="humanoid_double_support,humanoid_single_support")
     args = parser.parse_args()
     print(
         f"# bench_humanoid: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "

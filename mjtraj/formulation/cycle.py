@@ -37,7 +37,7 @@ from mjtraj.errors import OutOfDomainError
 from mjtraj.formulation.base import Counters, Evaluation, JointSamples, Verification
 from mjtraj.formulation.reduced import ReducedFormulation
 from mjtraj.phases.walk import PlanarWalk
-from mjtraj.spline import KnotLayout
+from mjtraj.spline import KnotLayout, bump_knots
 
 
 @dataclass
@@ -200,9 +200,7 @@ class CycleFormulation:
             z0 = seg.phase.z_start[P + az]
             s = [10 * tau**3 - 15 * tau**4 + 6 * tau**5, (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T]
             s.append((60 * tau - 180 * tau**2 + 120 * tau**3) / T**2)
-            bump = [64 * tau**3 * (1 - tau) ** 3]
-            bump.append(64 * (3 * tau**2 * (1 - tau) ** 3 - 3 * tau**3 * (1 - tau) ** 2) / T)
-            bump.append(64 * (6 * tau * (1 - tau) ** 3 - 18 * tau**2 * (1 - tau) ** 2 + 6 * tau**3 * (1 - tau)) / T**2)
+            bump = bump_knots(n, T).T
             knots = np.zeros((n + 1, 3, seg.n_z - P))
             knots[:, 0] = seg.phase.z_start[P:]  # the rest (lateral place, angles) as at lift-off
             for r in range(3):

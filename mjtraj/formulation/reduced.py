@@ -14,7 +14,7 @@ import numpy as np
 
 from mjtraj.errors import OutOfDomainError
 from mjtraj.formulation.base import JointSamples, TrajectoryFormulation
-from mjtraj.spline import Grid, KnotLayout
+from mjtraj.spline import Grid, KnotLayout, bump_knots
 
 # (23) counts as holding up to this (the solver's inequality tolerance); the inverse model itself
 # exists up to ε = 1e-3 m beyond
@@ -31,6 +31,20 @@ class ReducedFormulation(TrajectoryFormulation):
         return KnotLayout.rest_to_rest(
             np.atleast_1d(self.phase.z_start), np.atleast_1d(self.phase.z_end), self.n_phases
         )
+
+    def initial_guess(self) -> np.ndarray:
+        """The quintic from rest to rest (III-B); a phase with an obstacle to clear
+        (``initial_lift`` = (coordinate, height)) lifts that coordinate by height·64τ³(1 - τ)³ on
+        the way, so the first iterate starts above it (a swing foot on the floor left the
+        humanoid's single support at N = 5 in a local minimum of the constraints' maximum)."""
+        p = super().initial_guess()
+        lift = getattr(self.phase, "initial_lift", None)
+        if lift is None:
+            return p
+        coordinate, height = lift
+        knots = self.layout.knots(p).reshape(self.layout.fixed.shape)
+        knots[:, :, coordinate] += height * bump_knots(self.n_phases, p[-1])
+        return self.layout.params(knots, p[-1])
 
     @property
     def typical(self):

@@ -50,6 +50,11 @@ class HumanoidSingleSupport(HumanoidDoubleSupport):
     z_typical = (0.05, 0.05, 0.05, 0.1, 0.1, 0.1, 0.05, 0.05, 0.05, 0.1, 0.1, 0.1)
     extra_rows = {"contact_margin": 1, "clearance": 4, "foot_separation": 4}
 
+    @property
+    def initial_lift(self) -> tuple[int, float]:
+        """The initial guess lifts the swing ankle's height (z[8]) by 1.5 clearance mid-step."""
+        return 8, 1.5 * self.clearance
+
     def __post_init__(self):
         if self.stance not in SIDES:
             raise TaskError(f'stance.foot = "{self.stance}": must be "l" or "r"')
