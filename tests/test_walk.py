@@ -270,3 +270,23 @@ def test_the_humanoid_walks_two_cycles_in_mujoco(tmp_path):
     assert v["failed"] == ["cop_error_max"]
     assert v["distance_simulated"] == pytest.approx(0.8, abs=0.01)
     assert v["base_position_error_max"] < 0.01 and v["base_orientation_error_max"] < 0.05
+
+
+def test_a_walk_from_rest_to_rest_converges_and_stops(walk_task):
+    """periodic = false: one step from standing to standing (at 0.25 m/s, pelvis rest states
+    given), converged, at rest at both ends, the stance feet in place."""
+    from mjtraj.optimize import optimize
+    from mjtraj.task import PelvisSpec
+
+    walk = dataclasses.replace(walk_task.walk, periodic=False, speed=0.25)
+    pelvis = PelvisSpec(start=(0.15, 0.58, 0.0), end=(0.34, 0.58, 0.0))
+    run = optimize(dataclasses.replace(walk_task, walk=walk, pelvis=pelvis))
+    assert run.result.status == "converged" and run.result.out_of_domain == 0
+    assert run.verification.path_violation < 1e-12
+    parts = run.formulation.segment_motion(run.result.x)
+    start, end = parts[0][1], parts[-1][1]
+    for s, k in ((start, 0), (end, -1)):
+        np.testing.assert_allclose(s.v[k], 0.0, atol=1e-12)
+        np.testing.assert_allclose(s.a[k], 0.0, atol=1e-12)
+    np.testing.assert_allclose(start.q[0][:3], pelvis.start, atol=1e-12)
+    np.testing.assert_allclose(end.q[-1][:3], pelvis.end, atol=1e-12)

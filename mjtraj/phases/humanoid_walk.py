@@ -34,21 +34,8 @@ class HumanoidWalk(PlanarWalk):
     pelvis_dims = 6  # (x, y, z, roll, pitch, yaw)
     swing_axes = (0, 2)  # the swing foot's x and height among (x, y, z, roll, pitch, yaw)
 
-    def __post_init__(self):
-        if self.steps not in (1, 2):
-            raise TaskError(f"walk.steps = {self.steps}: must be 1 (half cycle, mirrored) or 2 (full cycle)")
-        if not self.speed > 0:
-            raise TaskError(f"walk.speed = {self.speed}: must be positive (m/s)")
-        lo, hi = self.double_support_fraction_bounds
-        if not 0 < lo < hi < 1:
-            raise TaskError(f"walk.double_support_fraction_bounds = [{lo}, {hi}]: need 0 < low < high < 1")
-        if not lo <= self.double_support_fraction <= hi:
-            raise TaskError(
-                f"walk.double_support_fraction = {self.double_support_fraction}: outside its bounds [{lo}, {hi}]"
-            )
-        if not self.periodic and (self.start is None or self.end is None):
-            raise TaskError("walk.start, walk.end: a walk that is not periodic needs its pelvis rest states")
-        self.segments  # the phases check the reach of the legs  # noqa: B018
+    def _check_feet(self) -> None:
+        """The feet are side by side under the hips: they cannot overlap."""
 
     @cached_property
     def foot_y(self) -> float:
@@ -103,11 +90,7 @@ class HumanoidWalk(PlanarWalk):
                     feet[rear] = (feet[rear][0] + 2 * self.step, feet[rear][1])
                     rear = front
             except TaskError as exc:
-                reason = str(exc).split(": ", 1)[-1]
-                raise TaskError(
-                    f"walk.height = {self.height}, walk.step = {self.step}: the initial guess (the pelvis at constant "
-                    f"height and speed) is out of the legs' reach at t = {t:.3g} s ({reason.split('(')[-1]}"
-                ) from None
+                raise self._reach_error(t, exc) from None
             out.append(Segment(kind, phase, n))
             t += duration
         return tuple(out)

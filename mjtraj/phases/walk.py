@@ -81,12 +81,24 @@ class PlanarWalk:
             )
         if not self.periodic and (self.start is None or self.end is None):
             raise TaskError("walk.start, walk.end: a walk that is not periodic needs its pelvis rest states")
+        self._check_feet()
+        self.segments  # the phases check the reach of the legs  # noqa: B018
+
+    def _check_feet(self) -> None:
+        """The feet must not overlap: a step is at least a foot's length (heel to toe)."""
         foot = float(self.robot.site_position_in_body("toe_l")[0] - self.robot.site_position_in_body("heel_l")[0])
         if self.step < foot:
             raise TaskError(
                 f"walk.step = {self.step}: the feet overlap (a foot is {foot:.3g} m long; a step is at least that)"
             )
-        self.segments  # the phases check the reach of the legs  # noqa: B018
+
+    def _reach_error(self, t: float, exc: TaskError) -> TaskError:
+        """A phase's reach error, said in the walk's own keys."""
+        reason = str(exc).split(": ", 1)[-1]
+        return TaskError(
+            f"walk.height = {self.height}, walk.step = {self.step}: the initial guess (the pelvis at constant "
+            f"height and speed) is out of the legs' reach at t = {t:.3g} s ({reason.split('(')[-1]}"
+        )
 
     # --- timing -----------------------------------------------------------------------------
     @property
@@ -157,11 +169,7 @@ class PlanarWalk:
                     feet[rear] += 2 * self.step
                     rear = front
             except TaskError as exc:
-                reason = str(exc).split(": ", 1)[-1]
-                raise TaskError(
-                    f"walk.height = {self.height}, walk.step = {self.step}: the initial guess (the pelvis at constant "
-                    f"height and speed) is out of the legs' reach at t = {t:.3g} s ({reason.split('(')[-1]}"
-                ) from None
+                raise self._reach_error(t, exc) from None
             out.append(Segment(kind, phase, n))
             t += duration
         return tuple(out)
