@@ -167,9 +167,9 @@ def cmd_list(args) -> int:
         raise MjtrajError(f"no shipped tasks in {folder}")
     tasks = [load_task(path) for path in files]
     shown = [str(p.relative_to(Path.cwd())) if p.is_relative_to(Path.cwd()) else str(p) for p in files]
-    width = max(len(s) for s in shown)
+    width, phase_width = max(len(s) for s in shown), max(len(t.phase) for t in tasks)
     for task, name in zip(tasks, shown, strict=True):
-        print(f"{name:<{width}}  {task.phase:<15s}  {task.description}")
+        print(f"{name:<{width}}  {task.phase:<{phase_width}}  {task.description}")
     return 0
 
 

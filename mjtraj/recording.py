@@ -12,6 +12,7 @@ the ``time`` timeline in seconds; the optimizer's iterations on the ``iteration`
     plots/contact_forces/<foot>/{planned_x, planned_z, simulated_x, simulated_z}   N, world frame
     plots/friction_usage/<point>/{planned, simulated}                ‖f_t‖ / (μ f_n), loaded contacts
     plots/cop/<foot>/{planned, simulated, heel, toe}                 m, with the foot's bounds
+    plots/contact_state/<foot>/planned                               1 on the floor, 0 off (a walk's switches)
     plots/energy/{planned, simulated}                                J, (28) accumulated
     optimizer/{criterion, violation, step}                           per iteration
     optimizer/step_<k>/<joint>                                       rad, the motion at the end of step k
@@ -106,12 +107,16 @@ def _energy_cumulative(t, u, v, robot: Robot) -> np.ndarray:
     return criteria.cumulative_energy(t, u, v, robot.motors.resistance, robot.motors.kem)
 
 
-def blueprint(joints: list[str], motors: list[str], feet: list[str], points: list[str], steps: list[int]):
+def blueprint(
+    joints: list[str], motors: list[str], feet: list[str], points: list[str], steps: list[int], switches: bool = False
+):
     """The layout the viewer opens on: the robot and the report on the left, the plots on the right."""
     joint_views = [rrb.TimeSeriesView(origin=f"plots/joints/{j}", name=j) for j in joints]
     torque_views = [rrb.TimeSeriesView(origin=f"plots/torques/{j}", name=f"{j} torque") for j in motors]
     contact_tabs = [rrb.TimeSeriesView(origin=f"plots/contact_forces/{f}", name=f"{f} force") for f in feet]
     contact_tabs += [rrb.TimeSeriesView(origin=f"plots/cop/{f}", name=f"{f} CoP") for f in feet]
+    if switches:
+        contact_tabs += [rrb.TimeSeriesView(origin=f"plots/contact_state/{f}", name=f"{f} on the floor") for f in feet]
     usage_views = [rrb.TimeSeriesView(origin=f"plots/friction_usage/{p}", name=f"{p} usage") for p in points]
     optimizer = [
         rrb.TimeSeriesView(origin="optimizer/criterion", name="criterion per iteration"),
@@ -176,7 +181,8 @@ def write_recording(run_dir: Path, path: Path | None = None, stride: int = 1) ->
     # a new id per recording: two runs of one task opened together stay apart in the viewer
     rec = rr.RecordingStream("mjtraj", recording_id=f"{task.name}-{uuid.uuid4().hex[:8]}")
     try:
-        rec.save(tmp, default_blueprint=blueprint(joints, motors, bodies, sites + _others(sim, sites), steps))
+        layout = blueprint(joints, motors, bodies, sites + _others(sim, sites), steps, "contact_active" in plan)
+        rec.save(tmp, default_blueprint=layout)
         rec.log("report", rr.TextDocument(report_md, media_type=rr.MediaType.MARKDOWN), static=True)
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         floor = [
@@ -259,7 +265,11 @@ def _planned_contacts(rec, m, plan, sites, mu, weight) -> None:
         _series(rec, f"plots/contact_forces/{foot}/planned_z", t, total[:, 2], PLANNED, "planned f_z")
         fz = f3[:, mine, 2]
         cop = (fz * positions[:, mine, 0]).sum(axis=1) / np.maximum(fz.sum(axis=1), 1e-12)
+        cop = np.where(fz.sum(axis=1) > 0.01 * weight, cop, np.nan)  # a foot off the floor has no CoP
         _series(rec, f"plots/cop/{foot}/planned", t, cop, PLANNED, "planned")
+        if "contact_active" in plan:
+            on = plan["contact_active"][:, mine].any(axis=1).astype(float)
+            _series(rec, f"plots/contact_state/{foot}/planned", t, on, PLANNED, "on the floor (planned)")
         xs = positions[:, mine, 0]
         _series(rec, f"plots/cop/{foot}/heel", t, xs.min(axis=1), (120, 120, 120), "heel edge", 1.0)
         _series(rec, f"plots/cop/{foot}/toe", t, xs.max(axis=1), (120, 120, 120), "toe edge", 1.0)

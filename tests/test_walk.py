@@ -290,3 +290,23 @@ def test_a_walk_from_rest_to_rest_converges_and_stops(walk_task):
         np.testing.assert_allclose(s.a[k], 0.0, atol=1e-12)
     np.testing.assert_allclose(start.q[0][:3], pelvis.start, atol=1e-12)
     np.testing.assert_allclose(end.q[-1][:3], pelvis.end, atol=1e-12)
+
+
+def test_a_walks_run_directory_reports_each_phase_and_records_the_switches(walked, walk_task, tmp_path):
+    """write_run on the shipped walk: report.md has the walk's timing and cost of transport and a
+    planned-vs-simulated row per simulated phase; the recording has each foot's planned contact
+    state, and no planned CoP while a foot is off the floor."""
+    from mjtraj.run import write_run
+    from tests.test_recording import _columns
+
+    run = walked[0]
+    out = tmp_path / "walk"
+    write_run(walk_task, run, out)
+    report = (out / "report.md").read_text()
+    assert "## Walk" in report and "cost of transport" in report
+    assert report.count("| double_support | ") == 1 + 4 and report.count("| single_support | ") == 1 + 4
+    cols = _columns(out / "recording.rrd")
+    on = np.array([v[0] for v in cols["/plots/contact_state/foot_l/planned"]["Scalars:scalars"]])
+    cop = np.array([v[0] if v else np.nan for v in cols["/plots/cop/foot_l/planned"]["Scalars:scalars"]])
+    assert set(np.unique(on)) == {0.0, 1.0}
+    assert len(on) == len(cop) and np.all(np.isnan(cop[on == 0.0]))
