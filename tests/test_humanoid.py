@@ -382,3 +382,27 @@ def test_humanoid_single_support_task_steps_over_and_passes_in_mujoco(shipped_ru
     assert ys.max() <= 0.07 - 0.06 - 0.01 + 1e-3  # stance sole's inner edge, less the gap
     result = validate(humanoid, Plan.from_arrays(arrays), SimOptions(controller="qp"), ValidationSpec().thresholds)
     assert result.passed, result.summary()["failed"]
+
+
+def test_single_support_domain_and_its_gradient(humanoid, rng):
+    """(23) of both legs (the swing leg to the moving ankle) and the swing foot's angle bounds:
+    the gradient equals central differences (1e-8)."""
+    from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport
+
+    phase = HumanoidSingleSupport(
+        humanoid,
+        {"l": (0.0, 0.07)},
+        (0.0, 0.05, 0.62, 0, 0, 0),
+        (0.02, 0.05, 0.62, 0, 0, 0),
+        swing_start=(-0.15, -0.07),
+    )
+    z = phase.z_start[None] + 0.02 * rng.standard_normal((4, 12))
+    values, grads = phase.domain(z)
+    assert values.shape == (4, 8) and np.all(values < 0)
+    step = 1e-6
+    for k in range(12):
+        e = np.zeros(12)
+        e[k] = step
+        np.testing.assert_allclose(
+            grads[..., k], (phase.domain(z + e)[0] - phase.domain(z - e)[0]) / (2 * step), atol=1e-8
+        )

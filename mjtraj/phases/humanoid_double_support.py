@@ -94,23 +94,30 @@ class HumanoidDoubleSupport:
     def domain(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(23) per leg (S, 2) and d/dz (S, 2, 6): |r| - (A + B) + ε, r = R_footᵀ (hip - ankle)
         with the feet flat (R_foot = I) and hip = p + R(Θ) hip_offset."""
-        z = np.atleast_2d(z)
+        values, grads, _ = self.leg_reach(np.atleast_2d(z), self.feet.ankles)
+        return values, grads
+
+    def leg_reach(self, z: np.ndarray, ankles: dict):
+        """Each leg's |hip - ankle| - (A + B) + ε (S, 2) for the pelvis z[:, :6] and ankle points
+        (side → (3,) or (S, 3)), its gradient with respect to the pelvis pose (S, 2, 6), and the
+        unit vectors from ankle to hip (S, 2, 3) (the gradient's with respect to -ankle). The
+        distance does not depend on the foot's orientation."""
         S = z.shape[0]
         theta = z[:, TASK_TO_BASE]
         R, dR = rotation_derivatives(theta[:, 3], theta[:, 4], theta[:, 5])
-        values, grads = np.zeros((S, 2)), np.zeros((S, 2, 6))
+        values, grads, units = np.zeros((S, 2)), np.zeros((S, 2, 6)), np.zeros((S, 2, 3))
         for i, side in enumerate(SIDES):
             leg = self.feet.legs[side]
             offset = np.asarray(leg.hip)
-            r = z[:, :3] + R @ offset - self.feet.ankles[side]
+            r = z[:, :3] + R @ offset - ankles[side]
             norm = np.linalg.norm(r, axis=1)
             values[:, i] = norm - (leg.thigh + leg.shank) + leg.epsilon
-            unit = r / norm[:, None]
+            units[:, i] = r / norm[:, None]
             dtheta = np.zeros((S, 6))
-            dtheta[:, :3] = unit
-            dtheta[:, 3:] = np.einsum("si,sijk,j->sk", unit, dR, offset)
+            dtheta[:, :3] = units[:, i]
+            dtheta[:, 3:] = np.einsum("si,sijk,j->sk", units[:, i], dR, offset)
             grads[:, i][:, TASK_TO_BASE] = dtheta
-        return values, grads
+        return values, grads, units
 
     def task_motion(self, z, zd, zdd) -> TaskMotion:
         """pinocchio's (q, v, a) and their Jacobians with respect to the pelvis (z, ż, z̈)."""

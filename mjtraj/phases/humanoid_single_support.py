@@ -27,7 +27,7 @@ import numpy as np
 
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
-from mjtraj.ik.humanoid_stance import SIDES, TASK_TO_BASE, FixedFeet, rotation_derivatives
+from mjtraj.ik.humanoid_stance import SIDES, FixedFeet
 from mjtraj.ik.inverse import TaskMotion
 from mjtraj.kinematics import SpatialPoint
 from mjtraj.phases.humanoid_double_support import CORNERS, HumanoidDoubleSupport
@@ -99,30 +99,18 @@ class HumanoidSingleSupport(HumanoidDoubleSupport):
         return np.concatenate([np.asarray(self.end, dtype=float), self._flat(x + self.step, y)])
 
     def domain(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(23) per leg and the swing foot's angles (S, 8) and d/dz (S, 8, 12). The legs'
-        |hip - ankle| - (A + B) + ε (the distance does not depend on the foot's orientation),
-        hip = p + R(Θ) hip_offset; the angles ±angle - tilt."""
+        """(23) per leg and the swing foot's angles (S, 8) and d/dz (S, 8, 12): the legs' reach
+        (``leg_reach``, the swing leg's to the ankle z[:, 6:9]) and ±angle - tilt."""
         z = np.atleast_2d(z)
         S = z.shape[0]
-        theta = z[:, TASK_TO_BASE]
-        R, dR = rotation_derivatives(theta[:, 3], theta[:, 4], theta[:, 5])
+        ankles = {self.stance: self.feet.ankles[self.stance], self.swing: z[:, 6:9]}
+        reach, d_pelvis, units = self.leg_reach(z, ankles)
         values, grads = np.zeros((S, 8)), np.zeros((S, 8, 12))
+        values[:, :2], grads[:, :2, :6] = reach, d_pelvis
+        swing = SIDES.index(self.swing)
+        grads[:, swing, 6:9] = -units[:, swing]
         values[:, 2:5], values[:, 5:8] = z[:, 9:12] - self.tilt, -z[:, 9:12] - self.tilt
         grads[:, 2:5, 9:12], grads[:, 5:8, 9:12] = np.eye(3), -np.eye(3)
-        for i, side in enumerate(SIDES):
-            leg = self.feet.legs[side]
-            offset = np.asarray(leg.hip)
-            ankle = z[:, 6:9] if side == self.swing else self.feet.ankles[side]
-            r = z[:, :3] + R @ offset - ankle
-            norm = np.linalg.norm(r, axis=1)
-            values[:, i] = norm - (leg.thigh + leg.shank) + leg.epsilon
-            unit = r / norm[:, None]
-            dtheta = np.zeros((S, 6))
-            dtheta[:, :3] = unit
-            dtheta[:, 3:] = np.einsum("si,sijk,j->sk", unit, dR, offset)
-            grads[:, i, :6][:, TASK_TO_BASE] = dtheta
-            if side == self.swing:
-                grads[:, i, 6:9] = -unit
         return values, grads
 
     def task_motion(self, z, zd, zdd) -> TaskMotion:

@@ -16,10 +16,9 @@ from functools import cached_property
 
 import numpy as np
 
-from mjtraj.errors import TaskError
 from mjtraj.phases.humanoid_double_support import CORNERS, HumanoidDoubleSupport
 from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport
-from mjtraj.phases.walk import PlanarWalk, Segment
+from mjtraj.phases.walk import PlanarWalk
 
 MIRROR_POSE = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])  # (x, y, z, roll, pitch, yaw) in a sagittal mirror
 
@@ -56,44 +55,32 @@ class HumanoidWalk(PlanarWalk):
         y = -self.sway * np.cos(np.pi * (t - t_mid) / T)
         return np.array([self.guess_pelvis_x0 + self.speed * t, y, self.height, 0.0, 0.0, 0.0])
 
-    @cached_property
-    def segments(self) -> tuple[Segment, ...]:
-        common = dict(mu=self.mu, f_min=self.f_min, epsilon=self.epsilon)
-        w = self.foot_y
-        feet = {"l": (0.0, w), "r": (self.step, -w)}  # ankle (x, y) of each foot
-        rear = "l"
-        out, t = [], 0.0
-        t_ds = self.double_support_fraction * self.step_time
-        for kind, duration in zip(("double_support", "single_support") * self.steps, self.durations(t_ds), strict=True):
-            start, end = (tuple(float(x) for x in self.guess_pelvis(s)) for s in (t, t + duration))
-            front = "r" if rear == "l" else "l"
-            try:
-                if kind == "double_support":
-                    landing = front if (self.periodic or out) else None
-                    phase = HumanoidDoubleSupport(
-                        self.robot, dict(feet), start, end, transfer=(landing, rear), **common
-                    )
-                    n = self.double_support_phases
-                else:
-                    phase = HumanoidSingleSupport(
-                        self.robot,
-                        {front: feet[front]},
-                        start,
-                        end,
-                        stance=front,
-                        swing_start=feet[rear],
-                        step=2 * self.step,
-                        clearance=self.clearance,
-                        **common,
-                    )
-                    n = self.single_support_phases
-                    feet[rear] = (feet[rear][0] + 2 * self.step, feet[rear][1])
-                    rear = front
-            except TaskError as exc:
-                raise self._reach_error(t, exc) from None
-            out.append(Segment(kind, phase, n))
-            t += duration
-        return tuple(out)
+    def _initial_feet(self) -> dict:
+        """Where each foot is at the start: its ankle (x, y), under its hip."""
+        return {"l": (0.0, self.foot_y), "r": (self.step, -self.foot_y)}
+
+    def _stepped(self, foot):
+        return (foot[0] + 2 * self.step, foot[1])
+
+    @property
+    def _common(self) -> dict:
+        return dict(mu=self.mu, f_min=self.f_min, epsilon=self.epsilon)
+
+    def _double_support(self, feet: dict, start, end, transfer) -> HumanoidDoubleSupport:
+        return HumanoidDoubleSupport(self.robot, feet, start, end, transfer=transfer, **self._common)
+
+    def _single_support(self, stance: str, stance_foot, swing_foot, start, end) -> HumanoidSingleSupport:
+        return HumanoidSingleSupport(
+            self.robot,
+            {stance: stance_foot},
+            start,
+            end,
+            stance=stance,
+            swing_start=swing_foot,
+            step=2 * self.step,
+            clearance=self.clearance,
+            **self._common,
+        )
 
     @property
     def pelvis_scale(self) -> np.ndarray:

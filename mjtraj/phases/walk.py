@@ -135,44 +135,60 @@ class PlanarWalk:
 
     @cached_property
     def segments(self) -> tuple[Segment, ...]:
-        common = dict(robot=self.robot, mu=self.mu, f_min=self.f_min, epsilon=self.epsilon)
-        feet = {"l": 0.0, "r": self.step}  # ankle x of each foot
+        """Double and single supports in turn; each single support swings the rear foot 2L on."""
+        feet = self._initial_feet()
         rear = "l"
         out, t = [], 0.0
         t_ds = self.double_support_fraction * self.step_time
         for kind, duration in zip(("double_support", "single_support") * self.steps, self.durations(t_ds), strict=True):
             start, end = (tuple(float(x) for x in self.guess_pelvis(s)) for s in (t, t + duration))
+            front = "r" if rear == "l" else "l"
             try:
                 if kind == "double_support":
                     # the weight goes from the rear foot (it lifts off next) to the front one (it
                     # landed at the start, but for the first phase of a walk from rest)
-                    front = "r" if rear == "l" else "l"
                     landing = front if (self.periodic or out) else None
-                    phase = DoubleSupport(
-                        ankle_x=(feet["l"], feet["r"]), start=start, end=end, transfer=(landing, rear), **common
-                    )
+                    phase = self._double_support(dict(feet), start, end, (landing, rear))
                     n = self.double_support_phases
                 else:
-                    front = "r" if rear == "l" else "l"
-                    phase = SingleSupport(
-                        stance=front,
-                        stance_x=feet[front],
-                        swing_x=feet[rear],
-                        step=2 * self.step,
-                        clearance=self.clearance,
-                        profile="sin",
-                        start=start,
-                        end=end,
-                        **common,
-                    )
+                    phase = self._single_support(front, feet[front], feet[rear], start, end)
                     n = self.single_support_phases
-                    feet[rear] += 2 * self.step
+                    feet[rear] = self._stepped(feet[rear])
                     rear = front
             except TaskError as exc:
                 raise self._reach_error(t, exc) from None
             out.append(Segment(kind, phase, n))
             t += duration
         return tuple(out)
+
+    # the planar phases; HumanoidWalk has its own
+    def _initial_feet(self) -> dict:
+        """Where each foot is at the start: its ankle x."""
+        return {"l": 0.0, "r": self.step}
+
+    def _stepped(self, foot):
+        """A foot's place after it swung: 2L further on."""
+        return foot + 2 * self.step
+
+    @property
+    def _common(self) -> dict:
+        return dict(robot=self.robot, mu=self.mu, f_min=self.f_min, epsilon=self.epsilon)
+
+    def _double_support(self, feet: dict, start, end, transfer) -> DoubleSupport:
+        return DoubleSupport(ankle_x=(feet["l"], feet["r"]), start=start, end=end, transfer=transfer, **self._common)
+
+    def _single_support(self, stance: str, stance_foot, swing_foot, start, end) -> SingleSupport:
+        return SingleSupport(
+            stance=stance,
+            stance_x=stance_foot,
+            swing_x=swing_foot,
+            step=2 * self.step,
+            clearance=self.clearance,
+            profile="sin",
+            start=start,
+            end=end,
+            **self._common,
+        )
 
     @property
     def pelvis_scale(self) -> np.ndarray:
