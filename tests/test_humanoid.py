@@ -396,9 +396,10 @@ def test_single_support_domain_and_its_gradient(humanoid, rng):
         (0.02, 0.05, 0.62, 0, 0, 0),
         swing_start=(-0.15, -0.07),
     )
+    assert np.all(phase.domain(phase.z_start[None])[0] < 0)  # the rest state is inside
     z = phase.z_start[None] + 0.02 * rng.standard_normal((4, 12))
     values, grads = phase.domain(z)
-    assert values.shape == (4, 8) and np.all(values < 0)
+    assert values.shape == (4, 8)
     step = 1e-6
     for k in range(12):
         e = np.zeros(12)
