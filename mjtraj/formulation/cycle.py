@@ -1,25 +1,28 @@
 """A walking cycle as one nonlinear program: fixed-contact phases chained across contact switches.
 
-Each segment j (a double or single support of mjtraj.phases.walk) is a reduced formulation of
+Each segment j (a double or single support of a walk: mjtraj.phases.walk for the planar biped,
+mjtraj.phases.humanoid_walk for the humanoid) is a reduced formulation of
 its own phase, with its own knots z_k = (z, ż, z̈) on N_j spline phases and its own duration
 T_j. The cycle's parameter vector p holds what is free, and every segment's parameters are an
 affine function of it, p_j = A_j p + b_j:
 
-- shared parameters: the pelvis (x, z, pitch) knots form one sequence across the cycle; the knot
+- shared parameters: the pelvis knots ((x, z, pitch), or the humanoid's 6D pose) form one
+  sequence across the cycle; the knot
   at a switch is the last knot of one segment and the first of the next. The pelvis, its speed
   and its acceleration are therefore continuous at every switch by construction;
-- fixed values: the swing ankle's knots at lift-off and landing, at rest (ż = z̈ = 0) where the
+- fixed values: the swing foot's knots at lift-off and landing, at rest (ż = z̈ = 0) where the
   foot is on the floor. A swing foot thus leaves and lands with zero velocity and zero
   acceleration, where the next phase holds it;
-- the legs follow from the pelvis and the ankles by the same inverse model (19) in both phases, so
+- the legs follow from the pelvis and the ankles by the same inverse model in both phases, so
   q, q̇ and q̈ (not only the pelvis) are continuous at every switch: no equality constraint is
   needed, and every iterate of the feasible solver stays a continuous walk;
 - durations: every double support lasts t_ds (the last parameter), every single support
   L / speed - t_ds, so the walking speed is the task's; t_ds is bounded by fractions of a step;
-- periodicity (option): the pelvis knot at the end of the cycle is the one at its start moved on
-  by the stride (x + stride, the same height, pitch, speeds and accelerations); the legs then
-  match the start mirrored (half cycle) or as they were (full cycle). Not periodic: the end
-  knots are rest states of the task.
+- periodicity (option): the pelvis knot at the end of the cycle is the one at its start, times
+  the walk's signs (its left/right mirror: the humanoid's y, roll and yaw and their rates change
+  sign over a half cycle, nothing of the planar (x, z, pitch)) and moved on by the stride; the
+  legs then match the start mirrored (half cycle) or as they were (full cycle). Not periodic: the
+  end knots are rest states of the task.
 
 The criterion is the sum of the segments' (28); inequalities, domains (23) and Jacobians are the
 segments' stacked, chained through A_j.
