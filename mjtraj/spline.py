@@ -252,3 +252,17 @@ def bump_knots(n_phases: int, t_f: float) -> np.ndarray:
         ],
         axis=1,
     )
+
+
+def quintic_knots(n_phases: int, t_f: float) -> np.ndarray:
+    """s(τ) = 10τ³ - 15τ⁴ + 6τ⁵ (0 to 1, at rest with zero acceleration at both ends) and its first
+    two time derivatives at the N + 1 knots of a motion of duration t_f: (N + 1, 3)."""
+    tau = np.arange(n_phases + 1) / n_phases
+    return np.stack(
+        [
+            10 * tau**3 - 15 * tau**4 + 6 * tau**5,
+            (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / t_f,
+            (60 * tau - 180 * tau**2 + 120 * tau**3) / t_f**2,
+        ],
+        axis=1,
+    )

@@ -19,7 +19,7 @@ import numpy as np
 from mjtraj import constraints, criteria
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import OutOfDomainError
-from mjtraj.spline import Grid, KnotLayout, SplineTrajectory
+from mjtraj.spline import Grid, KnotLayout, SplineTrajectory, quintic_knots
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,7 @@ class Verification:
     path_violation: float  # max |g| of the path/contact constraint (5), m
     constraint_violation: float  # max positive part of every inequality, natural units
     constraint_violation_by_kind: dict[str, float]
+    segment_energies: tuple[float, ...] = ()  # a cycle's: exact (28) of each segment, J
 
 
 @dataclass
@@ -279,18 +280,8 @@ class TrajectoryFormulation(ABC):
 
 def _quintic_guess(layout: KnotLayout, t_f: float) -> np.ndarray:
     """Knots sampled from x(τ) = x0 + (x_N - x0)(10τ³ - 15τ⁴ + 6τ⁵), rest to rest."""
-    n = layout.n_phases
     start, end = layout.fixed[0, 0], layout.fixed[-1, 0]
-    tau = np.arange(n + 1) / n
-    shape = np.stack(
-        [
-            10 * tau**3 - 15 * tau**4 + 6 * tau**5,
-            (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / t_f,
-            (60 * tau - 180 * tau**2 + 120 * tau**3) / t_f**2,
-        ],
-        axis=1,
-    )
-    knots = shape[:, :, None] * (end - start)[None, None, :]
+    knots = quintic_knots(layout.n_phases, t_f)[:, :, None] * (end - start)[None, None, :]
     knots[:, 0] += start
     return layout.params(knots, t_f)
 

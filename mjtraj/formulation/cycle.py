@@ -40,7 +40,7 @@ from mjtraj.errors import OutOfDomainError
 from mjtraj.formulation.base import Counters, Evaluation, JointSamples, Verification
 from mjtraj.formulation.reduced import ReducedFormulation
 from mjtraj.phases.walk import PlanarWalk
-from mjtraj.spline import KnotLayout, bump_knots
+from mjtraj.spline import KnotLayout, bump_knots, quintic_knots
 
 
 @dataclass
@@ -196,14 +196,11 @@ class CycleFormulation:
             if self.swing_index[j] is None:
                 continue
             n, T = seg.n_phases, walk.durations(t_ds)[j]
-            tau = np.arange(n + 1) / n
             P = walk.pelvis_dims
             ax, az = walk.swing_axes  # the swing coordinates of x and of the height
             x0, x1 = seg.phase.z_start[P + ax], seg.phase.z_end[P + ax]
             z0 = seg.phase.z_start[P + az]
-            s = [10 * tau**3 - 15 * tau**4 + 6 * tau**5, (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T]
-            s.append((60 * tau - 180 * tau**2 + 120 * tau**3) / T**2)
-            bump = bump_knots(n, T).T
+            s, bump = quintic_knots(n, T).T, bump_knots(n, T).T
             knots = np.zeros((n + 1, 3, seg.n_z - P))
             knots[:, 0] = seg.phase.z_start[P:]  # the rest (lateral place, angles) as at lift-off
             for r in range(3):
@@ -282,6 +279,7 @@ class CycleFormulation:
             path_violation=float(max(v.path_violation for v in parts)),
             constraint_violation=float(max(v.constraint_violation for v in parts)),
             constraint_violation_by_kind=kinds,
+            segment_energies=tuple(float(v.energy) for v in parts),
         )
 
     @property
@@ -294,14 +292,14 @@ class CycleFormulation:
         weight = self.robot.total_mass * GRAVITY
         starts, durations = self.switch_times(p), self.durations(p)
         segments = []
-        for j, (seg, pj) in enumerate(zip(self.segments, self.local(p), strict=True)):
+        for j, seg in enumerate(self.segments):
             segments.append(
                 {
                     "kind": walk.segments[j].kind,
                     "start": float(starts[j]),
                     "duration": float(durations[j]),
                     "phases": seg.n_phases,
-                    "energy": seg.verify(pj).energy,
+                    "energy": verification.segment_energies[j],
                 }
             )
         energy = verification.energy

@@ -17,12 +17,12 @@ from functools import cached_property
 
 import numpy as np
 
-from mjtraj.contact import GRAVITY, ContactDynamics
+from mjtraj.contact import ContactDynamics
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
 from mjtraj.ik.inverse import TaskMotion
 from mjtraj.phases.stance import SIDES, PlanarStance
-from mjtraj.phases.transfer import capped_feet, load_caps
+from mjtraj.phases.transfer import capped_feet, phase_caps
 
 # ankle - hip as an affine function of the pelvis (x, z, pitch)
 HIP_TO_ANKLE = np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -135,8 +135,7 @@ class DoubleSupport(PlanarStance):
         return ContactDynamics(self.robot, self.sites, self.mu, self.f_min, load_groups=groups)
 
     def dynamics(self, q, v, a, derivatives: bool = True, fraction: np.ndarray | None = None) -> PhaseDynamics:
-        weight = self.robot.total_mass * GRAVITY
-        caps = load_caps(capped_feet(self.sites, self.transfer), self.f_min, weight, fraction) if self.timed else None
+        caps = phase_caps(self, fraction)
         return self.contact_dynamics(q, v, a, derivatives, caps)
 
     def path_violation(self, q: np.ndarray) -> float:

@@ -17,13 +17,13 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from mjtraj.contact import GRAVITY, ContactDynamics
+from mjtraj.contact import ContactDynamics
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
 from mjtraj.ik.humanoid_stance import SIDES, TASK_TO_BASE, FixedFeet, rotation_derivatives
 from mjtraj.ik.inverse import TaskMotion
 from mjtraj.model import Robot
-from mjtraj.phases.transfer import capped_feet, load_caps
+from mjtraj.phases.transfer import capped_feet, phase_caps
 
 CORNERS = ("front_left", "front_right", "back_left", "back_right")
 
@@ -127,11 +127,7 @@ class HumanoidDoubleSupport:
         raise TaskError("the humanoid phases run with the feasible SQP only (no clamped baseline yet)")
 
     def dynamics(self, q, v, a, derivatives: bool = True, fraction: np.ndarray | None = None) -> PhaseDynamics:
-        caps = None
-        if self.timed:
-            weight = self.robot.total_mass * GRAVITY
-            caps = load_caps(capped_feet(self.sites, self.transfer), self.f_min, weight, fraction)
-        sol = self.contact.solve(q, v, a, derivatives, caps)
+        sol = self.contact.solve(q, v, a, derivatives, phase_caps(self, fraction))
         extra = {"contact_margin": sol.margin[:, None]}
         if not derivatives:
             return PhaseDynamics(sol.u, extra=extra, forces=sol.f)

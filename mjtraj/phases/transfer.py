@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mjtraj.contact import GRAVITY
+
 RATE = 2.0  # k, m g per unit of s
 SLACK = 0.02  # b, m g
 
@@ -37,3 +39,12 @@ def load_caps(capped, f_min: float, weight: float, fraction: np.ndarray) -> np.n
         ramp = fraction if role > 0 else 1.0 - fraction
         columns.append(len(points) * f_min + weight * (SLACK + RATE * ramp))
     return np.stack(columns, axis=1)
+
+
+def phase_caps(phase, fraction: np.ndarray) -> np.ndarray | None:
+    """A double support's load caps at its fractions s (None where it transfers no load): the
+    phase has robot, sites, f_min and ``transfer``."""
+    if phase.transfer is None:
+        return None
+    weight = phase.robot.total_mass * GRAVITY
+    return load_caps(capped_feet(phase.sites, phase.transfer), phase.f_min, weight, fraction)
