@@ -144,43 +144,43 @@ class ContactDynamics:
 
     def solve(self, q, v, a, derivatives: bool = True, caps: np.ndarray | None = None) -> ContactSolution:
         """QP (14) and the margin LP at every sample, with their derivatives if asked; ``caps``
-        (S, len(load_groups)): each group's load cap per sample, N (constants: no derivative)."""
+        (S, len(load_groups)): each group's load cap per sample, N (constants: no derivative).
+        The QPs are solved sample by sample; their derivatives for all samples at once
+        (``_derivatives``)."""
         model, data = self.robot.pin_model, self._data
         S, nv = q.shape[0], model.nv  # q has nq columns (nq > nv with a free flyer)
         _, J, dJ = self.jacobians(q, order=2 if derivatives else 1)
         f_all = np.zeros((S, self.n_forces))
         u_all = np.zeros((S, self.act.size))
         t_all = np.zeros(S)
-        if derivatives:
-            df_all = np.zeros((S, self.n_forces, 3 * nv))
-            du_all = np.zeros((S, self.act.size, 3 * nv))
-            dt_all = np.zeros((S, 3 * nv))
+        tau_all = np.zeros((S, nv))
+        dtau_all = np.zeros((S, nv, 3 * nv)) if derivatives else None
+        solutions = []
         for i in range(S):
             if derivatives:
                 dtq, dtv, M = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
-                tau = data.tau.copy()
-                M = np.triu(M) + np.triu(M, 1).T
-                dtau = np.hstack([dtq, dtv, M])  # (nv, 3nv)
-                dJi = np.zeros((self.n_forces, nv, 3 * nv))
-                dJi[:, :, :nv] = dJ[i]
-                dva = np.zeros((self.act.size, 3 * nv))
-                dva[np.arange(self.act.size), nv + self.act] = 1.0
+                tau_all[i] = data.tau
+                dtau_all[i, :, :nv], dtau_all[i, :, nv : 2 * nv] = dtq, dtv
+                dtau_all[i, :, 2 * nv :] = np.triu(M) + np.triu(M, 1).T
             else:
-                tau = pin.rnea(model, data, q[i], v[i], a[i])
-                dtau = dJi = dva = None
+                tau_all[i] = pin.rnea(model, data, q[i], v[i], a[i])
             h_force = self.h_force
             if caps is not None:
                 h_force = h_force.copy()
                 h_force[self._cap_rows] = caps[i]
             key = q[i].tobytes() + v[i].tobytes() + a[i].tobytes() + h_force.tobytes()
-            out = self._sample(tau, J[i], v[i, self.act], dtau, dJi, dva, key, h_force)
-            f_all[i], u_all[i], t_all[i] = out[0], out[1], out[2]
-            if derivatives:
-                df_all[i], du_all[i], dt_all[i] = out[3], out[4], out[5]
+            lp, qp, active, G = self._sample(tau_all[i], J[i], v[i, self.act], key, h_force)
+            if derivatives and active.any():
+                active = _independent(J[i][:, self.root].T, G, qp.z, active)
+            solutions.append((lp, qp, active, G))
+            f_all[i] = qp.x
+            u_all[i] = tau_all[i, self.act] - J[i][:, self.act].T @ qp.x
+            t_all[i] = float(lp.x[-1])
         self._previous, self._current = self._current, {}
         if not derivatives:
             return ContactSolution(f_all, u_all, t_all)
-        return ContactSolution(f_all, u_all, t_all, df_all, du_all, dt_all)
+        df, du, dt = self._derivatives(J, dJ, tau_all, dtau_all, v[:, self.act], solutions)
+        return ContactSolution(f_all, u_all, t_all, df, du, dt)
 
     # --- one sample --------------------------------------------------------------------------
     def _rows(self, tau_a, J_a, v_a, h_force):
@@ -194,66 +194,111 @@ class ContactDynamics:
         w = np.concatenate([self.w_force, np.ones(h_env.size)])
         return G, h, w
 
-    def _sample(self, tau, J, v_a, dtau, dJ, dva, key: bytes, h_force):
-        nf = self.n_forces
+    def _sample(self, tau, J, v_a, key: bytes, h_force):
+        """The margin LP, QP (14) and its active rows at one sample, and its rows G."""
         J_r, J_a = J[:, self.root], J[:, self.act]
         tau_r, tau_a = tau[self.root], tau[self.act]
-        E, e = J_r.T, tau_r
         G, h, w = self._rows(tau_a, J_a, v_a, h_force)
-        P = 2.0 * (J_a * self.W) @ J_a.T + 2.0 * self.regularization * np.eye(nf)
-        c = -2.0 * (J_a * self.W) @ tau_a - J_a @ v_a
-        weight = self.w_force[0]
         if key in self._previous:  # solved at this very state by the last call (a line-search trial)
             lp, qp, active = self._previous[key]
         else:
-            lp, qp, active = self._solve_sample(P, c, G, h, w, E, e)
+            P = 2.0 * (J_a * self.W) @ J_a.T + 2.0 * self.regularization * np.eye(self.n_forces)
+            c = -2.0 * (J_a * self.W) @ tau_a - J_a @ v_a
+            lp, qp, active = self._solve_sample(P, c, G, h, w, J_r.T, tau_r)
         self._current[key] = (lp, qp, active)
-        f_lp, t = lp.x[:nf] * weight, float(lp.x[-1])
-        if dtau is not None and active.any():
-            active = _independent(E, G, qp.z, active)
-        G_act, z_act = G[active], qp.z[active] if active.any() else np.zeros(0)
-        f = qp.x
-        u = tau_a - J_a.T @ f
-        if dtau is None:
-            return f, u, t
-        # --- derivatives: directions are the 3nv columns of dtau, dJ, dva -----------------
-        dJ_r, dJ_a = dJ[:, self.root, :], dJ[:, self.act, :]  # (kP, ·, D)
-        dtau_r, dtau_a = dtau[self.root], dtau[self.act]
-        JW = J_a * self.W
-        dP_f = 2.0 * (np.einsum("fjd,j,j->fd", dJ_a, self.W, J_a.T @ f) + np.einsum("fj,gjd,g->fd", JW, dJ_a, f))
-        dc = (
-            -2.0 * (np.einsum("fjd,j,j->fd", dJ_a, self.W, tau_a) + JW @ dtau_a)
-            - np.einsum("fjd,j->fd", dJ_a, v_a)
-            - J_a @ dva
-        )
-        dE_y = np.einsum("fjd,j->fd", dJ_r, qp.y)  # dEᵀ y
-        r1 = dP_f + dc + dE_y
-        r2 = -(np.einsum("fjd,f->jd", dJ_r, f) - dtau_r)  # de - dE f
+        return lp, qp, active, G
+
+    # --- derivatives, all samples at once ----------------------------------------------------
+    def _derivatives(self, J, dJ, tau, dtau, v_a, solutions):
+        """df, du and dt* along the 3nv directions (q, q̇, q̈) of every sample, from the KKT
+        system of (14) on its active rows and the envelope theorem at the LP's solution.
+
+        J (S, kP, nv) depends on q alone, so every term through dJ (S, kP, nv, nv) fills the
+        first nv columns; the envelope's rows (s1 u_j / u_max + s2 q̇_j / q̇_max ≤ 1) are the
+        only rows of G and h that move: row (s, j) has dG = -(s1 / u_max,j) dJ_a[:, j] and
+        dh = -(s1 / u_max,j) dτ_a,j - (s2 / q̇_max,j) e_{q̇_j}."""
+        S, nf, nv = J.shape[0], self.n_forces, J.shape[2]
+        root, act, nu = self.root, self.act, self.act.size
         m = self.robot.motors
-        dG_all, dh_all = self._row_derivatives(dJ_a, dtau_a, dva, m)
-        dG_act, dh_act = dG_all[active], dh_all[active]
-        r1 = r1 + np.einsum("afd,a->fd", dG_act, z_act)
-        r3 = dh_act - np.einsum("afd,f->ad", dG_act, f)
-        ne, na = E.shape[0], G_act.shape[0]
-        K = np.zeros((nf + ne + na, nf + ne + na))
-        K[:nf, :nf] = P
-        K[:nf, nf : nf + ne] = E.T
-        K[nf : nf + ne, :nf] = E
-        if na:
-            K[:nf, nf + ne :] = G_act.T
-            K[nf + ne :, :nf] = G_act
-        rhs = np.vstack([-r1, r2, r3])
-        try:
-            sol = np.linalg.solve(K, rhs)
-        except np.linalg.LinAlgError:  # degenerate active set (dependent rows): least squares
-            sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
-        df = sol[:nf]
-        du = dtau_a - np.einsum("fjd,f->jd", dJ_a, f) - J_a.T @ df
-        # margin gradient (envelope theorem at the LP solution)
-        z_lp = lp.z[: G.shape[0]]
-        dt = np.einsum("i,i,ifd,f->d", z_lp, 1.0 / w, dG_all, f_lp) - np.einsum("i,i,id->d", z_lp, 1.0 / w, dh_all)
-        dt += lp.y @ (np.einsum("fjd,f->jd", dJ_r, f_lp) - dtau_r) / weight  # balance rows were in units of m g
-        return f, u, t, df, du, dt
+        s1, s2 = self.signs[:, 0], self.signs[:, 1]
+        g1 = s1[:, None] / m.torque_max * np.ones(nu)  # (4, nu): dG and dh of envelope row (s, j)
+        g2 = s2[:, None] / m.speed_max * np.ones(nu)
+        v_cols = nv + act
+        weight = self.w_force[0]
+        n_force_rows = self.G_force.shape[0]
+        f = np.array([sol[1].x for sol in solutions])
+        y = np.array([sol[1].y for sol in solutions])
+        f_lp = np.array([sol[0].x[:nf] * weight for sol in solutions])
+        y_lp = np.array([sol[0].y for sol in solutions])
+        z_lp = np.array([sol[0].z[: n_force_rows + 4 * nu] for sol in solutions])
+        active = np.array([sol[2] for sol in solutions])
+        z = np.zeros(active.shape)  # the active rows' multipliers
+        for i, (_, qp, on, _) in enumerate(solutions):
+            if on.any():  # none where (14) is infeasible: its fallback has no inequality rows
+                z[i, on] = qp.z[on]
+        J_a, dJ_a, dJ_r = J[:, :, act], dJ[:, :, act], dJ[:, :, root]
+        tau_a, dtau_a, dtau_r = tau[:, act], dtau[:, act], dtau[:, root]
+        JW = J_a * self.W
+        P = 2.0 * JW @ J_a.transpose(0, 2, 1) + 2.0 * self.regularization * np.eye(nf)
+        # Σ_f f_f dJ_f, and the torques' derivative at fixed f: du = du_f - J_aᵀ df
+        dJa_f = np.einsum("sf,sfjd->sjd", f, dJ_a)
+        du_f = dtau_a.copy()
+        du_f[:, :, :nv] -= dJa_f
+        dr_f = dtau_r.copy()  # de - dE f, the balance rows
+        dr_f[:, :, :nv] -= np.einsum("sf,sfjd->sjd", f, dJ_r)
+        # r1 = dP f + dc + dEᵀ y + dG_actᵀ z: the terms through dJ contract it with one vector per sample
+        z_env = z[:, n_force_rows:].reshape(S, 4, nu)
+        vec = np.zeros((S, nv))
+        vec[:, act] = 2.0 * self.W * (np.einsum("sfj,sf->sj", J_a, f) - tau_a) - v_a
+        vec[:, act] -= np.einsum("skj,kj->sj", z_env, g1)
+        vec[:, root] = y
+        r1 = -2.0 * JW @ dtau_a
+        r1[:, :, v_cols] -= J_a
+        r1[:, :, :nv] += np.einsum("sfjd,sj->sfd", dJ, vec) + 2.0 * JW @ dJa_f
+        # r3 = dh_act - dG_act f: zero on the force rows, on the envelope's row (s, j)
+        # -(s1 / u_max,j) du_f,j - (s2 / q̇_max,j) e_{q̇_j}
+        r3_env = -g1[None, :, :, None] * du_f[:, None]  # (S, 4, nu, 3nv)
+        r3_env[:, :, np.arange(nu), v_cols] -= g2[None]
+        r3_env = r3_env.reshape(S, 4 * nu, 3 * nv)
+        D = 3 * nv
+        ne = root.size
+        df = np.zeros((S, nf, D))
+        counts = active.sum(axis=1)
+        for na in np.unique(counts):
+            group = np.flatnonzero(counts == na)
+            n = nf + ne + na
+            K = np.zeros((group.size, n, n))
+            rhs = np.zeros((group.size, n, D))
+            K[:, :nf, :nf] = P[group]
+            K[:, :nf, nf : nf + ne] = J[group][:, :, root]
+            K[:, nf : nf + ne, :nf] = J[group][:, :, root].transpose(0, 2, 1)
+            rhs[:, :nf] = -r1[group]
+            rhs[:, nf : nf + ne] = dr_f[group]
+            for g, i in enumerate(group):
+                rows = np.flatnonzero(active[i])
+                if na:
+                    G_act = solutions[i][3][rows]
+                    K[g, :nf, nf + ne :] = G_act.T
+                    K[g, nf + ne :, :nf] = G_act
+                    env_rows = rows[rows >= n_force_rows] - n_force_rows
+                    rhs[g, n - env_rows.size :] = r3_env[i, env_rows]
+            try:
+                df[group] = np.linalg.solve(K, rhs)[:, :nf]
+            except np.linalg.LinAlgError:  # a degenerate active set (dependent rows): least squares
+                for g, i in enumerate(group):
+                    df[i] = np.linalg.lstsq(K[g], rhs[g], rcond=None)[0][:nf]
+        du = du_f - J_a.transpose(0, 2, 1) @ df
+        # margin gradient (envelope theorem at the LP solution): the envelope rows' zᵀ (dG f - dh)
+        # and the balance rows' yᵀ (dE f - de), those in units of m g
+        zw = z_lp[:, n_force_rows:].reshape(S, 4, nu)  # w = 1 on the envelope
+        du_lp = dtau_a.copy()
+        du_lp[:, :, :nv] -= np.einsum("sf,sfjd->sjd", f_lp, dJ_a)
+        dr_lp = dtau_r.copy()
+        dr_lp[:, :, :nv] -= np.einsum("sf,sfjd->sjd", f_lp, dJ_r)
+        dt = np.einsum("sj,sjd->sd", np.einsum("skj,kj->sj", zw, g1), du_lp)
+        dt[:, v_cols] += np.einsum("skj,kj->sj", zw, g2)
+        dt -= np.einsum("sr,srd->sd", y_lp, dr_lp) / weight
+        return df, du, dt
 
     def _solve_sample(self, P, c, G, h, w, E, e):
         """The margin LP (in units of m g: x = (f / m g, t)) and QP (14), and (14)'s active rows."""
@@ -316,17 +361,6 @@ class ContactDynamics:
         if res.status != 0:
             raise SolverError(f"contact margin LP failed in piqp and HiGHS: {res.message}")
         return QPSolution(True, res.x, -res.ineqlin.marginals, -res.eqlin.marginals)
-
-    def _row_derivatives(self, dJ_a, dtau_a, dva, m):
-        """d G / d(direction) (rows, kP, D) and d h (rows, D); only the envelope rows move."""
-        nu, D = dtau_a.shape
-        s1, s2 = self.signs[:, :1], self.signs[:, 1:]
-        dG_env = -(s1 / m.torque_max)[:, :, None, None] * np.transpose(dJ_a, (1, 0, 2))[None]  # (4, nu, kP, D)
-        dh_env = -(s2 / m.speed_max)[:, :, None] * dva[None] - (s1 / m.torque_max)[:, :, None] * dtau_a[None]
-        n_force_rows = self.G_force.shape[0]
-        dG = np.concatenate([np.zeros((n_force_rows, self.n_forces, D)), dG_env.reshape(4 * nu, self.n_forces, D)])
-        dh = np.concatenate([np.zeros((n_force_rows, D)), dh_env.reshape(4 * nu, D)])
-        return dG, dh
 
 
 def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray) -> np.ndarray:

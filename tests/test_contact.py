@@ -1,5 +1,6 @@
 """Contact dynamics of the planar biped: QP (14), the margin LP, physics and derivatives."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -181,3 +182,40 @@ def test_a_vertex_of_the_feasible_set_gives_finite_derivatives(biped):
     sol = contact.solve(q[None], v[None], a[None], caps=caps)
     assert -1e-4 < sol.margin[0] < 0
     assert np.all(np.isfinite(sol.du)) and np.abs(sol.du).max() < 1e4
+
+
+def test_derivatives_where_the_envelope_binds_match_central_differences(biped, rng):
+    """With the most loaded motor's u_max just under the torque (14) gives it freely, its row
+    of the envelope (25) binds (double support moves load between the feet to meet it): df, du
+    and dt* still match central differences, through that row's dependence on q, q̇ and q̈."""
+    settings = {"eps_abs": 1e-12, "eps_rel": 1e-12}
+    q = standing()
+    v, a = rng.normal(0, 0.2, 9), rng.normal(0, 0.5, 9)
+    free = ContactDynamics(biped, FEET, mu=0.8, f_min=5.0, settings=settings)
+    sol = free.solve(q[None], v[None], a[None], derivatives=False)
+    j = int(np.argmax(np.abs(sol.u[0]) / biped.motors.torque_max))
+    motors = biped.motors
+    # (25) at the motor's speed: |u| / u_max + |θ̇| / θ̇_max ≤ 1; make it bind at 97 % of |u|
+    speed = abs(v[biped.actuated_v_index[j]]) / motors.speed_max[j]
+    torque_max = motors.torque_max.copy()
+    torque_max[j] = 0.97 * abs(sol.u[0, j]) / (1.0 - speed)
+    tight = dataclasses.replace(biped, motors=dataclasses.replace(motors, torque_max=torque_max))
+    contact = ContactDynamics(tight, FEET, mu=0.8, f_min=5.0, settings=settings)
+    sol = contact.solve(q[None], v[None], a[None])
+    assert sol.margin[0] < 0
+    u = sol.u[0, j]
+    assert abs(u) / torque_max[j] + speed == pytest.approx(1.0, abs=1e-9)  # it binds
+    x, step = np.concatenate([q, v, a]), 1e-6
+    fd = {"f": np.zeros((8, 27)), "u": np.zeros((6, 27)), "t": np.zeros(27)}
+    for k in range(27):
+        e = np.zeros(27)
+        e[k] = step
+        plus = contact.solve(*(x + e).reshape(3, 1, 9), derivatives=False)
+        minus = contact.solve(*(x - e).reshape(3, 1, 9), derivatives=False)
+        fd["f"][:, k] = (plus.f[0] - minus.f[0]) / (2 * step)
+        fd["u"][:, k] = (plus.u[0] - minus.u[0]) / (2 * step)
+        fd["t"][k] = (plus.margin[0] - minus.margin[0]) / (2 * step)
+    scale = biped.total_mass * GRAVITY
+    np.testing.assert_allclose(sol.df[0], fd["f"], atol=5e-4 * scale)
+    np.testing.assert_allclose(sol.du[0], fd["u"], atol=2e-7 * scale)
+    np.testing.assert_allclose(sol.dmargin[0], fd["t"], atol=1e-3)
