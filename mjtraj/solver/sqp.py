@@ -104,19 +104,31 @@ class _HessianModel:
     def matrix(self, pt: _Point) -> np.ndarray:
         if self.colored and (self.age is None or self.age >= self.sqp.options.hessian_refresh):
             self.bfgs.B, self.bfgs.fresh, self.age = self.sqp._colored_hessian(pt, self.lam), False, 0
+            self.updated = False
         return self.bfgs.B
 
     def restart(self, pt: _Point) -> None:
         """Forget the quasi-Newton updates: back to the problem's curvature (or the identity)."""
         self.bfgs = _BFGS(pt.y.size, self.sqp._curvature(pt))
-        self.colored, self.age = False, None
+        self.colored, self.age, self.updated = False, None, False
         self.restarts += 1
 
+    def refresh(self, pt: _Point) -> None:
+        """Forget the quasi-Newton updates without counting a failure (to confirm a stationary
+        point): the exact colored Hessian again, or B from the problem's curvature."""
+        if self.colored:
+            self.age = None
+        else:
+            self.bfgs = _BFGS(pt.y.size, self.sqp._curvature(pt))
+        self.updated = False
+
     restarts = 0
+    updated = False  # B has quasi-Newton updates since it was last computed afresh
 
     def accept(self, old: _Point, new: _Point, lam: dict[str, np.ndarray]) -> None:
         """Take the QP's multipliers (full-length per kind) and move to the new iterate."""
         self.lam = lam
+        self.updated = True
         if self.age is not None:
             self.age += 1
         grad_old = self.sqp._lagrangian_gradient(old, lam)
@@ -470,7 +482,7 @@ class SQP:
         while True:
             if self._out_of_iterations():
                 return "iteration_limit", pt
-            found, failure, boxed = None, None, False
+            found, failure, boxed, confirm = None, None, False, False
             B = hessian.matrix(pt)
             for attempt in range(opts.max_corrections + 1):
                 dr = self._rows("d", pt.d, pt.D)
@@ -484,6 +496,13 @@ class SQP:
                 norm = float(np.max(np.abs(delta)))
                 if -slope <= opts.tolerance * (1.0 + abs(pt.f)) or norm <= opts.step_tolerance:
                     if not self._trust_bound(pt.y, delta) or self._stationary_without_box(B, pt, dr, cr, kappa):
+                        if hessian.updated:
+                            # a quasi-Newton B can make a point look stationary that is not (the
+                            # planar walk stopped at 85.6 J, 11 % above the 76.8 J it then reached):
+                            # the verdict is taken again with B computed afresh
+                            hessian.refresh(pt)
+                            confirm = True
+                            break
                         return "converged", pt
                     # small only because the box is small (shrunk after failures): no verdict
                     failure, boxed = "line_search_failed", True
@@ -493,6 +512,8 @@ class SQP:
                 if found is not None or not blocked:
                     break
                 expected = norm  # blocked by curvature: retry with the margins just learnt
+            if confirm:
+                continue
             if found is None:
                 failure = failure or "line_search_failed"
                 if hessian.restarts < opts.max_restarts:
