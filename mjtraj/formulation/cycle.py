@@ -260,6 +260,29 @@ class CycleFormulation:
             empty if jacobian else None,
         )
 
+    def hessian_colors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Column groups and sparsity of ∇²L over p, for the solver's finite-difference Hessian.
+
+        Two cycle parameters interact where some segment's parameters they map to interact
+        (its KnotLayout's sparsity, through A_j); the groups are a greedy coloring in which no
+        two members share a row of that sparsity but t_ds's, which interacts with every parameter:
+        t_ds has a group of its own, so its column is read whole and its row by symmetry; every
+        other entry is read off one difference."""
+        n = self.n_params
+        near = np.zeros((n, n), dtype=bool)
+        for seg, (A, _) in zip(self.segments, self.maps, strict=True):
+            _, local = seg.layout.hessian_colors()
+            S = (A != 0).astype(float)  # (segment parameters, cycle parameters)
+            near |= (S.T @ local.astype(float) @ S) > 0
+        knots = near[:-1].astype(float)  # the rows but t_ds's
+        shares = (knots.T @ knots) > 0  # columns with a common row
+        shares[-1, :] = shares[:, -1] = True
+        colors = np.full(n, -1)
+        for i in range(n):
+            taken = set(colors[shares[i] & (colors >= 0)])
+            colors[i] = next(c for c in range(n) if c not in taken)
+        return colors, near
+
     def curvature(self, p: np.ndarray) -> np.ndarray:
         """Σ_j A_jᵀ B_j A_j of the segments' Gauss-Newton matrices of (28)."""
         return sum(
