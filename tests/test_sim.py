@@ -167,3 +167,41 @@ def test_qp_controller_equality_solve_is_piqps_optimum(shipped_run, biped):
         np.testing.assert_allclose(shortcut, controller._piqp(), atol=1e-4, rtol=1e-6)
         compared += 1
     assert compared >= len(times) // 2
+
+
+def test_the_velocity_product_is_each_contact_points_jdot_qdot(biped, rng):
+    """MuJoCo's soft contact sets J q̈ = a_ref - R f at each contact row, though the point's
+    acceleration is J q̈ + J̇ q̇. add_velocity_product subtracts J̇ q̇ from a_ref, row by row in
+    the contact frame: checked against mj_jacDot at each contact point (the function takes one
+    per body and moves it to the point), with the planar biped's legs moving while its feet
+    stay on the floor, where the term is not small."""
+    from mjtraj.sim.simulation import add_velocity_product
+
+    m = contact_model(biped, 0.8, SimOptions())
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.key("stand").qpos
+    mujoco.mj_forward(m, d)
+    # velocities that move no foot: the null space of the feet's Jacobians
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    rows = []
+    for foot in ("foot_l", "foot_r"):
+        mujoco.mj_jacBody(m, d, jacp, jacr, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, foot))
+        rows += [jacp[0].copy(), jacp[2].copy(), jacr[1].copy()]
+    null = np.linalg.svd(np.array(rows))[2][-3:]
+    d.qvel[:] = null.T @ rng.normal(0.0, 3.0, 3)  # joint speeds of a few rad/s, as in a walk
+    mujoco.mj_fwdPosition(m, d)
+    mujoco.mj_fwdVelocity(m, d)
+    assert d.ncon == 8  # the two box soles' corners
+    aref = d.efc_aref.copy()
+    add_velocity_product(m, d, jacp, jacr)
+    largest = 0.0
+    for i in range(d.ncon):
+        con = d.contact[i]
+        a = con.efc_address
+        assert m.geom_bodyid[con.geom[0]] == 0  # geom1 is the floor: the foot's point is geom2's
+        jdot = np.zeros((3, m.nv))
+        mujoco.mj_jacDot(m, d, jdot, None, con.pos, int(m.geom_bodyid[con.geom[1]]))
+        term = con.frame.reshape(3, 3) @ (jdot @ d.qvel)
+        np.testing.assert_allclose(aref[a : a + 3] - d.efc_aref[a : a + 3], term, atol=1e-12)
+        largest = max(largest, abs(term[0]))
+    assert largest > 0.1  # m/s², normal: comparable to R f of a corner carrying a few newtons

@@ -10,11 +10,20 @@ to approximate the planner's rigid, Coulomb contacts:
 - contact ``solref`` (time constant 4 ms = 4 steps, critically damped) instead of MuJoCo's
   20 ms: a stiffer floor, a standing robot sinks ~1 mm instead of ~10 mm;
 - step ``timestep`` (1 ms), Euler integration, the controller called between ``mj_step1`` and
-  ``mj_step2`` so it sees the state it acts on.
+  ``mj_step2`` so it sees the state it acts on;
+- the velocity product (``velocity_product``): MuJoCo's soft contact sets each contact row's
+  J q̈ = a_ref - R f, with a_ref from the row's distance and speed, and leaves out J̇ q̇, although
+  the point's acceleration is J q̈ + J̇ q̇. For a foot that stands while its leg moves, J̇ q̇ is
+  1-2 m/s² and shifts where the contact comes to rest by J̇ q̇ / K: once R f < J̇ q̇ (a corner
+  carrying less than ~45 N on the planar walk's rear toe) the corner leaves the floor while the
+  plan, and the force balance, still load it, and the foot's CoP jumps to its other end.
+  ``add_velocity_product`` subtracts J̇ q̇ from a_ref, so the law holds on the true acceleration.
 
 The plan (in pinocchio's coordinates, as planned) is turned into MuJoCo's (free joints differ:
-Robot.to_mujoco). The simulation starts from the planned initial state (floating base and joints) and runs for the
-plan's duration plus ``hold`` seconds at the final reference. Motor torques are clipped to u_max
+Robot.to_mujoco). The simulation starts from the planned initial state (floating base and
+joints), moved by µm so that each contact is compressed as it is at rest under its planned load
+(``preload``: from the planned state itself every contact would carry the same load at first),
+and runs for the plan's duration plus ``hold`` seconds at the final reference. Motor torques are clipped to u_max
 and every clip is recorded. Per step it records q, q̇, the applied torques, the world-frame force
 the floor exerts on each body that touches it and at each contact point (the force
 ``mj_contactForce`` gives, in the world frame), each body's centre of pressure, and the positions
@@ -50,6 +59,8 @@ class SimOptions:
     solref_timeconst: float = 0.004  # s
     impratio: float = 10.0
     margin: float = 5e-5  # m
+    velocity_product: bool = True  # add J̇ q̇ to each contact's reference acceleration (module docstring)
+    preload: bool = True  # start with every contact compressed by its planned load (``preload``)
 
 
 @dataclass(frozen=True)
@@ -79,6 +90,7 @@ class SimResult:
     controller_failures: int
     timestep: float
     kkt_steps: int | None = None  # QP controller: steps its equality-only KKT solve settled (no piqp)
+    preload_shift: float = 0.0  # largest change of a coordinate by ``preload`` at the start
 
     def slip(self, site: str, planned: np.ndarray | None = None, loaded: np.ndarray | None = None) -> float:
         """Largest horizontal distance a site moved while on the floor, m: over each run of steps
@@ -128,6 +140,80 @@ def _check_contacts(m: mujoco.MjModel) -> None:
     dims = {int(m.geom_condim[g]) for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]}
     if dims - {3}:
         raise ModelError(f"colliding geoms have condim {sorted(dims)}; the simulation records condim 3 only")
+
+
+def _skew(x: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+
+
+def add_velocity_product(m: mujoco.MjModel, d: mujoco.MjData, jacp: np.ndarray, jacr: np.ndarray) -> None:
+    """Make every contact's reference acceleration act on the contact point's true relative
+    acceleration J q̈ + J̇ q̇ instead of MuJoCo's J q̈: subtract J̇ q̇ (in the contact frame) from
+    efc_aref, between mj_step1 (which sets it) and mj_step2 (which solves with it).
+
+    J̇ q̇ at a point p of body b: a_o + α × r + ω × (ω × r), r = p - o, from the body origin o's
+    a_o = J̇_p q̇ and α = J̇_r q̇ (one mj_jacDot per body) and its angular velocity ω."""
+    con, n = d.contact, d.ncon
+    pos, frames, address = con.pos, con.frame.reshape(n, 3, 3), con.efc_address
+    geom_body = m.geom_bodyid[con.geom]  # (n, 2)
+    acc = np.zeros((n, 3))
+    for body in np.unique(geom_body[geom_body > 0]):  # the world does not move
+        mujoco.mj_jacDot(m, d, jacp, jacr, d.xpos[body], body)
+        a_o, alpha = jacp @ d.qvel, jacr @ d.qvel
+        mujoco.mj_jacBody(m, d, None, jacr, body)
+        w = _skew(jacr @ d.qvel)
+        point = a_o + (pos - d.xpos[body]) @ (_skew(alpha) + w @ w).T  # α × r + ω × (ω × r)
+        # geom2's point relative to geom1's
+        acc += (geom_body[:, 1] == body)[:, None] * point - (geom_body[:, 0] == body)[:, None] * point
+    rows = address >= 0  # (normal, t1, t2) of each contact (_check_contacts)
+    index = (address[rows, None] + np.arange(3)).ravel()
+    d.efc_aref[index] -= np.einsum("cij,cj->ci", frames[rows], acc[rows]).ravel()
+
+
+def preload(m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, iterations: int = 3) -> float:
+    """Move the initial configuration (by µm) so that every contact is compressed as MuJoCo's
+    soft contact is at rest under its planned load: its distance from the contact surface
+    (dist - margin) = -R f / (K imp), with f the planned normal force of its point shared among
+    the MuJoCo contacts nearest that point (a box foot's corners). Started from the planned
+    state itself, every contact has the same compression whatever its load, and for the first
+    few ms the floor pushes on a foot that has just landed as on one that carries the robot.
+    Least-squares steps on the contacts' normal distances; returns the largest change of a
+    coordinate (m or rad)."""
+    site_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s) for s in plan.sites]
+    forces = plan.forces[0, :, -1] if plan.forces is not None else np.zeros(len(site_ids))
+    start = d.qpos.copy()
+    jac = np.zeros((3, m.nv))
+    for _ in range(iterations):
+        rows, gap = [], []
+        nearest = []
+        for i in range(d.ncon):
+            con = d.contact[i]
+            if con.efc_address < 0:
+                continue
+            body = next((int(m.geom_bodyid[g]) for g in con.geom if m.geom_bodyid[g]), None)
+            mine = [j for j, s in enumerate(site_ids) if m.site_bodyid[s] == body]
+            if not mine:
+                continue
+            j = min(mine, key=lambda j: np.linalg.norm(d.site_xpos[site_ids[j]] - con.pos))
+            nearest.append(j)
+            rows.append(i)
+        if not rows:
+            return 0.0
+        share = np.bincount(nearest, minlength=len(site_ids))
+        J = np.zeros((len(rows), m.nv))
+        for r, (i, j) in enumerate(zip(rows, nearest, strict=True)):
+            con = d.contact[i]
+            a = con.efc_address
+            K, _, imp, _ = d.efc_KBIP[a]
+            target = -d.efc_R[a] * max(forces[j], 0.0) / share[j] / (K * imp)
+            gap.append(target - (con.dist - con.includemargin))
+            sign = 1.0 if m.geom_bodyid[con.geom[1]] else -1.0  # the foot's side of the contact
+            mujoco.mj_jac(m, d, jac, None, con.pos, int(m.geom_bodyid[con.geom[1 if sign > 0 else 0]]))
+            J[r] = sign * (con.frame[:3] @ jac)
+        dq = np.linalg.lstsq(J, np.asarray(gap), rcond=None)[0]
+        mujoco.mj_integratePos(m, d.qpos, dq, 1.0)
+        mujoco.mj_forward(m, d)
+    return float(np.max(np.abs(d.qpos - start)))
 
 
 def read_contacts(d: mujoco.MjData):
@@ -189,11 +275,12 @@ def simulate(robot: Robot, plan: Plan, options: SimOptions = SimOptions()) -> Si
     d.qpos[:], d.qvel[:] = plan.q[0], plan.v[0]
     mujoco.mj_forward(m, d)
     _check_contacts(m)
+    shift = preload(m, d, plan) if options.preload else 0.0
     steps = int(round((plan.duration + options.hold) / options.timestep))
     times = plan.t[0] + options.timestep * np.arange(steps + 1)
     make = CONTROLLERS[options.controller]
     # the QP holds the feet on the floor: where the plan switches contacts, one per contact state
-    controller = Scheduled(make) if plan.switches and make is WholeBodyQP else make()
+    controller = Scheduled(make) if plan.switches and issubclass(make, WholeBodyQP) else make()
     controller.reset(robot, m, d, plan, times)
     limit = robot.motors.torque_max
     weight = robot.total_mass * GRAVITY
@@ -204,11 +291,14 @@ def simulate(robot: Robot, plan: Plan, options: SimOptions = SimOptions()) -> Si
     out_q, out_v = np.empty((T, m.nq)), np.empty((T, m.nv))
     out_u = np.empty((T, m.nu))  # commanded, then clipped after the loop as MuJoCo did
     out_sites = np.empty((T, m.nsite, 3))
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     records = []  # per step with contacts: (k, geoms, positions, frames, forces in the contact frame)
     # the loop does only what must happen per step; everything else is vectorized after it
     start = time.perf_counter()
     for k in range(T):
         mujoco.mj_step1(m, d)
+        if options.velocity_product and d.ncon:
+            add_velocity_product(m, d, jacp, jacr)
         out_q[k], out_v[k], out_sites[k] = d.qpos, d.qvel, d.site_xpos
         d.ctrl[:] = out_u[k] = controller(m, d, k)  # MuJoCo clips it to ±u_max (contact_model)
         mujoco.mj_step2(m, d)
@@ -241,4 +331,5 @@ def simulate(robot: Robot, plan: Plan, options: SimOptions = SimOptions()) -> Si
         controller.failures,
         options.timestep,
         getattr(controller, "equality_steps", None),
+        shift,
     )
