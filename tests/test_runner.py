@@ -158,26 +158,21 @@ def test_a_terminated_run_cleans_up_and_says_so(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-# shipped tasks whose validation is known to fail on these bounds only (issue 8 note: MuJoCo drops
-# an end of the unloading flat foot's contact for single steps at the end of a double support)
-KNOWN_FAILURES = {"planar_walk": ["cop_error_max"]}
 # shipped tasks too long for the default test run: run by their own slow tests
 SLOW_TASKS = {"humanoid_walk"}
 
 
 def test_every_shipped_task_runs_end_to_end_and_passes(tmp_path):
-    """mjtraj run tasks/*.toml -j 2: each converges, passes its validation (but for the known
-    failures, exactly those), and has a recording."""
+    """mjtraj run tasks/*.toml -j 2: each converges, passes its validation, and has a recording."""
     shipped = sorted(
         str(p) for p in (ROOT / "tasks").glob("*.toml") if not p.name.startswith(".") and p.stem not in SLOW_TASKS
     )
     proc = _mjtraj("run", *shipped, "-o", str(tmp_path), "-j", "2", "-q", timeout=900)
-    assert proc.returncode == (1 if KNOWN_FAILURES else 0), proc.stdout + proc.stderr
-    passing = len(shipped) - len(KNOWN_FAILURES)
-    assert f"{passing} of {len(shipped)} tasks converged and passed" in proc.stdout, proc.stdout
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert f"{len(shipped)} of {len(shipped)} tasks converged and passed" in proc.stdout, proc.stdout
     for path in shipped:
         run = tmp_path / Path(path).stem
         report = json.loads((run / "report.json").read_text())
         assert report["optimization"]["status"] == "converged"
-        assert report["validation"]["failed"] == KNOWN_FAILURES.get(run.name, []), run.name
+        assert report["validation"]["passed"] and report["validation"]["failed"] == [], run.name
         assert (run / "recording.rrd").stat().st_size > 0

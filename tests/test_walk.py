@@ -17,7 +17,8 @@ from mjtraj.optimize import build_formulation
 from mjtraj.phases.transfer import SLACK
 from mjtraj.run import validate_plan
 from mjtraj.sim.plan import Plan
-from mjtraj.sim.simulation import SimResult
+from mjtraj.sim.simulation import SimOptions, SimResult
+from mjtraj.sim.validation import validate
 from mjtraj.task import load_task
 
 from .conftest import ROOT
@@ -216,12 +217,49 @@ def test_two_simulated_cycles_walk_and_do_not_fall(walked):
     assert np.all(result.sim.q[:, 1] > 0.55)
 
 
-def test_two_simulated_cycles_pass_every_bound_but_the_centre_of_pressure(walked):
-    """Known shortfall (issue 8 note): as the rear foot unloads at the end of a double support,
-    MuJoCo drops one end of the flat foot's contact for single steps, and the CoP error reaches
-    0.15 m (a foot's length) there. Every other bound of the task holds."""
+def test_two_simulated_cycles_pass_every_bound_of_the_task(walked):
     _, _, block, _ = walked
-    assert block["failed"] == ["cop_error_max"]
+    assert block["passed"] and block["failed"] == []
+    assert block["cop_error_max"] < 0.03 and block["contact_force_rms_error"] < 0.01
+
+
+def test_the_simulation_starts_under_the_planned_loads_and_keeps_the_swing_foot_on_its_path(walked):
+    """The simulation starts with each contact compressed by its planned load (preload), so the
+    first steps carry the planned forces; the swing foot follows its planned path in the world
+    (the base is off its plan by a fraction of a mm) and meets the floor when planned."""
+    import mujoco
+
+    run, _, block, result = walked
+    sim, plan = result.sim, result.plan
+    m = run.formulation.robot.mj_model
+    weight = run.formulation.robot.total_mass * GRAVITY
+    site_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s) for s in plan.sites]
+    body_of = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.site_bodyid[s]) for s in site_ids]
+    f_plan = plan.at(sim.t[:5], plan.forces)[:, :, -1]
+    per_body = np.stack([f_plan[:, [b == name for b in body_of]].sum(axis=1) for name in sim.bodies], axis=1)
+    assert np.abs(sim.force[:5, :, 2] - per_body).max() < 0.01 * weight
+    assert 0.0 < sim.preload_shift < 1e-3  # m or rad: µm at the contacts
+    d = mujoco.MjData(m)
+    q_plan, on = plan.at(sim.t, plan.q), plan.active_at(sim.t)
+    planned = np.zeros((len(sim.t), len(site_ids), 3))
+    for k in range(len(sim.t)):
+        d.qpos[:] = q_plan[k]
+        mujoco.mj_kinematics(m, d)
+        planned[k] = d.site_xpos[site_ids]
+    simulated = np.stack([sim.site_positions[s] for s in plan.sites], axis=1)
+    assert np.linalg.norm(simulated - planned, axis=2)[~on].max() < 1e-3  # m, over four swings
+    assert block["unplanned_contact_time"] < 0.02 and block["unplanned_liftoff_time"] < 0.01
+
+
+def test_without_the_velocity_product_the_unloading_foot_leaves_the_floor_early(walked, walk_task):
+    """MuJoCo's contact acts on J q̈ and leaves out J̇ q̇: on the rear leg, which moves while its
+    foot stands, J̇ q̇ lifts the toe out of the floor once its load falls under J̇ q̇ / R (~45 N
+    per corner here), while the plan still has it loaded; the CoP of that foot then jumps to
+    its heel. SimOptions.velocity_product puts the term back (the test above)."""
+    run, arrays, _, _ = walked
+    options = SimOptions(velocity_product=False)
+    result = validate(run.formulation.robot, Plan.from_arrays(arrays), options, walk_task.validation.thresholds)
+    assert result.metrics["cop_error_max"] > 0.1  # m: about the distance from heel to toe
 
 
 # --- the humanoid's walk ------------------------------------------------------------------------
@@ -285,7 +323,7 @@ def test_humanoid_cycle_derivatives_match_central_differences(humanoid_cycle, rn
 @pytest.mark.slow
 def test_the_humanoid_walks_two_cycles_in_mujoco(tmp_path):
     """mjtraj run tasks/humanoid_walk.toml: optimized (about 2 min) and tracked for two cycles:
-    it walks 0.8 m upright on its plan; every bound holds but the CoP's (as for the planar walk)."""
+    it walks 0.8 m upright on its plan, and every bound holds."""
     import json
 
     from mjtraj.cli import main
@@ -295,7 +333,7 @@ def test_the_humanoid_walks_two_cycles_in_mujoco(tmp_path):
     report = json.loads((out / "report.json").read_text())
     v = report["validation"]
     assert report["optimization"]["status"] == "converged"
-    assert v["failed"] == ["cop_error_max"]
+    assert v["passed"] and v["failed"] == []
     assert v["distance_simulated"] == pytest.approx(0.8, abs=0.01)
     assert v["base_position_error_max"] < 0.01 and v["base_orientation_error_max"] < 0.05
 

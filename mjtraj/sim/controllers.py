@@ -16,7 +16,12 @@ it asks for, in actuator order; the simulation clips them to u_max and counts ev
            f_z ≥ f_min, |f_t| ≤ μ f_z                         (2D: the exact cone; 3D: inscribed pyramid)
            u_lo ≤ M_act a + h_act - J_actᵀ f ≤ u_hi          (the envelope (25) at the current speed)
 
-  and applies u = M_act a + h_act - J_actᵀ f. μ and f_min are the planner's, not the floor's: a
+  and applies u = M_act a + h_act - J_actᵀ f. In a walk (``Scheduled``, one QP per contact
+  state), a foot off the floor is tracked in the world: its leg's rows of a_des are q̈_plan
+  plus a PD (``swing_kp``, ``swing_kd``) on the foot's world pose mapped through the leg's
+  Jacobian, in place of the joint PD, so the foot lands where and as flat as planned where the
+  base is a fraction of a mm off (with the joint PD it met the floor 10 ms early, bounced, and
+  tipped onto its toe). μ and f_min are the planner's, not the floor's: a
   floor more slippery than the plan assumed shows up as slip. The usual step has no inequality
   active and is solved by the equalities' KKT system alone (3x faster than piqp); piqp solves
   the others. Where the QP is not solved, the step falls
@@ -100,6 +105,9 @@ class WholeBodyQP:
     kd: float = 40.0
     force_weight: float = 1e-5
     foot_damping: float = 20.0
+    swing: tuple[str, ...] = ()  # feet off the floor in this contact state (a walk's): tracked in the world
+    swing_kp: float = 2500.0  # 1/s², their world-pose PD
+    swing_kd: float = 100.0  # 1/s
     failures: int = 0
     settings: dict = field(default_factory=dict)  # piqp settings
     _solver: piqp.DenseSolver | None = field(default=None, repr=False)
@@ -165,6 +173,42 @@ class WholeBodyQP:
         self.failures = 0
         self._fallback = FeedforwardPD()
         self._fallback.reset(robot, m, d, plan, times)
+        self._swing = [self._swing_reference(m, name) for name in self.swing]
+
+    def _swing_reference(self, m: mujoco.MjModel, name: str):
+        """A swing foot's planned world pose and twist at every step, and the actuated dofs that
+        move it (its leg): (body, leg dofs, position (T, 3), orientation (T, 4), twist (T, 6))."""
+        body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+        chain, b = set(), body
+        while b > 0:
+            chain.add(b)
+            b = m.body_parentid[b]
+        leg = np.array([v for v in self._va if m.dof_bodyid[v] in chain])
+        scratch = mujoco.MjData(m)
+        T = len(self._ref.q)
+        pos, quat, twist = np.zeros((T, 3)), np.zeros((T, 4)), np.zeros((T, 6))
+        jac = np.zeros((6, m.nv))
+        for k in range(T):
+            scratch.qpos[:] = self._ref.q[k]
+            mujoco.mj_kinematics(m, scratch)
+            mujoco.mj_comPos(m, scratch)
+            mujoco.mj_jacBody(m, scratch, jac[:3], jac[3:], body)
+            pos[k], quat[k], twist[k] = scratch.xpos[body], scratch.xquat[body], jac @ self._ref.v[k]
+        return body, leg, pos, quat, twist
+
+    def _swing_targets(self, m: mujoco.MjModel, d: mujoco.MjData, step: int, a_des: np.ndarray) -> None:
+        """A swing leg's target accelerations: the planned ones plus a PD on its foot's world
+        pose, mapped through the leg's Jacobian (damped least squares), in place of the joint PD:
+        the foot then lands where and as flat as planned though the base is off its plan."""
+        rows, jac, err = self._foot_rows, self._jac6, np.zeros(6)
+        for body, leg, pos, quat, twist in self._swing:
+            mujoco.mj_jacBody(m, d, jac[:3], jac[3:], body)
+            err[:3] = pos[step] - d.xpos[body]
+            mujoco.mju_subQuat(err[3:], quat[step], d.xquat[body])  # in the foot's frame
+            err[3:] = d.xmat[body].reshape(3, 3) @ err[3:]
+            task = (self.swing_kp * err + self.swing_kd * (twist[step] - jac @ d.qvel))[rows]
+            J = jac[rows][:, leg]
+            a_des[leg] = self._ref.a[step, leg] + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(len(task)), task)
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData, step: int) -> np.ndarray:
         nv, va, root, k, ref = m.nv, self._va_s, self._root_s, self._k, self._ref
@@ -196,7 +240,10 @@ class WholeBodyQP:
         self._h_u[:n_act] = width - h_act
         mujoco.mj_differentiatePos(m, self._dq, 1.0, d.qpos, ref.q[step])
         c = self._c
-        c[:nv] = -(ref.a[step] + self.kp * self._dq + self.kd * (ref.v[step] - v))
+        a_des = ref.a[step] + self.kp * self._dq + self.kd * (ref.v[step] - v)
+        if self._swing:
+            self._swing_targets(m, d, step, a_des)
+        c[:nv] = -a_des
         if ref.f is not None:
             c[nv:] = -self.force_weight * ref.f[step].ravel()
         x = self._equality_only()
@@ -248,8 +295,9 @@ class WholeBodyQP:
 @dataclass
 class Scheduled:
     """One controller per contact state of a plan whose contacts switch (a walk), each built for
-    the contact points on the floor in that state; step k is controlled by the one of the state
-    the plan is in at t_k (Plan.active_at). Failures and KKT-only steps are summed."""
+    the contact points on the floor in that state (a foot off the floor in it is a swing foot,
+    tracked in the world: WholeBodyQP.swing); step k is controlled by the one of the state the
+    plan is in at t_k (Plan.active_at). Failures and KKT-only steps are summed."""
 
     make: type
     _controllers: list = field(default_factory=list, repr=False)
@@ -258,12 +306,17 @@ class Scheduled:
         states, which = np.unique(plan.active_at(times), axis=0, return_inverse=True)
         self._which = which.ravel()
         self._controllers = []
+        site_body = [int(m.site_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s)]) for s in plan.sites]
         for state in states:
             on = np.flatnonzero(state)
             sub = dataclasses.replace(
                 plan, sites=tuple(plan.sites[i] for i in on), forces=plan.forces[:, on], active=None
             )
-            controller = self.make()
+            feet = {site_body[i] for i in on}
+            swing = tuple(
+                dict.fromkeys(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in site_body if b not in feet)
+            )
+            controller = self.make(swing=swing) if issubclass(self.make, WholeBodyQP) else self.make()
             controller.reset(robot, m, d, sub, times)
             self._controllers.append(controller)
 
