@@ -8,8 +8,9 @@ only shows whether the robot stays put, and counts for tracking, slip and contac
 - ``friction_usage_max_planned`` / ``_simulated``: max ‖f_t‖ / (μ f_n) at the contact points
   (heel, toe) that carry more than 1 % of m g; μ is the planner's in both, so a simulation that
   leans on more friction than the plan allowed shows usage above 1;
-- ``cop_error_max`` (m): centre of pressure of each planned stance foot, simulated vs planned,
-  where both carry more than 1 % of m g;
+- ``cop_error_max`` (m): centre of pressure of each planned stance foot (in the plan's contact
+  state at the step, the one the controller follows), simulated vs planned, where both carry
+  more than 1 % of m g;
 - ``slip_max`` (m): largest horizontal drift of a contact point while the plan has it on the
   floor and it carries load, from where it was when that contact began;
 - ``unplanned_liftoff_time`` (s): time a foot the plan has on the floor carries less than 1 % of
@@ -184,20 +185,23 @@ def metrics(robot: Robot, plan: Plan, sim: SimResult) -> dict:
     out["friction_usage_max_simulated"] = (
         float(np.max(ft_s[carrying] / (mu * fz_s[carrying]))) if carrying.any() else 0.0
     )
+    # which bodies the plan has on the floor at every step (a walk switches them): the state the
+    # controller follows (Plan.active_at at the same times)
+    on = plan.active_at(t)  # (T, P)
+    planned_on = np.zeros((len(t), len(body_ids)), dtype=bool)
+    for i, sb in enumerate(site_body):
+        planned_on[:, body_ids.index(sb)] |= on[:, i]
     # moment and force interpolated apart: a foot loaded at a switch has no CoP before it
     cop_plan_t = plan.at(t, moment_plan) / np.maximum(f_plan_t[:, :, 2], 1e-12)
     cop_errors = [
-        np.abs(sim.cop_x[:, j] - cop_plan_t[:, j])[span & (f_plan_t[:, j, 2] > loaded) & (sim.force[:, j, 2] > loaded)]
+        np.abs(sim.cop_x[:, j] - cop_plan_t[:, j])[
+            span & planned_on[:, j] & (f_plan_t[:, j, 2] > loaded) & (sim.force[:, j, 2] > loaded)
+        ]
         for j, b in enumerate(body_ids)
         if b in stance
     ]
     cop_errors = np.concatenate(cop_errors) if cop_errors else np.zeros(0)
     out["cop_error_max"] = float(cop_errors.max()) if cop_errors.size else None
-    # which bodies the plan has on the floor at every step (a walk switches them)
-    on = plan.active_at(t)  # (T, P)
-    planned_on = np.zeros((len(t), len(body_ids)), dtype=bool)
-    for i, sb in enumerate(site_body):
-        planned_on[:, body_ids.index(sb)] |= on[:, i]
     carries = sim.force[:, :, 2] > loaded
     out["slip_max"] = max(
         (sim.slip(s, on[:, i], carries[:, body_ids.index(site_body[i])]) for i, s in enumerate(plan.sites)),
