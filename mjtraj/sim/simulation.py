@@ -142,32 +142,34 @@ def _check_contacts(m: mujoco.MjModel) -> None:
         raise ModelError(f"colliding geoms have condim {sorted(dims)}; the simulation records condim 3 only")
 
 
-def _skew(x: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
-
-
 def add_velocity_product(m: mujoco.MjModel, d: mujoco.MjData, jacp: np.ndarray, jacr: np.ndarray) -> None:
     """Make every contact's reference acceleration act on the contact point's true relative
     acceleration J q̈ + J̇ q̇ instead of MuJoCo's J q̈: subtract J̇ q̇ (in the contact frame) from
     efc_aref, between mj_step1 (which sets it) and mj_step2 (which solves with it).
 
     J̇ q̇ at a point p of body b: a_o + α × r + ω × (ω × r), r = p - o, from the body origin o's
-    a_o = J̇_p q̇ and α = J̇_r q̇ (one mj_jacDot per body) and its angular velocity ω."""
-    con, n = d.contact, d.ncon
-    pos, frames, address = con.pos, con.frame.reshape(n, 3, 3), con.efc_address
+    a_o = J̇_p q̇ and α = J̇_r q̇ (one mj_jacDot per body) and its angular velocity ω (cvel).
+    About 30 µs per step (3x mj_step on the planar biped), most of it Python's."""
+    con = d.contact
     geom_body = m.geom_bodyid[con.geom]  # (n, 2)
-    acc = np.zeros((n, 3))
-    for body in np.unique(geom_body[geom_body > 0]):  # the world does not move
+    # per body: J̇ q̇ at a point p is c + M p, with M = [α]× + ω ωᵀ - |ω|² I and c = a_o - M o
+    # (the world's rows stay zero: it does not move)
+    M, c = np.zeros((m.nbody, 3, 3)), np.zeros((m.nbody, 3))
+    for body in set(geom_body.flat) - {0}:
         mujoco.mj_jacDot(m, d, jacp, jacr, d.xpos[body], body)
-        a_o, alpha = jacp @ d.qvel, jacr @ d.qvel
-        mujoco.mj_jacBody(m, d, None, jacr, body)
-        w = _skew(jacr @ d.qvel)
-        point = a_o + (pos - d.xpos[body]) @ (_skew(alpha) + w @ w).T  # α × r + ω × (ω × r)
-        # geom2's point relative to geom1's
-        acc += (geom_body[:, 1] == body)[:, None] * point - (geom_body[:, 0] == body)[:, None] * point
-    rows = address >= 0  # (normal, t1, t2) of each contact (_check_contacts)
-    index = (address[rows, None] + np.arange(3)).ravel()
-    d.efc_aref[index] -= np.einsum("cij,cj->ci", frames[rows], acc[rows]).ravel()
+        ax, ay, az = (jacr @ d.qvel).tolist()
+        wx, wy, wz = d.cvel[body, :3].tolist()
+        ww = wx * wx + wy * wy + wz * wz
+        M[body] = (
+            (wx * wx - ww, wx * wy - az, wx * wz + ay),
+            (wy * wx + az, wy * wy - ww, wy * wz - ax),
+            (wz * wx - ay, wz * wy + ax, wz * wz - ww),
+        )
+        c[body] = jacp @ d.qvel - M[body] @ d.xpos[body]
+    g0, g1 = geom_body[:, 0], geom_body[:, 1]
+    acc = (c[g1] - c[g0])[:, :, None] + (M[g1] - M[g0]) @ con.pos[:, :, None]  # geom2's relative to geom1's
+    rows = con.efc_address  # (normal, t1, t2) of each contact (_check_contacts)
+    d.efc_aref[(rows[:, None] + np.arange(3)).ravel()] -= (con.frame.reshape(-1, 3, 3) @ acc).ravel()
 
 
 def preload(m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, iterations: int = 3) -> float:
