@@ -479,6 +479,7 @@ class SQP:
         hessian = _HessianModel(self, pt)
         kappa = {"d": np.zeros(pt.d.size), "c": np.zeros(pt.c.size)}  # curvature per row, per ‖δ‖∞²
         expected = self.radius  # expected step length, sets the margins η = κ expected²
+        confirming = False  # pt passed the test under a BFGS B, and is being tried with B afresh
         while True:
             if self._out_of_iterations():
                 return "iteration_limit", pt
@@ -501,7 +502,7 @@ class SQP:
                             # planar walk stopped at 85.6 J, 11 % above the 76.8 J it then reached):
                             # the verdict is taken again with B computed afresh
                             hessian.refresh(pt)
-                            confirm = True
+                            confirm = confirming = True
                             break
                         return "converged", pt
                     # small only because the box is small (shrunk after failures): no verdict
@@ -522,8 +523,11 @@ class SQP:
                     hessian.restart(pt)
                     self.radius *= 4.0 if boxed else 0.25
                     continue
+                if confirming and failure == "line_search_failed":
+                    return "converged", pt  # no descent from it under B afresh either: it stands
                 return failure, pt
             alpha, trial = found
+            confirming = False
             hessian.restarts = 0  # the budget is for failures in a row
             self._complete(trial)
             lam = {
