@@ -251,6 +251,36 @@ def test_the_simulation_starts_under_the_planned_loads_and_keeps_the_swing_foot_
     assert block["unplanned_contact_time"] < 0.02 and block["unplanned_liftoff_time"] < 0.01
 
 
+def test_a_foot_the_plan_has_lifted_has_no_planned_cop(walked):
+    """At a lift-off instant the plan's last double-support sample still loads the foot, while the
+    controller (Plan.active_at) has switched to single support: the CoP of that step is not
+    judged, however far off it is. Off-plan contact there is what unplanned_contact_time is for."""
+    import mujoco
+
+    from mjtraj.sim.validation import metrics
+
+    run, _, block, result = walked
+    sim, plan = result.sim, result.plan
+    robot = run.formulation.robot
+    m = robot.mj_model
+    site_body = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.site_bodyid[m.site(s).id]) for s in plan.sites]
+    on = plan.active_at(sim.t)
+    load = plan.at(sim.t, plan.forces)[:, :, -1]
+    weight = robot.total_mass * GRAVITY
+    spoilt = sim.cop_x.copy()
+    force = sim.force.copy()
+    hits = 0
+    for j, body in enumerate(sim.bodies):
+        mine = [i for i, b in enumerate(site_body) if b == body]
+        lifted = ~on[:, mine].any(axis=1) & (load[:, mine].sum(axis=1) > 0.01 * weight)
+        spoilt[lifted, j] += 0.5  # m: off the foot
+        force[lifted, j, 2] = np.maximum(force[lifted, j, 2], 0.05 * weight)
+        hits += int(lifted.sum())
+    assert hits >= 4  # every lift-off of two cycles
+    out = metrics(robot, plan, dataclasses.replace(sim, cop_x=spoilt, force=force))
+    assert out["cop_error_max"] == pytest.approx(block["cop_error_max"])
+
+
 def test_without_the_velocity_product_the_unloading_foot_leaves_the_floor_early(walked, walk_task):
     """MuJoCo's contact acts on J q̈ and leaves out J̇ q̇: on the rear leg, which moves while its
     foot stands, J̇ q̇ lifts the toe out of the floor once its load falls under J̇ q̇ / R (~45 N
