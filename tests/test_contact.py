@@ -32,6 +32,22 @@ def standing(pelvis=(0.05, 0.62, 0.05), ankles=((0.0, 0.06), (0.25, 0.06))):
     return q
 
 
+def central_differences(contact, q, v, a, caps=None, step=1e-6):
+    """f, u and t* of QP (14) differentiated along each of the 27 directions (q, q̇, q̈) by
+    central differences: {"f": (8, 27), "u": (6, 27), "t": (27,)}."""
+    x = np.concatenate([q, v, a])
+    fd = {"f": np.zeros((8, 27)), "u": np.zeros((6, 27)), "t": np.zeros(27)}
+    for k in range(27):
+        e = np.zeros(27)
+        e[k] = step
+        plus = contact.solve(*(x + e).reshape(3, 1, 9), derivatives=False, caps=caps)
+        minus = contact.solve(*(x - e).reshape(3, 1, 9), derivatives=False, caps=caps)
+        fd["f"][:, k] = (plus.f[0] - minus.f[0]) / (2 * step)
+        fd["u"][:, k] = (plus.u[0] - minus.u[0]) / (2 * step)
+        fd["t"][k] = (plus.margin[0] - minus.margin[0]) / (2 * step)
+    return fd
+
+
 def test_static_double_support_carries_the_weight(biped):
     """At rest the vertical forces sum to m g (1e-9 relative) and the horizontal ones to zero."""
     contact = ContactDynamics(biped, FEET, mu=0.8)
@@ -74,17 +90,7 @@ def test_derivatives_match_central_differences(biped, rng):
     v, a = rng.normal(0, 0.2, 9), rng.normal(0, 0.5, 9)
     sol = contact.solve(q[None], v[None], a[None])
     assert sol.margin[0] < 0
-    x = np.concatenate([q, v, a])
-    step = 1e-6
-    fd = {"f": np.zeros((8, 27)), "u": np.zeros((6, 27)), "t": np.zeros(27)}
-    for k in range(27):
-        e = np.zeros(27)
-        e[k] = step
-        plus = contact.solve(*(x + e).reshape(3, 1, 9), derivatives=False)
-        minus = contact.solve(*(x - e).reshape(3, 1, 9), derivatives=False)
-        fd["f"][:, k] = (plus.f[0] - minus.f[0]) / (2 * step)
-        fd["u"][:, k] = (plus.u[0] - minus.u[0]) / (2 * step)
-        fd["t"][k] = (plus.margin[0] - minus.margin[0]) / (2 * step)
+    fd = central_differences(contact, q, v, a)
     scale = biped.total_mass * GRAVITY
     # f along a foot's heel-toe squeeze is fixed by ρ alone: the differences carry the QP's
     # tolerance / ρ there, hence the looser check on f than on u
@@ -123,15 +129,8 @@ def test_a_load_cap_holds_and_keeps_the_derivatives_right(biped, rng):
     assert f[2:, 1].sum() == pytest.approx(cap, rel=1e-8)  # it binds
     np.testing.assert_allclose(f.sum(axis=0), unconstrained.sum(axis=0), rtol=1e-8)  # same net force
     assert sol.margin[0] < 0
-    x, step = np.concatenate([q, v, a]), 1e-6
-    fd_u = np.zeros((6, 27))
-    for k in range(27):
-        e = np.zeros(27)
-        e[k] = step
-        plus = capped.solve(*(x + e).reshape(3, 1, 9), derivatives=False, caps=caps)
-        minus = capped.solve(*(x - e).reshape(3, 1, 9), derivatives=False, caps=caps)
-        fd_u[:, k] = (plus.u[0] - minus.u[0]) / (2 * step)
-    np.testing.assert_allclose(sol.du[0], fd_u, atol=2e-7 * biped.total_mass * GRAVITY)
+    fd = central_differences(capped, q, v, a, caps=caps)
+    np.testing.assert_allclose(sol.du[0], fd["u"], atol=2e-7 * biped.total_mass * GRAVITY)
 
 
 def test_a_vertex_of_the_feasible_set_gives_finite_derivatives(biped):
@@ -205,16 +204,7 @@ def test_derivatives_where_the_envelope_binds_match_central_differences(biped, r
     assert sol.margin[0] < 0
     u = sol.u[0, j]
     assert abs(u) / torque_max[j] + speed == pytest.approx(1.0, abs=1e-9)  # it binds
-    x, step = np.concatenate([q, v, a]), 1e-6
-    fd = {"f": np.zeros((8, 27)), "u": np.zeros((6, 27)), "t": np.zeros(27)}
-    for k in range(27):
-        e = np.zeros(27)
-        e[k] = step
-        plus = contact.solve(*(x + e).reshape(3, 1, 9), derivatives=False)
-        minus = contact.solve(*(x - e).reshape(3, 1, 9), derivatives=False)
-        fd["f"][:, k] = (plus.f[0] - minus.f[0]) / (2 * step)
-        fd["u"][:, k] = (plus.u[0] - minus.u[0]) / (2 * step)
-        fd["t"][k] = (plus.margin[0] - minus.margin[0]) / (2 * step)
+    fd = central_differences(contact, q, v, a)
     scale = biped.total_mass * GRAVITY
     np.testing.assert_allclose(sol.df[0], fd["f"], atol=5e-4 * scale)
     np.testing.assert_allclose(sol.du[0], fd["u"], atol=2e-7 * scale)
