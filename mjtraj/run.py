@@ -218,7 +218,9 @@ def validation_markdown(v: dict) -> list[str]:
         "",
         f"Controller `{v['controller']}`, step {v['timestep'] * 1e3:g} ms, "
         + (f"floor μ {v['floor_mu']:g}, " if v["floor_mu"] is not None else "no contacts, ")
-        + f"{v['duration']:.3f} s simulated at {v['realtime_factor']:.1f}x real time. "
+        + f"{v['duration']:.3f} s simulated at {v['realtime_factor']:.1f}x real time"
+        + (", contacts with J̇q̇" if v.get("velocity_product") else "")
+        + ". "
         f"**{'PASSED' if v['passed'] else 'FAILED'}**" + (f" ({', '.join(v['failed'])})." if v["failed"] else "."),
         "",
         "| metric | planned / simulated | bound | passed |",
@@ -277,7 +279,16 @@ def validate_plan(robot: Robot, arrays: dict, spec: ValidationSpec, **overrides)
     result = validate(robot, plan, options, spec.thresholds)
     floor_mu = options.mu if options.mu is not None else plan.mu
     block = result.summary()
-    block = {"passed": block.pop("passed"), "floor_mu": floor_mu, "hold": options.hold, **block}
+    block = {
+        "passed": block.pop("passed"),
+        "floor_mu": floor_mu,
+        "hold": options.hold,
+        # the contact model's corrections (mjtraj.sim.simulation): J̇ q̇ in the contact law, and
+        # how far the start was moved to compress each contact by its planned load
+        "velocity_product": options.velocity_product,
+        "preload_shift": result.sim.preload_shift if options.preload else None,
+        **block,
+    }
     if "segment_start" in arrays:  # a walk: per phase, and what it cost per metre
         block["segments"] = segment_metrics(robot, result, arrays["segment_start"], arrays["segment_kinds"])
         # the walking direction is the first coordinate of the root joint: the planar biped's
