@@ -172,8 +172,8 @@ def test_qp_controller_equality_solve_is_piqps_optimum(shipped_run, biped):
 def test_the_velocity_product_is_each_contact_points_jdot_qdot(biped, rng):
     """MuJoCo's soft contact sets J q̈ = a_ref - R f at each contact row, though the point's
     acceleration is J q̈ + J̇ q̇. add_velocity_product subtracts J̇ q̇ from a_ref, row by row in
-    the contact frame: checked against mj_jacDot at each contact point (the function takes one
-    per body and moves it to the point), with the planar biped's legs moving while its feet
+    the contact frame. Checked against J̇ q̇ by differences: the Jacobian of the same material
+    point of the foot at q and at q + h q̇, with the planar biped's legs moving while its feet
     stay on the floor, where the term is not small."""
     from mjtraj.sim.simulation import add_velocity_product
 
@@ -193,15 +193,24 @@ def test_the_velocity_product_is_each_contact_points_jdot_qdot(biped, rng):
     mujoco.mj_fwdVelocity(m, d)
     assert d.ncon == 8  # the two box soles' corners
     aref = d.efc_aref.copy()
-    add_velocity_product(m, d, jacp, jacr)
+    add_velocity_product(m, d, np.zeros((2, 3, m.nv)))  # fewer rows than contacts: it grows them
+    h = 1e-7
+    moved = mujoco.MjData(m)
+    moved.qpos[:] = d.qpos
+    mujoco.mj_integratePos(m, moved.qpos, d.qvel, h)
+    mujoco.mj_kinematics(m, moved)
+    mujoco.mj_comPos(m, moved)
     largest = 0.0
     for i in range(d.ncon):
         con = d.contact[i]
         a = con.efc_address
+        foot = int(m.geom_bodyid[con.geom[1]])
         assert m.geom_bodyid[con.geom[0]] == 0  # geom1 is the floor: the foot's point is geom2's
-        jdot = np.zeros((3, m.nv))
-        mujoco.mj_jacDot(m, d, jdot, None, con.pos, int(m.geom_bodyid[con.geom[1]]))
-        term = con.frame.reshape(3, 3) @ (jdot @ d.qvel)
-        np.testing.assert_allclose(aref[a : a + 3] - d.efc_aref[a : a + 3], term, atol=1e-12)
+        local = d.xmat[foot].reshape(3, 3).T @ (con.pos - d.xpos[foot])
+        J0, J1 = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jac(m, d, J0, None, con.pos, foot)
+        mujoco.mj_jac(m, moved, J1, None, moved.xpos[foot] + moved.xmat[foot].reshape(3, 3) @ local, foot)
+        term = con.frame.reshape(3, 3) @ ((J1 - J0) @ d.qvel / h)
+        np.testing.assert_allclose(aref[a : a + 3] - d.efc_aref[a : a + 3], term, atol=1e-5)
         largest = max(largest, abs(term[0]))
     assert largest > 0.1  # m/s², normal: comparable to R f of a corner carrying a few newtons

@@ -142,34 +142,32 @@ def _check_contacts(m: mujoco.MjModel) -> None:
         raise ModelError(f"colliding geoms have condim {sorted(dims)}; the simulation records condim 3 only")
 
 
-def add_velocity_product(m: mujoco.MjModel, d: mujoco.MjData, jacp: np.ndarray, jacr: np.ndarray) -> None:
+def add_velocity_product(m: mujoco.MjModel, d: mujoco.MjData, jdot: np.ndarray) -> np.ndarray:
     """Make every contact's reference acceleration act on the contact point's true relative
     acceleration J q̈ + J̇ q̇ instead of MuJoCo's J q̈: subtract J̇ q̇ (in the contact frame) from
     efc_aref, between mj_step1 (which sets it) and mj_step2 (which solves with it).
 
-    J̇ q̇ at a point p of body b: a_o + α × r + ω × (ω × r), r = p - o, from the body origin o's
-    a_o = J̇_p q̇ and α = J̇_r q̇ (one mj_jacDot per body) and its angular velocity ω (cvel).
-    About 30 µs per step (3x mj_step on the planar biped), most of it Python's."""
+    ``jdot`` is a work array (K, 3, nv) for the contacts' J̇ (geom2's point relative to geom1's,
+    one mj_jacDot per moving side); a larger one is returned when there are more than K
+    contacts. About 14 µs a step on the planar biped (mj_step itself: 10 µs)."""
+    n = d.ncon
+    if jdot.shape[0] < n:
+        jdot = np.zeros((2 * n, 3, m.nv))
     con = d.contact
-    geom_body = m.geom_bodyid[con.geom]  # (n, 2)
-    # per body: J̇ q̇ at a point p is c + M p, with M = [α]× + ω ωᵀ - |ω|² I and c = a_o - M o
-    # (the world's rows stay zero: it does not move)
-    M, c = np.zeros((m.nbody, 3, 3)), np.zeros((m.nbody, 3))
-    for body in set(geom_body.flat) - {0}:
-        mujoco.mj_jacDot(m, d, jacp, jacr, d.xpos[body], body)
-        ax, ay, az = (jacr @ d.qvel).tolist()
-        wx, wy, wz = d.cvel[body, :3].tolist()
-        ww = wx * wx + wy * wy + wz * wz
-        M[body] = (
-            (wx * wx - ww, wx * wy - az, wx * wz + ay),
-            (wy * wx + az, wy * wy - ww, wy * wz - ax),
-            (wz * wx - ay, wz * wy + ax, wz * wz - ww),
-        )
-        c[body] = jacp @ d.qvel - M[body] @ d.xpos[body]
-    g0, g1 = geom_body[:, 0], geom_body[:, 1]
-    acc = (c[g1] - c[g0])[:, :, None] + (M[g1] - M[g0]) @ con.pos[:, :, None]  # geom2's relative to geom1's
+    pos = con.pos
+    for i, (body0, body1) in enumerate(m.geom_bodyid[con.geom].tolist()):
+        if body1:
+            mujoco.mj_jacDot(m, d, jdot[i], None, pos[i], body1)
+        else:
+            jdot[i] = 0.0
+        if body0:  # both move (the world does not)
+            other = np.zeros((3, m.nv))
+            mujoco.mj_jacDot(m, d, other, None, pos[i], body0)
+            jdot[i] -= other
     rows = con.efc_address  # (normal, t1, t2) of each contact (_check_contacts)
-    d.efc_aref[(rows[:, None] + np.arange(3)).ravel()] -= (con.frame.reshape(-1, 3, 3) @ acc).ravel()
+    acc = jdot[:n] @ d.qvel
+    d.efc_aref[(rows[:, None] + np.arange(3)).ravel()] -= (con.frame.reshape(-1, 3, 3) @ acc[:, :, None]).ravel()
+    return jdot
 
 
 def preload(m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, iterations: int = 3) -> float:
@@ -293,14 +291,14 @@ def simulate(robot: Robot, plan: Plan, options: SimOptions = SimOptions()) -> Si
     out_q, out_v = np.empty((T, m.nq)), np.empty((T, m.nv))
     out_u = np.empty((T, m.nu))  # commanded, then clipped after the loop as MuJoCo did
     out_sites = np.empty((T, m.nsite, 3))
-    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    jdot = np.zeros((16, 3, m.nv))  # add_velocity_product's work array
     records = []  # per step with contacts: (k, geoms, positions, frames, forces in the contact frame)
     # the loop does only what must happen per step; everything else is vectorized after it
     start = time.perf_counter()
     for k in range(T):
         mujoco.mj_step1(m, d)
         if options.velocity_product and d.ncon:
-            add_velocity_product(m, d, jacp, jacr)
+            jdot = add_velocity_product(m, d, jdot)
         out_q[k], out_v[k], out_sites[k] = d.qpos, d.qvel, d.site_xpos
         d.ctrl[:] = out_u[k] = controller(m, d, k)  # MuJoCo clips it to ±u_max (contact_model)
         mujoco.mj_step2(m, d)
