@@ -184,34 +184,28 @@ def preload(m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, iterations: int = 3
     start = d.qpos.copy()
     jac = np.zeros((3, m.nv))
     for _ in range(iterations):
-        rows, gap = [], []
-        nearest = []
+        # each contact of a body with planned points: its point (the nearest), its body, the
+        # sign of that body's side (the contact's distance grows along the normal for geom2)
+        contacts = []
         for i in range(d.ncon):
             con = d.contact[i]
-            if con.efc_address < 0:
-                continue
-            body = next((int(m.geom_bodyid[g]) for g in con.geom if m.geom_bodyid[g]), None)
+            side = 1 if m.geom_bodyid[con.geom[1]] else 0
+            body = int(m.geom_bodyid[con.geom[side]])
             mine = [j for j, s in enumerate(site_ids) if m.site_bodyid[s] == body]
-            if not mine:
-                continue
-            j = min(mine, key=lambda j: np.linalg.norm(d.site_xpos[site_ids[j]] - con.pos))
-            nearest.append(j)
-            rows.append(i)
-        if not rows:
+            if con.efc_address >= 0 and mine:
+                j = min(mine, key=lambda j: np.linalg.norm(d.site_xpos[site_ids[j]] - con.pos))
+                contacts.append((con, j, body, 1.0 if side else -1.0))
+        if not contacts:
             return 0.0
-        share = np.bincount(nearest, minlength=len(site_ids))
-        J = np.zeros((len(rows), m.nv))
-        for r, (i, j) in enumerate(zip(rows, nearest, strict=True)):
-            con = d.contact[i]
+        share = np.bincount([j for _, j, _, _ in contacts], minlength=len(site_ids))
+        J, gap = np.zeros((len(contacts), m.nv)), np.zeros(len(contacts))
+        for r, (con, j, body, sign) in enumerate(contacts):
             a = con.efc_address
             K, _, imp, _ = d.efc_KBIP[a]
-            target = -d.efc_R[a] * max(forces[j], 0.0) / share[j] / (K * imp)
-            gap.append(target - (con.dist - con.includemargin))
-            sign = 1.0 if m.geom_bodyid[con.geom[1]] else -1.0  # the foot's side of the contact
-            mujoco.mj_jac(m, d, jac, None, con.pos, int(m.geom_bodyid[con.geom[1 if sign > 0 else 0]]))
+            gap[r] = -d.efc_R[a] * max(forces[j], 0.0) / share[j] / (K * imp) - (con.dist - con.includemargin)
+            mujoco.mj_jac(m, d, jac, None, con.pos, body)
             J[r] = sign * (con.frame[:3] @ jac)
-        dq = np.linalg.lstsq(J, np.asarray(gap), rcond=None)[0]
-        mujoco.mj_integratePos(m, d.qpos, dq, 1.0)
+        mujoco.mj_integratePos(m, d.qpos, np.linalg.lstsq(J, gap, rcond=None)[0], 1.0)
         mujoco.mj_forward(m, d)
     return float(np.max(np.abs(d.qpos - start)))
 
