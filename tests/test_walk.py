@@ -85,18 +85,25 @@ def test_the_repeated_plan_is_continuous_where_periods_meet(cycle):
             np.testing.assert_allclose(z[2][k, 3:], 0.0, atol=1e-12)  # and acceleration
 
 
-def test_cycle_derivatives_match_central_differences(cycle, rng):
-    p = _perturbed(cycle, rng, 0.02)
-    e = cycle.evaluate(p)
-    d, D = cycle.domain(p)
-    direction = cycle.scale() * rng.standard_normal(p.size) * 1e-3
+def _check_directional_derivatives(fm, rng, domain: bool = True):
+    """f, c (and the domain (23)) along a random direction near the initial guess: the chained
+    Jacobians against central differences."""
+    p = _perturbed(fm, rng, 0.02)
+    e = fm.evaluate(p)
+    direction = fm.scale() * rng.standard_normal(p.size) * 1e-3
     eps = 1e-3
-    plus, minus = cycle.evaluate(p + eps * direction, False), cycle.evaluate(p - eps * direction, False)
+    plus, minus = fm.evaluate(p + eps * direction, False), fm.evaluate(p - eps * direction, False)
     assert (plus.f - minus.f) / (2 * eps) == pytest.approx(e.df @ direction, rel=1e-5)
     dc = (plus.c - minus.c) / (2 * eps)
     assert np.abs(dc - e.dc @ direction).max() < 1e-4 * max(np.abs(dc).max(), 1.0)
-    dp, dm = cycle.domain(p + eps * direction, False)[0], cycle.domain(p - eps * direction, False)[0]
-    np.testing.assert_allclose((dp - dm) / (2 * eps), D @ direction, atol=1e-9)
+    if domain:
+        D = fm.domain(p)[1]
+        dp, dm = fm.domain(p + eps * direction, False)[0], fm.domain(p - eps * direction, False)[0]
+        np.testing.assert_allclose((dp - dm) / (2 * eps), D @ direction, atol=1e-9)
+
+
+def test_cycle_derivatives_match_central_differences(cycle, rng):
+    _check_directional_derivatives(cycle, rng)
 
 
 def test_the_cycles_hessian_groups_read_every_entry_of_its_sparsity(cycle, rng):
@@ -339,15 +346,7 @@ def test_the_sagittal_mirror_is_a_symmetry_of_the_humanoids_dynamics(humanoid_cy
 
 
 def test_humanoid_cycle_derivatives_match_central_differences(humanoid_cycle, rng):
-    fm = humanoid_cycle
-    p = _perturbed(fm, rng, 0.02)
-    e = fm.evaluate(p)
-    direction = fm.scale() * rng.standard_normal(p.size) * 1e-3
-    eps = 1e-3
-    plus, minus = fm.evaluate(p + eps * direction, False), fm.evaluate(p - eps * direction, False)
-    assert (plus.f - minus.f) / (2 * eps) == pytest.approx(e.df @ direction, rel=1e-5)
-    dc = (plus.c - minus.c) / (2 * eps)
-    assert np.abs(dc - e.dc @ direction).max() < 1e-4 * max(np.abs(dc).max(), 1.0)
+    _check_directional_derivatives(humanoid_cycle, rng, domain=False)
 
 
 @pytest.mark.slow
