@@ -85,18 +85,29 @@ def _run_dirs(tasks, output: str | None) -> list[Path]:
 
 
 def cmd_run(args) -> int:
+    from mjtraj.rundir import check_target
     from mjtraj.task import load_task
 
     tasks = [load_task(path) for path in args.tasks]  # every file checked before anything runs
     outs = _run_dirs(tasks, args.output)
-    for out in outs:
-        if out.exists() and not args.force:
-            raise MjtrajError(f"run directory {out} exists; pass --force to replace it")
-    default_parent = Path("runs")
-    if any(out.parent == default_parent for out in outs):
-        default_parent.mkdir(exist_ok=True)
-    if len(args.tasks) > 1 and args.output and not Path(args.output).is_dir():
-        Path(args.output).mkdir(parents=False)
+    folder = outs[0].parent
+    if len(tasks) > 1 and folder.exists() and not folder.is_dir():
+        raise MjtrajError(f"-o {folder}: exists and is not a folder (with several tasks, -o is their folder)")
+    made = (len(tasks) > 1 or folder == Path("runs")) and not folder.exists()
+    if made:
+        if not folder.parent.is_dir():
+            raise MjtrajError(f"folder {folder.parent} for the run directories does not exist")
+        try:
+            folder.mkdir()
+        except OSError as exc:
+            raise MjtrajError(f"cannot make folder {folder} for the run directories: {exc.strerror}") from None
+    try:
+        for out in outs:  # every run directory checked before anything runs; again under a lock when written
+            check_target(out, args.force)
+    except MjtrajError:
+        if made:
+            folder.rmdir()
+        raise
     if len(tasks) == 1:
         return _run_single(tasks[0], outs[0], args)
     from mjtraj.batch import run_batch, summary_table
@@ -114,7 +125,8 @@ def cmd_run(args) -> int:
 
 
 def _run_single(task, out: Path, args) -> int:
-    from mjtraj.run import run_task, stale_partials
+    from mjtraj.run import run_task
+    from mjtraj.rundir import stale_partials
 
     for path in stale_partials(out):
         print(f"mjtraj: an earlier run to {out} did not finish; removing what it left ({path.name})", file=sys.stderr)

@@ -19,3 +19,8 @@ class SolverError(MjtrajError):
 
 class OutOfDomainError(MjtrajError):
     """A robot function was asked for where the inverse geometric model has no solution (23)."""
+
+
+class RunDirectoryError(MjtrajError):
+    """A run directory cannot be written or replaced: it is not mjtraj's, it is in use, or its folder
+    is missing or read-only."""

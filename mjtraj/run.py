@@ -5,7 +5,7 @@ plan sampled on the 10x verification grid), ``simulation.npz`` (what MuJoCo did 
 ``report.json`` (DESIGN §7: ``optimization`` and ``validation`` blocks), ``report.md``,
 ``recording.rrd`` (Rerun: mjtraj.recording) and ``solver.log``. The directory is assembled in a
 hidden sibling and renamed into place, so a run that is interrupted leaves no half-written
-directory; an existing one is replaced only when asked.
+directory; an existing one is replaced only when asked, and only if mjtraj made it (mjtraj.rundir).
 ``validate_run`` simulates a saved plan again (another controller, step or floor) and replaces
 the validation part of the directory, file by file, each written whole before it replaces the old.
 """
@@ -15,8 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
-import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ from mjtraj.formulation.cycle import CycleFormulation
 from mjtraj.model import Robot
 from mjtraj.optimize import Optimization, build_phase, optimize, task_robot
 from mjtraj.recording import write_recording
+from mjtraj.rundir import MARKER, RunDirectory, RunLock, is_run_directory
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import SimOptions
 from mjtraj.sim.validation import Validation, segment_metrics, validate, walk_metrics
@@ -319,86 +319,31 @@ def simulation_arrays(result: Validation) -> dict[str, np.ndarray]:
     }
 
 
-def _check_out_dir(out_dir: Path, force: bool) -> None:
-    if out_dir.exists() and not force:
-        raise MjtrajError(f"run directory {out_dir} exists; pass --force to replace it")
-    if not out_dir.parent.is_dir():
-        raise MjtrajError(f"folder {out_dir.parent} for the run directory does not exist")
-
-
-UNFINISHED = "UNFINISHED"  # the marker file in a run directory being assembled
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def stale_partials(out_dir: Path) -> list[Path]:
-    """Hidden directories of earlier runs to ``out_dir`` that were killed before they finished."""
-    out = []
-    for path in out_dir.parent.glob(f".{out_dir.name}.partial-*"):
-        pid = path.name.rsplit("-", 1)[-1]
-        if path.is_dir() and (not pid.isdigit() or not _alive(int(pid))):
-            out.append(path)
-    return out
-
-
-def _begin(task: Task, out_dir: Path) -> Path:
-    """The hidden sibling a run is assembled in, with a marker that says it did not finish (what a
-    killed run leaves behind); earlier killed runs' siblings are removed."""
-    for path in stale_partials(out_dir):
-        shutil.rmtree(path, ignore_errors=True)
-    partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
-    shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir()
-    (partial / UNFINISHED).write_text(
-        f"mjtraj run of {task.file} into {out_dir}, started {time.strftime('%Y-%m-%d %H:%M:%S')} by process "
-        f"{os.getpid()}, did not finish: this directory is what it left. Nothing in {out_dir} was changed.\n"
-    )
-    return partial
-
-
 def run_task(task: Task, out_dir: Path, force: bool = False, callback=None, stage=None) -> dict:
     """Optimize a task, validate the plan in MuJoCo and write its run directory; returns the report.
 
     The directory is assembled in a hidden sibling from the start and renamed into place at the
-    end; an interrupted run (KeyboardInterrupt, SIGTERM turned into SystemExit) removes it, a
-    killed one leaves it with an UNFINISHED marker, removed by the next run to the same place."""
-    out_dir = Path(out_dir)
-    _check_out_dir(out_dir, force)
-    partial = _begin(task, out_dir)
+    end (mjtraj.rundir); an interrupted run (KeyboardInterrupt, SIGTERM turned into SystemExit)
+    removes it, a killed one leaves it with an UNFINISHED marker, removed by the next run to the
+    same place. An existing directory is replaced only with ``force`` and only if mjtraj made it."""
     stage = stage or (lambda text: None)
-    try:
+    with RunDirectory(out_dir, force, about=f"mjtraj run of {task.file}") as rd:
         robot = task_robot(task)
         build_phase(task, robot)  # a task the robot cannot do is its one-line error, before any progress
         stage(f"optimizing {task.name} ({task.optimization.formulation}, {task.phases_label})")
         run = optimize(task, robot=robot, callback=callback)
-        return _write(task, run, out_dir, partial, stage)
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
+        return _write(task, run, rd, stage)
 
 
 def write_run(task: Task, run: Optimization, out_dir: Path, force: bool = False) -> dict:
     """Validate an optimized task in MuJoCo and write its run directory; returns the report."""
-    out_dir = Path(out_dir)
-    _check_out_dir(out_dir, force)
-    partial = _begin(task, out_dir)
-    try:
-        return _write(task, run, out_dir, partial)
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
+    with RunDirectory(out_dir, force, about=f"mjtraj run of {task.file}") as rd:
+        return _write(task, run, rd)
 
 
-def _write(task: Task, run: Optimization, out_dir: Path, tmp: Path, stage=None) -> dict:
+def _write(task: Task, run: Optimization, rd: RunDirectory, stage=None) -> dict:
     stage = stage or (lambda text: None)
+    tmp = rd.path
     robot = run.formulation.robot
     summary = {"task": task.name, "phase": task.phase, "optimization": run.summary()}
     summary["optimization"]["constraint_violation_by_kind"] = run.verification.constraint_violation_by_kind
@@ -419,48 +364,71 @@ def _write(task: Task, run: Optimization, out_dir: Path, tmp: Path, stage=None) 
     (tmp / "solver.log").write_text("\n".join(run.result.log_lines()) + "\n")
     if task.recording.enabled:
         write_recording(tmp, stride=task.recording.stride)
-    (tmp / UNFINISHED).unlink()
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    os.replace(tmp, out_dir)
+    rd.commit(task.name)
     return summary
+
+
+_PLAN_KEYS = ("t", "q", "qd", "qdd", "u")
+
+
+def _read_run(run_dir: Path) -> tuple[Task, dict, dict[str, np.ndarray]]:
+    """A run directory's task, report and plan, each checked: one line naming the file if not."""
+    if not is_run_directory(run_dir):
+        raise MjtrajError(f"{run_dir} is not a run directory made by mjtraj run (it has no {MARKER} marker)")
+    for name in ("task.toml", "trajectory.npz", "report.json"):
+        if not (run_dir / name).is_file():
+            raise MjtrajError(f"{run_dir} is not a complete run directory: {name} is missing")
+    task = load_task(run_dir / "task.toml")
+    path = run_dir / "report.json"
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise MjtrajError(f"{path}: not valid JSON: {exc}") from None
+    except OSError as exc:
+        raise MjtrajError(f"{path}: cannot be read: {exc.strerror}") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("optimization"), dict):
+        raise MjtrajError(f"{path}: not a report of mjtraj run (no optimization block)")
+    path = run_dir / "trajectory.npz"
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise MjtrajError(f"{path}: cannot be read: {exc}") from None
+    missing = [k for k in _PLAN_KEYS if k not in arrays]
+    if missing:
+        raise MjtrajError(f"{path}: not a plan: {', '.join(missing)} missing")
+    size = arrays["t"].shape[:1]
+    for key in _PLAN_KEYS[1:]:
+        if arrays[key].ndim != 2 or arrays[key].shape[:1] != size:
+            raise MjtrajError(f"{path}: {key} has shape {arrays[key].shape}, not ({size[0]}, n) like t")
+    return task, summary, arrays
 
 
 def validate_run(run_dir: Path, **overrides) -> dict:
     """Simulate the plan of a run directory again (``overrides``: controller, timestep, mu, hold)
-    and replace its validation: the report's block, report.md, simulation.npz and the recording."""
+    and replace its validation: the report's block, report.md, simulation.npz and the recording.
+    Each file is written whole beside the old one before it replaces it, under the run lock."""
     run_dir = Path(run_dir)
-    for name in ("task.toml", "trajectory.npz", "report.json"):
-        if not (run_dir / name).is_file():
-            raise MjtrajError(f"{run_dir} is not a run directory: {name} is missing")
-    task = load_task(run_dir / "task.toml")
-    try:
-        summary = json.loads((run_dir / "report.json").read_text())
-    except json.JSONDecodeError as exc:
-        raise MjtrajError(f"{run_dir / 'report.json'}: not valid JSON: {exc}") from None
-    try:
-        with np.load(run_dir / "trajectory.npz") as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as exc:
-        raise MjtrajError(f"{run_dir / 'trajectory.npz'}: cannot be read: {exc}") from None
-    summary["validation"], result = validate_plan(task_robot(task), arrays, task.validation, **overrides)
-    files = {"report.json": json.dumps(summary, indent=2) + "\n", "report.md": report_markdown(task, summary)}
-    written = []
-    try:
-        if result is not None:
-            path = run_dir / f".simulation.npz.partial-{os.getpid()}.npz"
-            np.savez(path, **simulation_arrays(result))
-            written.append((path, run_dir / "simulation.npz"))
-        for name, text in files.items():
-            path = run_dir / f".{name}.partial-{os.getpid()}"
-            path.write_text(text)
-            written.append((path, run_dir / name))
-    except BaseException:
-        for path, _ in written:
-            path.unlink(missing_ok=True)
-        raise
-    for path, target in written:
-        os.replace(path, target)
-    if task.recording.enabled:
-        write_recording(run_dir, stride=task.recording.stride)
+    task, summary, arrays = _read_run(run_dir)
+    with RunLock(run_dir):
+        summary["validation"], result = validate_plan(task_robot(task), arrays, task.validation, **overrides)
+        files = {"report.json": json.dumps(summary, indent=2) + "\n", "report.md": report_markdown(task, summary)}
+        written = []
+        try:
+            if result is not None:
+                path = run_dir / f".simulation.npz.partial-{os.getpid()}.npz"
+                np.savez(path, **simulation_arrays(result))
+                written.append((path, run_dir / "simulation.npz"))
+            for name, text in files.items():
+                path = run_dir / f".{name}.partial-{os.getpid()}"
+                path.write_text(text)
+                written.append((path, run_dir / name))
+        except BaseException:
+            for path, _ in written:
+                path.unlink(missing_ok=True)
+            raise
+        for path, target in written:
+            os.replace(path, target)
+        if task.recording.enabled:
+            write_recording(run_dir, stride=task.recording.stride)
     return summary

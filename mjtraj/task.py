@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from mjtraj.errors import TaskError
+from mjtraj.rundir import name_problem
 
 PHASES = (
     "line_path",
@@ -343,6 +344,9 @@ def load_task(path: str | Path) -> Task:
         if key not in head:
             raise TaskError(f"{path}: task.{key}: missing")
         _check(head[key], str, f"{path}: task.{key}")
+    problem = name_problem(head["name"])
+    if problem:
+        raise TaskError(f"{path}: task.name: {problem}")
     phase = head["phase"]
     if phase not in PHASES:
         raise TaskError(f"{path}: task.phase: unknown phase {phase!r}; phases: {', '.join(PHASES)}")

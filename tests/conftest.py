@@ -50,3 +50,33 @@ def shipped_run():
         return runs[name]
 
     return get
+
+
+def write_task(
+    folder: Path, base: str = "planar_double_support", text: str | None = None, filename: str = "task.toml", **keys
+) -> Path:
+    """A copy of the shipped task ``base`` in ``folder`` (never in tasks/), its model path made
+    absolute; ``keys`` replace the first line that sets each key (``name="x"`` → ``name = "x"``),
+    values written as TOML (strings quoted, lists as lists)."""
+    import json
+
+    source = ROOT / "tasks" / f"{base}.toml"
+    lines = (text if text is not None else source.read_text()).splitlines()
+    keys.setdefault("model", str((source.parent / _key(lines, "model")).resolve()))
+    for key, value in keys.items():
+        toml = json.dumps(value) if isinstance(value, str | list) else repr(value).lower()
+        for i, line in enumerate(lines):
+            if line.split("=", 1)[0].strip() == key:
+                lines[i] = f"{key} = {toml}"
+                break
+        else:
+            raise KeyError(f"{source} sets no {key}")
+    path = folder / filename
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _key(lines: list[str], key: str) -> str:
+    import tomllib
+
+    return tomllib.loads("\n".join(line for line in lines if line.split("=", 1)[0].strip() == key))[key]

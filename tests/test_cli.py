@@ -116,6 +116,7 @@ def test_run_writes_the_run_directory(tmp_path):
         proc = _run("run", str(task), "-o", str(out), "-q")
         assert proc.returncode == 0, proc.stderr
         assert sorted(p.name for p in out.iterdir()) == [
+            ".mjtraj-run",
             "recording.rrd",
             "report.json",
             "report.md",
@@ -212,7 +213,7 @@ def test_validate_errors_are_one_line(tmp_path):
     (tmp_path / "notarun").mkdir()
     for args, expect in (
         (["validate", str(tmp_path / "missing")], "does not exist"),
-        (["validate", str(tmp_path / "notarun")], "is not a run directory: task.toml is missing"),
+        (["validate", str(tmp_path / "notarun")], "is not a run directory made by mjtraj run"),
         (["validate", str(tmp_path / "notarun"), "--timestep", "-1"], "must be positive"),
         (["validate", str(tmp_path / "notarun"), "--controller", "lqr"], "invalid choice"),
     ):
