@@ -7,12 +7,14 @@ A user's mistake (bad task file, unknown name, bad option) prints one line and e
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import signal
 import sys
 from pathlib import Path
 
 from mjtraj.errors import MjtrajError
-from mjtraj.task import CONTROLLERS
+from mjtraj.task import CONTROLLERS, PHASES_MAX
 
 
 def _phases(text: str) -> list[int]:
@@ -28,8 +30,8 @@ def _phases(text: str) -> list[int]:
             out.extend(range(lo_i, hi_i + 1))
         else:
             out.append(int(part))
-    if any(n < 1 for n in out):
-        raise ValueError("every N must be at least 1")
+    if any(n < 1 or n > PHASES_MAX for n in out):
+        raise ValueError(f"every N must be from 1 to {PHASES_MAX}")
     return out
 
 
@@ -41,8 +43,15 @@ def _phases_arg(text: str) -> list[int]:
 
 
 def _writable(path: Path, option: str) -> Path:
+    """An output file the user named: its folder exists, and it is not a directory or special file."""
     if not path.parent.is_dir():
         raise MjtrajError(f"{option} {path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise MjtrajError(f"{option} {path}: is a directory; name a file")
+    if path.exists() and not path.is_file():
+        raise MjtrajError(f"{option} {path}: is not a regular file")
+    if not os.access(path.parent, os.W_OK):
+        raise MjtrajError(f"{option} {path}: folder {path.parent} is not writable")
     return path
 
 
@@ -170,6 +179,25 @@ def cmd_check(args) -> int:
     return 0
 
 
+def cmd_schema(args) -> int:
+    from mjtraj.task import schema_json
+
+    text = schema_json()
+    if not args.output:
+        sys.stdout.write(text)
+        return 0
+    path = _writable(Path(args.output), "-o")
+    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise MjtrajError(f"-o {path}: cannot be written: {exc.strerror}") from None
+    print(f"wrote the JSON Schema of task files to {path}", file=sys.stderr)
+    return 0
+
+
 def cmd_list(args) -> int:
     from mjtraj.task import load_task
 
@@ -218,34 +246,46 @@ def cmd_view(args) -> int:
     return view(Path(args.run_dir), web=args.web, connect=args.connect)
 
 
-def _number(kind, low: float, strict: bool):
-    """An argparse type: an int or float above ``low`` (or at least ``low`` if not ``strict``)."""
+def _number(kind, low: float, strict: bool, high: float):
+    """An argparse type: a finite int or float above ``low`` (or at least ``low`` if not
+    ``strict``) and at most ``high``."""
 
     def parse(text: str):
         try:
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if kind is int else 'a number'}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text} must be a finite number")
         if value < low or (strict and value == low):
             bound = "positive" if strict and low == 0 else f"at least {low:g}" if kind is int else f"≥ {low:g}"
             raise argparse.ArgumentTypeError(f"{text} must be {bound}")
+        if value > high:
+            raise argparse.ArgumentTypeError(f"{text} must be at most {high:g}")
         return value
 
     return parse
 
 
-_positive_int, _positive_float, _nonnegative_float = (
-    _number(int, 1, False),
-    _number(float, 0, True),
-    _number(float, 0, False),
-)
+# the same ranges as the task file's keys (mjtraj.task)
+_jobs = _number(int, 1, False, 256)
+_timestep = _number(float, 0, True, 0.1)
+_mu = _number(float, 0, True, 10.0)
+_hold = _number(float, 0, False, 3600.0)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (``mjtraj run: error: ...``, exit 2), not usage and error."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="mjtraj", description="Trajectory optimization of fixed-contact phases (reduced-parameter method)."
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     p = sub.add_parser(
         "compare",
         help="both formulations (reduced, full) for each number of phases N",
@@ -274,7 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--output",
         help="run directory (default: runs/TASK_NAME); with several tasks, the folder of their run directories",
     )
-    p.add_argument("-j", "--jobs", type=_positive_int, default=1, help="tasks run at once, one process each")
+    p.add_argument("-j", "--jobs", type=_jobs, default=1, help="tasks run at once, one process each")
     p.add_argument("--force", action="store_true", help="replace existing run directories")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=cmd_run)
@@ -286,6 +326,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("tasks", nargs="+", metavar="TASK", help="task file(s) (TOML)")
     p.set_defaults(func=cmd_check)
+    p = sub.add_parser(
+        "schema",
+        help="write the JSON Schema of task files",
+        description="Write the JSON Schema of task files (draft 2020-12) to stdout or a file, for editors that "
+        "validate and complete TOML (taplo, Even Better TOML). mjtraj check does every check the schema does, "
+        "and those that depend on the model.",
+    )
+    p.add_argument("-o", "--output", help="write it to this file instead of stdout")
+    p.set_defaults(func=cmd_schema)
     p = sub.add_parser("list", help="the shipped tasks, one line each", description="The shipped tasks, one line each.")
     p.set_defaults(func=cmd_list)
     p = sub.add_parser(
@@ -297,9 +346,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("run_dir", help="run directory written by mjtraj run")
     p.add_argument("--controller", choices=CONTROLLERS, help="qp: whole-body QP; pd: planned torques + joint PD")
-    p.add_argument("--timestep", type=_positive_float, help="simulation step, s (default 0.001)")
-    p.add_argument("--mu", type=_positive_float, help="floor friction (default: the planner's)")
-    p.add_argument("--hold", type=_nonnegative_float, help="seconds simulated after the plan's end")
+    p.add_argument("--timestep", type=_timestep, help="simulation step, s (default 0.001)")
+    p.add_argument("--mu", type=_mu, help="floor friction (default: the planner's)")
+    p.add_argument("--hold", type=_hold, help="seconds simulated after the plan's end")
     p.set_defaults(func=cmd_validate)
     p = sub.add_parser(
         "view",

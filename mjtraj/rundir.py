@@ -80,7 +80,8 @@ def check_target(target: Path, force: bool) -> None:
     """Raise RunDirectoryError unless a run may write ``target``: a new directory in an existing,
     writable folder, or with ``force`` a run directory that mjtraj made."""
     target = Path(target)
-    if target.name in ("", ".", "..") or target.resolve() in (Path.cwd().resolve(), *Path.cwd().resolve().parents):
+    here = Path(os.path.realpath(Path.cwd()))
+    if target.name in ("", ".", "..") or Path(os.path.realpath(target)) in (here, *here.parents):
         raise RunDirectoryError(
             f"run directory {target} is the current directory or one of its parents; name a new folder"
         )

@@ -1,7 +1,11 @@
-"""Task files: TOML data parsed into frozen dataclasses; unknown keys and wrong types rejected.
+"""Task files: TOML data parsed into frozen dataclasses checked by pydantic (`schema()`: the JSON
+Schema of the same fields, for editors).
 
 A task names a model, a phase and how to discretize and solve it. Paths are relative to the task
-file. Every error names the file, the key and what is wrong, in one line (TaskError).
+file. Every number is finite and inside its key's range, every vector has its length, no key is
+unknown, the model is a regular file and the whole task fits in memory (memory_estimate), all
+checked before anything is built. Every error names the file, the key and what is wrong, in one
+line (TaskError).
 
     [task]            name, model, phase ("line_path" | "double_support" | "single_support"), description
     line_path:
@@ -41,13 +45,22 @@ file. Every error names the file, the key and what is wrong, in one line (TaskEr
 
 from __future__ import annotations
 
+import json
+import math
+import os
+import stat
 import tomllib
-from dataclasses import dataclass, fields
+import typing
+from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+import pydantic
+from pydantic import ConfigDict, Field
+from pydantic.dataclasses import dataclass as checked
 
 from mjtraj.errors import TaskError
-from mjtraj.rundir import name_problem
+from mjtraj.rundir import NAME_LIMIT, name_problem
 
 PHASES = (
     "line_path",
@@ -61,139 +74,172 @@ PHASES = (
 FORMULATIONS = ("reduced", "full")
 SOLVERS = ("sqp", "slsqp")
 CONTROLLERS = ("qp", "pd")
+HESSIANS = ("auto", "colored", "bfgs")
+
+# Every section is a frozen dataclass checked by pydantic when it is made (from a task file or in
+# code): strict types (no "1" for 1, no true for 1), no NaN or ±inf, no unknown key, and each
+# number inside a range wide enough for any walking robot and narrow enough that nothing
+# overflows. The JSON Schema of task files (`mjtraj schema`) comes from the same fields.
+_CONFIG = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+LENGTH_MAX = 100.0  # m, any position or distance in a task
+TIME_MAX = 1e4  # s
+PHASES_MAX = 200  # N of one phase
 
 
-@dataclass(frozen=True)
+def _number(low=None, high=None, *, above=None, unit="", doc=""):
+    """A float field's type: at least ``low`` (or above ``above``), at most ``high``; ``unit`` goes
+    into error messages, ``doc`` into the schema."""
+    return Annotated[float, Field(ge=low, gt=above, le=high, description=doc, json_schema_extra={"unit": unit})]
+
+
+def _count(high: int, doc: str = "", low: int = 1):
+    return Annotated[int, Field(ge=low, le=high, description=doc)]
+
+
+Position = _number(-LENGTH_MAX, LENGTH_MAX, unit=" m")
+Angle = _number(-2 * math.pi, 2 * math.pi, unit=" rad")
+Distance = _number(above=0, high=LENGTH_MAX, unit=" m")
+Clearance = _number(0, 10.0, unit=" m", doc="least height of the swing sole at mid-step, m (obstacle (4))")
+Epsilon = _number(above=0, high=1.0, unit=" m", doc="margin of the existence condition (23), m")
+Duration = _number(above=0, high=TIME_MAX, unit=" s")
+Bound = _number(0, 1e9)
+Text = Annotated[str, Field(max_length=500)]
+Name = Annotated[str, Field(min_length=1, max_length=200)]
+Pose3 = tuple[Position, Position, Angle]
+Pose6 = tuple[Position, Position, Position, Angle, Angle, Angle]
+
+
+@checked(frozen=True, config=_CONFIG)
 class LinePathSpec:
     """The held point and its line, (26)-(27)."""
 
-    site: str
-    x: float  # m
-    z_start: float  # m
-    z_end: float  # m
-    elbow: str = "positive"  # sign of θ2 on the inverse geometric model's branch
-    epsilon: float = 1e-3  # margin of (23), m
+    site: Name
+    x: Position  # m
+    z_start: Position  # m
+    z_end: Position  # m
+    elbow: Literal["positive", "negative"] = "positive"  # sign of θ2 on the inverse geometric model's branch
+    epsilon: Epsilon = 1e-3  # margin of (23), m
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class ContactSpec:
     """Friction and unilaterality of the fixed feet (6); ε of the legs' existence (23)."""
 
-    mu: float = -1.0  # Coulomb μ; -1: the model's numeric "friction"
-    f_min: float = 10.0  # N, least normal force at a heel or toe in contact
-    epsilon: float = 1e-3  # m
+    mu: _number(-1.0, 10.0, doc="Coulomb μ; -1: the model's numeric friction") = -1.0
+    f_min: _number(0, 1e5, unit=" N", doc="least normal force at a sole point in contact, N") = 10.0
+    epsilon: Epsilon = 1e-3  # m
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class PelvisSpec:
-    start: tuple[float, float, float]  # x (m), z (m), pitch (rad) at t = 0, at rest
-    end: tuple[float, float, float]
+    start: Pose3  # x (m), z (m), pitch (rad) at t = 0, at rest
+    end: Pose3
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class FeetSpec:
-    left_x: float  # ankle x of the left foot, flat on the floor (m)
-    right_x: float
+    left_x: Position  # ankle x of the left foot, flat on the floor (m)
+    right_x: Position
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class HumanoidFeetSpec:
-    left: tuple[float, float]  # ankle (x, y) of the left foot, flat on the floor, pointing +x (m)
-    right: tuple[float, float]
+    left: tuple[Position, Position]  # ankle (x, y) of the left foot, flat on the floor, pointing +x (m)
+    right: tuple[Position, Position]
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class HumanoidPelvisSpec:
-    start: tuple[float, float, float, float, float, float]  # x, y, z (m), roll, pitch, yaw (rad), at rest
-    end: tuple[float, float, float, float, float, float]
+    start: Pose6  # x, y, z (m), roll, pitch, yaw (rad), at rest
+    end: Pose6
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class StanceSpec:
-    foot: str  # "l" or "r"
-    x: float  # its ankle x (m)
+    foot: Literal["l", "r"]
+    x: Position  # its ankle x (m)
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class HumanoidStanceSpec:
-    foot: str  # "l" or "r"
-    ankle: tuple[float, float]  # its ankle (x, y), m
+    foot: Literal["l", "r"]
+    ankle: tuple[Position, Position]  # its ankle (x, y), m
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class HumanoidSwingSpec:
-    start: tuple[float, float]  # swing ankle (x, y) at lift-off, m
-    step: float  # m, forward in x
-    clearance: float = 0.04  # m, least height of the sole corners at mid-step (obstacle (4))
+    start: tuple[Position, Position]  # swing ankle (x, y) at lift-off, m
+    step: _number(above=0, high=LENGTH_MAX, unit=" m", doc="m, forward in x")
+    clearance: Clearance = 0.04  # m, least height of the sole corners at mid-step (obstacle (4))
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class SwingSpec:
-    start_x: float  # swing ankle x at lift-off (m)
-    step: float  # m, forward
-    clearance: float = 0.05  # m, least height of heel and toe at mid-step (obstacle (4))
+    start_x: Position  # swing ankle x at lift-off (m)
+    step: _number(-LENGTH_MAX, LENGTH_MAX, unit=" m", doc="m, forward; not 0")
+    clearance: Clearance = 0.05  # m, least height of heel and toe at mid-step (obstacle (4))
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class WalkSpec:
     """A walking cycle of fixed-contact phases (mjtraj.phases.walk)."""
 
-    step: float  # m, how far each foot lands ahead of the other
-    speed: float  # m/s, mean: a step lasts step / speed
-    steps: int = 1  # 1: half cycle (DS, SS), its mirror image the next step; 2: full cycle
+    step: Distance  # m, how far each foot lands ahead of the other
+    speed: _number(above=0, high=20.0, unit=" m/s", doc="mean speed, m/s: a step lasts step / speed")
+    steps: _count(2, "1: half cycle (DS, SS), its mirror image the next step; 2: full cycle") = 1
     periodic: bool = True  # the end state is the start state moved on by the stride
-    clearance: float = 0.05  # m, least height of the swing heel and toe at mid-step (obstacle (4))
-    height: float = 0.6  # m, pelvis height of the initial guess
-    double_support_fraction: float = 0.25  # of a step's time, initial guess
-    double_support_fraction_bounds: tuple[float, float] = (0.1, 0.5)
-    double_support_phases: int = 4  # N of each double support
-    single_support_phases: int = 6  # N of each single support
-    simulated_cycles: int = 2  # cycles (two steps each) tracked in MuJoCo
+    clearance: Clearance = 0.05  # m, least height of the swing heel and toe at mid-step (obstacle (4))
+    height: Distance = 0.6  # m, pelvis height of the initial guess
+    double_support_fraction: _number(above=0, high=1.0, doc="of a step's time, initial guess") = 0.25
+    double_support_fraction_bounds: tuple[_number(0, 1.0), _number(0, 1.0)] = (0.1, 0.5)
+    double_support_phases: _count(100, "N of each double support") = 4
+    single_support_phases: _count(100, "N of each single support") = 6
+    simulated_cycles: _count(1000, "cycles (two steps each) tracked in MuJoCo") = 2
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class Discretization:
-    phases: int = 10  # N
-    samples_per_phase: int = 8  # constraint and quadrature samples per phase
-    final_time_initial: float = 1.0  # t_f of the quintic initial guess, s
-    final_time_bounds: tuple[float, float] = (0.05, 20.0)  # s
+    phases: _count(PHASES_MAX, "N, equal phases of the quintic spline (10)") = 10
+    samples_per_phase: _count(100, "constraint and quadrature samples per phase") = 8
+    final_time_initial: Duration = 1.0  # t_f of the quintic initial guess, s
+    final_time_bounds: tuple[Duration, Duration] = (0.05, 20.0)  # s
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class Criterion:
-    kind: str = "energy"  # (28)
-    smoothing: float = 0.01  # δ of the smoothed max, W
+    kind: Literal["energy"] = "energy"  # (28)
+    smoothing: _number(0, 1e4, unit=" W", doc="δ of the smoothed max of (28), W") = 0.01
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class Optimization:
-    formulation: str = "reduced"
-    solver: str = "sqp"
-    max_iterations: int = 300
-    tolerance: float = 1e-9
-    hessian: str = "auto"  # "colored", "bfgs" or "auto" (colored where the problem has knot colors)
+    formulation: Literal["reduced", "full"] = "reduced"
+    solver: Literal["sqp", "slsqp"] = "sqp"
+    max_iterations: _count(100_000) = 300
+    tolerance: _number(above=0, high=1.0, doc="stationarity tolerance of the SQP") = 1e-9
+    hessian: Literal["auto", "colored", "bfgs"] = "auto"  # "auto": colored where the problem has knot colors
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class ValidationSpec:
-    """How the plan is checked in MuJoCo (DESIGN §6) and the bound each metric must stay under."""
+    """How the plan is checked in MuJoCo (docs: validation) and the bound each metric must stay under."""
 
-    controller: str = "qp"  # "qp": whole-body inverse-dynamics QP; "pd": planned torques + joint PD
-    timestep: float = 0.001  # s
-    mu: float = -1.0  # floor μ; -1: the planner's (another value tests the plan on another floor)
-    hold: float = 0.0  # s simulated after the plan's end, at its final reference
-    contact_force_rms_error: float = 0.05  # of m g
-    friction_usage_max_planned: float = 1.0
-    friction_usage_max_simulated: float = 1.0
-    cop_error_max: float = 0.03  # m
-    slip_max: float = 0.002  # m
-    unplanned_liftoff_time: float = 0.01  # s
-    unplanned_contact_time: float = 0.02  # s
-    energy_relative_error: float = 0.05
-    tracking_rms: float = 0.01  # rad
-    base_position_error_max: float = 0.01  # m
-    base_orientation_error_max: float = 0.05  # rad
-    torque_saturation_fraction: float = 0.01
+    controller: Literal["qp", "pd"] = "qp"  # "qp": whole-body inverse-dynamics QP; "pd": planned torques + joint PD
+    timestep: _number(above=0, high=0.1, unit=" s", doc="simulation step, s") = 0.001
+    mu: _number(-1.0, 10.0, doc="floor μ; -1: the planner's") = -1.0
+    hold: _number(0, 3600.0, unit=" s", doc="s simulated after the plan's end") = 0.0
+    contact_force_rms_error: Bound = 0.05  # of m g
+    friction_usage_max_planned: Bound = 1.0
+    friction_usage_max_simulated: Bound = 1.0
+    cop_error_max: Bound = 0.03  # m
+    slip_max: Bound = 0.002  # m
+    unplanned_liftoff_time: Bound = 0.01  # s
+    unplanned_contact_time: Bound = 0.02  # s
+    energy_relative_error: Bound = 0.05
+    tracking_rms: Bound = 0.01  # rad
+    base_position_error_max: Bound = 0.01  # m
+    base_orientation_error_max: Bound = 0.05  # rad
+    torque_saturation_fraction: Bound = 0.01
 
     @property
     def thresholds(self) -> dict[str, float]:
@@ -202,12 +248,22 @@ class ValidationSpec:
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in options}
 
 
-@dataclass(frozen=True)
+@checked(frozen=True, config=_CONFIG)
 class RecordingSpec:
     """The Rerun recording of a run (recording.rrd)."""
 
     enabled: bool = True
-    stride: int = 1  # log every stride-th simulated step (1: every step)
+    stride: _count(1_000_000, "log every stride-th simulated step (1: every step)") = 1
+
+
+@checked(frozen=True, config=_CONFIG)
+class TaskHead:
+    """The [task] section."""
+
+    name: Annotated[str, Field(max_length=NAME_LIMIT, pattern=r"^[^\W_][\w.+-]*$", description="run name")]
+    model: Annotated[str, Field(min_length=1, max_length=4096, description="MJCF file, relative to the task file")]
+    phase: Literal[PHASES]
+    description: Text = ""  # one line, shown by mjtraj list
 
 
 @dataclass(frozen=True)
@@ -254,112 +310,208 @@ PHASE_SECTIONS = {
         "swing": HumanoidSwingSpec,
     },
 }
-
-
-def _type_name(t) -> str:
-    return {
-        int: "an integer",
-        float: "a number",
-        str: "a string",
-        bool: "true or false",
-        tuple: "a list of two numbers",
-        "tuple3": "a list of three numbers",
-        "tuple6": "a list of six numbers",
-    }.get(t, str(t))
-
-
-def _check(value: Any, kind: type, where: str):
-    if kind is float and isinstance(value, int | float) and not isinstance(value, bool):
-        return float(value)
-    if kind is int and isinstance(value, int) and not isinstance(value, bool):
-        return value
-    if kind is str and isinstance(value, str):
-        return value
-    if kind is bool and isinstance(value, bool):
-        return value
-    size = {tuple: 2, "tuple3": 3, "tuple6": 6}.get(kind)
-    numbers = isinstance(value, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-    if size and numbers and len(value) == size:
-        return tuple(float(v) for v in value)
-    raise TaskError(f"{where}: must be {_type_name(kind)}, got {value!r}")
-
-
-_KINDS = {
-    "float": float,
-    "int": int,
-    "str": str,
-    "bool": bool,
-    "tuple[float, float]": tuple,
-    "tuple[float, float, float]": "tuple3",
-    "tuple[float, float, float, float, float, float]": "tuple6",
+COMMON_SECTIONS = {
+    "discretization": Discretization,
+    "criterion": Criterion,
+    "optimization": Optimization,
+    "validation": ValidationSpec,
+    "recording": RecordingSpec,
 }
+# what a list of choices is called in an error message
+_CHOICES = {"formulation": "formulations", "solver": "solvers", "controller": "controllers", "kind": "criteria"}
+_WORDS = {2: "two", 3: "three", 6: "six"}
 
 
 def _required(cls) -> tuple[str, ...]:
-    from dataclasses import MISSING
-
     return tuple(f.name for f in fields(cls) if f.default is MISSING)
 
 
-def _section(cls, table: Any, where: str, required: tuple[str, ...] | None = None):
-    required = _required(cls) if required is None else required
+def _tuples(value: Any) -> Any:
+    """TOML arrays as tuples (the sections' vectors are tuples)."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def _field_meta(cls, name: str) -> tuple[Any, str]:
+    """A field's annotation and the unit its error messages carry."""
+    info = cls.__pydantic_fields__.get(name)
+    if info is None:
+        return None, ""
+    extra = info.json_schema_extra
+    return info.annotation, extra.get("unit", "") if isinstance(extra, dict) else ""
+
+
+def _message(cls, error: dict, where: str) -> str:
+    """One pydantic error as mjtraj says it: ``where.key: what is wrong, got value``."""
+    loc = [str(part) for part in error["loc"]]
+    key = loc[0] if loc else ""
+    name = f"{where}.{key}" + "".join(f"[{i}]" for i in loc[1:])
+    kind, ctx, value = error["type"], error.get("ctx") or {}, error.get("input")
+    annotation, unit = _field_meta(cls, key)
+    size = len(typing.get_args(annotation)) if typing.get_origin(annotation) is tuple else 0
+    if kind == "unexpected_keyword_argument":
+        return (
+            f"{where}.{key}: unknown key; keys of [{where.split(': ')[-1]}]: {', '.join(f.name for f in fields(cls))}"
+        )
+    if size and (kind in ("tuple_type", "too_short", "too_long") or (kind == "missing" and len(loc) == 2)):
+        got = f", got {_shown(value)}" if kind != "missing" else ""
+        return f"{where}.{key}: must be a list of {_WORDS.get(size, size)} numbers{got}"
+    if kind == "missing":
+        return f"{name}: missing"
+    if kind == "finite_number":
+        return f"{name}: must be a finite number, got {_shown(value)}"
+    if kind in ("float_type", "float_parsing"):
+        return f"{name}: must be a number, got {_shown(value)}"
+    if kind in ("int_type", "int_from_float", "int_parsing"):
+        return f"{name}: must be an integer, got {_shown(value)}"
+    if kind == "bool_type":
+        return f"{name}: must be true or false, got {_shown(value)}"
+    if kind == "string_type":
+        return f"{name}: must be a string, got {_shown(value)}"
+    if kind == "literal_error":
+        choices = ", ".join(str(c) for c in typing.get_args(annotation))
+        return f"{name}: {value!r} is not a choice; {_CHOICES.get(key, 'choices')}: {choices}"
+    if kind == "greater_than":
+        above = "positive" if ctx["gt"] == 0 else f"above {ctx['gt']:g}{unit}"
+        return f"{name}: must be {above}, got {_shown(value)}"
+    if kind == "greater_than_equal":
+        low = ctx["ge"]
+        if isinstance(value, int) and not isinstance(value, float):
+            return f"{name}: must be at least {low:g}, got {value}"
+        return f"{name}: must be ≥ {low:g}{unit}, got {_shown(value)}"
+    if kind == "less_than_equal":
+        return f"{name}: must be at most {ctx['le']:g}{unit}, got {_shown(value)}"
+    if kind == "string_too_long":
+        return f"{name}: at most {ctx['max_length']} characters, got {len(value)}"
+    if kind == "string_too_short":
+        return f"{name}: must not be empty"
+    return f"{name}: {error['msg']}, got {_shown(value)}"
+
+
+def _shown(value: Any) -> str:
+    text = repr(list(value) if isinstance(value, tuple) else value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _make(cls, table: Any, where: str):
+    """A section made from its TOML table; TaskError naming the key if it is not one."""
     if not isinstance(table, dict):
         raise TaskError(f"{where}: must be a table")
-    names = [f.name for f in fields(cls)]
-    for key in table:
-        if key not in names:
-            raise TaskError(f"{where}.{key}: unknown key; keys of [{where.split(': ')[-1]}]: {', '.join(names)}")
-    for key in required:
-        if key not in table:
-            raise TaskError(f"{where}.{key}: missing")
-    values = {}
-    for f in fields(cls):
-        if f.name in table:
-            values[f.name] = _check(table[f.name], _KINDS[f.type], f"{where}.{f.name}")
-    return cls(**values)
+    try:
+        return cls(**{k: _tuples(v) for k, v in table.items()})
+    except pydantic.ValidationError as exc:
+        raise TaskError(_message(cls, exc.errors()[0], where)) from None
 
 
-def _positive(value: float, where: str) -> None:
-    if not value > 0:
-        raise TaskError(f"{where}: must be positive, got {value}")
+def _section(cls, table: Any, where: str, required: tuple[str, ...] | None = None):
+    if isinstance(table, dict):
+        names = [f.name for f in fields(cls)]
+        for key in table:  # unknown keys first: a misspelt key is the likeliest mistake
+            if key not in names:
+                raise TaskError(f"{where}.{key}: unknown key; keys of [{where.split(': ')[-1]}]: {', '.join(names)}")
+    return _make(cls, table, where)
+
+
+def read_text(path: Path, what: str) -> str:
+    """A file's text, UTF-8; TaskError in one line naming the file when it is not a regular,
+    readable UTF-8 file (a directory, fifo or device is said to be one, not "missing")."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise TaskError(f"{what} {path} does not exist") from None
+    except OSError as exc:
+        raise TaskError(f"{what} {path}: {exc.strerror}") from None
+    if stat.S_ISDIR(mode):
+        raise TaskError(f"{what} {path} is a directory, not a file")
+    if not stat.S_ISREG(mode):
+        raise TaskError(f"{what} {path} is not a regular file (a fifo, socket or device)")
+    try:
+        return path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise TaskError(f"{what} {path}: not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise TaskError(f"{what} {path}: cannot be read: {exc.strerror}") from None
+
+
+def regular_file(path: Path, where: str) -> Path:
+    """``path`` if it is a regular file; TaskError naming ``where`` if not."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise TaskError(f"{where}: file {path} does not exist") from None
+    except OSError as exc:
+        raise TaskError(f"{where}: file {path}: {exc.strerror}") from None
+    if not stat.S_ISREG(mode):
+        kind = "a directory" if stat.S_ISDIR(mode) else "not a regular file"
+        raise TaskError(f"{where}: {path} is {kind}")
+    return path
+
+
+MEMORY_LIMIT = 8 * 2**30  # bytes a task may ask for (the machine this runs on has 24 GiB)
+
+
+def memory_estimate(task: Task) -> dict[str, float]:
+    """Bytes the largest arrays of a run take, from the task alone (before anything is built):
+    the optimizer's dense constraint Jacobian and Hessian, and the simulation's per-step arrays.
+    Generous per-sample sizes (up to 40 coordinates a knot, 200 constraint rows a sample)."""
+    d, w = task.discretization, task.walk
+    if w is not None:
+        segments = w.steps * 2
+        phases = w.steps * (w.double_support_phases + w.single_support_phases)
+        duration = w.simulated_cycles * 2 * w.step / w.speed
+    else:
+        segments, phases, duration = 1, d.phases, d.final_time_bounds[1]
+    params = (phases + segments) * 3 * 40
+    samples = phases * d.samples_per_phase * 10  # the dense verification grid is 10x the optimizer's
+    steps = (duration + task.validation.hold) / task.validation.timestep
+    return {
+        "optimizer": 8.0 * (samples * 200 * params + 3 * params**2),
+        "simulation": 8.0 * steps * 400,
+    }
+
+
+def _check_size(task: Task, path: Path) -> None:
+    need = memory_estimate(task)
+    if sum(need.values()) > MEMORY_LIMIT:
+        part = max(need, key=need.get)
+        keys = (
+            "validation.timestep, validation.hold, walk.simulated_cycles"
+            if part == "simulation"
+            else "discretization.phases, discretization.samples_per_phase, walk.*_phases"
+        )
+        raise TaskError(
+            f"{path}: the task needs about {sum(need.values()) / 2**30:.3g} GiB ({part} arrays), more than the "
+            f"{MEMORY_LIMIT / 2**30:g} GiB limit: make it smaller ({keys})"
+        )
 
 
 def load_task(path: str | Path) -> Task:
     """Read and check a task file; raises TaskError naming the key and the problem."""
     path = Path(path)
-    if not path.is_file():
-        raise TaskError(f"task file {path} does not exist")
+    text = read_text(path, "task file")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise TaskError(f"{path}: not valid TOML: {exc}") from None
     head = data.get("task")
     if not isinstance(head, dict):
         raise TaskError(f"{path}: [task]: missing (name, model, phase)")
-    for key in head:
-        if key not in ("name", "model", "phase", "description"):
-            raise TaskError(f"{path}: task.{key}: unknown key; keys of [task]: name, model, phase, description")
-    description = _check(head.get("description", ""), str, f"{path}: task.description")
     for key in ("name", "model", "phase"):
-        if key not in head:
-            raise TaskError(f"{path}: task.{key}: missing")
-        _check(head[key], str, f"{path}: task.{key}")
-    problem = name_problem(head["name"])
-    if problem:
-        raise TaskError(f"{path}: task.name: {problem}")
-    phase = head["phase"]
-    if phase not in PHASES:
-        raise TaskError(f"{path}: task.phase: unknown phase {phase!r}; phases: {', '.join(PHASES)}")
+        if key in head and not isinstance(head[key], str):
+            raise TaskError(f"{path}: task.{key}: must be a string, got {_shown(head[key])}")
+    if isinstance(head.get("name"), str) and name_problem(head["name"]):
+        raise TaskError(f"{path}: task.name: {name_problem(head['name'])}")
+    if isinstance(head.get("phase"), str) and head["phase"] not in PHASES:
+        raise TaskError(f"{path}: task.phase: unknown phase {head['phase']!r}; phases: {', '.join(PHASES)}")
+    head = _section(TaskHead, head, f"{path}: task")
+    phase = head.phase
     sections = PHASE_SECTIONS[phase]
-    allowed = {"task", "discretization", "criterion", "optimization", "validation", "recording", *sections}
+    allowed = {"task", *COMMON_SECTIONS, *sections}
     for key in data:
         if key not in allowed:
             raise TaskError(
                 f"{path}: [{key}]: unknown section for phase {phase}; sections: {', '.join(sorted(allowed))}"
             )
-    model = (path.parent / head["model"]).resolve()
-    if not model.is_file():
-        raise TaskError(f"{path}: task.model: file {model} does not exist")
+    model = regular_file(Path(os.path.abspath(path.parent / head.model)), f"{path}: task.model")
     specs = {}
     for name, cls in sections.items():
         if phase in ("walk", "humanoid_walk") and name == "pelvis":
@@ -377,11 +529,8 @@ def load_task(path: str | Path) -> Task:
                     "walk.single_support_phases, and its durations from walk.step / walk.speed"
                 )
     _check_specs(specs, path)
-    disc = _section(Discretization, data.get("discretization", {}), f"{path}: discretization")
-    if disc.phases < 1:
-        raise TaskError(f"{path}: discretization.phases: must be at least 1, got {disc.phases}")
-    if disc.samples_per_phase < 1:
-        raise TaskError(f"{path}: discretization.samples_per_phase: must be at least 1, got {disc.samples_per_phase}")
+    common = {name: _section(cls, data.get(name, {}), f"{path}: {name}") for name, cls in COMMON_SECTIONS.items()}
+    disc = common["discretization"]
     lo, hi = disc.final_time_bounds
     if not 0 < lo < hi:
         raise TaskError(f"{path}: discretization.final_time_bounds: need 0 < low < high, got [{lo}, {hi}]")
@@ -389,38 +538,69 @@ def load_task(path: str | Path) -> Task:
         raise TaskError(
             f"{path}: discretization.final_time_initial: {disc.final_time_initial} s is outside the bounds [{lo}, {hi}]"
         )
-    crit = _section(Criterion, data.get("criterion", {}), f"{path}: criterion")
-    if crit.kind != "energy":
-        raise TaskError(f"{path}: criterion.kind: unknown criterion {crit.kind!r}; criteria: energy")
-    if crit.smoothing < 0:
-        raise TaskError(f"{path}: criterion.smoothing: must be ≥ 0, got {crit.smoothing}")
-    opt = _section(Optimization, data.get("optimization", {}), f"{path}: optimization")
-    if opt.formulation not in FORMULATIONS:
-        raise TaskError(
-            f"{path}: optimization.formulation: {opt.formulation!r}; formulations: {', '.join(FORMULATIONS)}"
-        )
-    if opt.solver not in SOLVERS:
-        raise TaskError(f"{path}: optimization.solver: {opt.solver!r}; solvers: {', '.join(SOLVERS)}")
-    if opt.hessian not in ("auto", "colored", "bfgs"):
-        raise TaskError(f"{path}: optimization.hessian: {opt.hessian!r}; choices: auto, colored, bfgs")
-    if opt.max_iterations < 1:
-        raise TaskError(f"{path}: optimization.max_iterations: must be at least 1, got {opt.max_iterations}")
-    _positive(opt.tolerance, f"{path}: optimization.tolerance")
-    val = _section(ValidationSpec, data.get("validation", {}), f"{path}: validation")
-    if val.controller not in CONTROLLERS:
-        raise TaskError(f"{path}: validation.controller: {val.controller!r}; controllers: {', '.join(CONTROLLERS)}")
-    _positive(val.timestep, f"{path}: validation.timestep")
+    val = common["validation"]
     if val.mu != -1.0 and val.mu <= 0:
         raise TaskError(f"{path}: validation.mu: must be positive (or -1 for the planner's), got {val.mu}")
-    if val.hold < 0:
-        raise TaskError(f"{path}: validation.hold: must be ≥ 0 s, got {val.hold}")
-    for name, bound in val.thresholds.items():
-        if bound < 0:
-            raise TaskError(f"{path}: validation.{name}: a bound must be ≥ 0, got {bound}")
-    rec = _section(RecordingSpec, data.get("recording", {}), f"{path}: recording")
-    if rec.stride < 1:
-        raise TaskError(f"{path}: recording.stride: must be at least 1, got {rec.stride}")
-    return Task(head["name"], path, model, phase, disc, crit, opt, val, rec, description, **specs)
+    task = Task(
+        head.name,
+        path,
+        model,
+        phase,
+        disc,
+        common["criterion"],
+        common["optimization"],
+        val,
+        common["recording"],
+        head.description,
+        **specs,
+    )
+    _check_size(task, path)
+    return task
+
+
+def schema() -> dict:
+    """The JSON Schema of task files (draft 2020-12), for editors that validate and complete TOML
+    (taplo, Even Better TOML): every section and key with its type, range, default and meaning;
+    which sections each phase takes. Cross-key rules (reachability, bounds that depend on each
+    other) are mjtraj's own checks: `mjtraj check`."""
+    defs: dict[str, Any] = {}
+
+    def ref(cls) -> dict:
+        adapter = pydantic.TypeAdapter(cls)
+        out = adapter.json_schema(ref_template="#/$defs/{model}")
+        defs.update(out.pop("$defs", {}))
+        defs[cls.__name__] = out
+        return {"$ref": f"#/$defs/{cls.__name__}"}
+
+    properties = {"task": ref(TaskHead)} | {name: ref(cls) for name, cls in COMMON_SECTIONS.items()}
+    rules = []
+    for phase, sections in PHASE_SECTIONS.items():
+        own = {name: ref(cls) for name, cls in sections.items()}
+        required = [n for n, cls in sections.items() if _required(cls) and not (n == "pelvis" and "walk" in sections)]
+        rules.append(
+            {
+                "if": {"properties": {"task": {"properties": {"phase": {"const": phase}}}}},
+                "then": {
+                    "properties": properties | own,
+                    "required": ["task", *required],
+                    "additionalProperties": False,
+                },
+            }
+        )
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "mjtraj task file",
+        "description": "A fixed-contact phase or a walk to optimize and validate in MuJoCo (mjtraj run TASK.toml).",
+        "type": "object",
+        "required": ["task"],
+        "properties": {"task": properties["task"]},
+        "allOf": rules,
+        "$defs": defs,
+    }
+
+
+def schema_json() -> str:
+    return json.dumps(schema(), indent=2, ensure_ascii=False) + "\n"
 
 
 def _walk_pelvis(walk: WalkSpec, table, path: Path, cls) -> PelvisSpec | HumanoidPelvisSpec | None:
@@ -435,37 +615,10 @@ def _walk_pelvis(walk: WalkSpec, table, path: Path, cls) -> PelvisSpec | Humanoi
 
 
 def _check_specs(specs: dict, path: Path) -> None:
-    """Ranges of the phase sections' values (reachability is the phase's own check)."""
-    spec = specs.get("path")
-    if spec is not None:
-        if spec.elbow not in ("positive", "negative"):
-            raise TaskError(f'{path}: path.elbow: must be "positive" or "negative", got {spec.elbow!r}')
-        _positive(spec.epsilon, f"{path}: path.epsilon")
+    """What the sections' types cannot say (reachability is the phase's own check)."""
     contacts = specs.get("contacts")
-    if contacts is not None:
-        if contacts.mu != -1.0 and contacts.mu <= 0:
-            raise TaskError(f"{path}: contacts.mu: must be positive, got {contacts.mu}")
-        if contacts.f_min < 0:
-            raise TaskError(f"{path}: contacts.f_min: must be ≥ 0 N, got {contacts.f_min}")
-        _positive(contacts.epsilon, f"{path}: contacts.epsilon")
-    stance = specs.get("stance")
-    if stance is not None and stance.foot not in ("l", "r"):
-        raise TaskError(f'{path}: stance.foot: must be "l" or "r", got {stance.foot!r}')
-    walk = specs.get("walk")
-    if walk is not None:
-        _positive(walk.step, f"{path}: walk.step")
-        _positive(walk.speed, f"{path}: walk.speed")
-        _positive(walk.height, f"{path}: walk.height")
-        if walk.clearance < 0:
-            raise TaskError(f"{path}: walk.clearance: must be ≥ 0 m, got {walk.clearance}")
-        for key in ("double_support_phases", "single_support_phases", "simulated_cycles"):
-            if getattr(walk, key) < 1:
-                raise TaskError(f"{path}: walk.{key}: must be at least 1, got {getattr(walk, key)}")
+    if contacts is not None and contacts.mu != -1.0 and contacts.mu <= 0:
+        raise TaskError(f"{path}: contacts.mu: must be positive (or -1 for the model's), got {contacts.mu}")
     swing = specs.get("swing")
-    if swing is not None:
-        if swing.clearance < 0:
-            raise TaskError(f"{path}: swing.clearance: must be ≥ 0 m, got {swing.clearance}")
-        if swing.step == 0:
-            raise TaskError(f"{path}: swing.step: must not be 0 (a step goes somewhere)")
-        if isinstance(swing, HumanoidSwingSpec) and swing.step < 0:
-            raise TaskError(f"{path}: swing.step: the humanoid steps forward (positive x), got {swing.step}")
+    if swing is not None and swing.step == 0:
+        raise TaskError(f"{path}: swing.step: must not be 0 (a step goes somewhere)")

@@ -224,10 +224,10 @@ def test_validate_errors_are_one_line(tmp_path):
 @pytest.mark.parametrize(
     "extra,expect",
     [
-        ('\n[validation]\ncontroller = "lqr"\n', "validation.controller: 'lqr'; controllers: qp, pd"),
+        ('\n[validation]\ncontroller = "lqr"\n', "validation.controller: 'lqr' is not a choice; controllers: qp, pd"),
         ("\n[validation]\nslip = 0.1\n", "validation.slip: unknown key"),
         ("\n[validation]\ntimestep = 0\n", "validation.timestep: must be positive"),
-        ("\n[validation]\nslip_max = -1.0\n", "validation.slip_max: a bound must be ≥ 0"),
+        ("\n[validation]\nslip_max = -1.0\n", "validation.slip_max: must be ≥ 0"),
         ('\n[validation]\ntracking_rms = "small"\n', "validation.tracking_rms: must be a number"),
     ],
 )
