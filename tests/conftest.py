@@ -62,7 +62,9 @@ def write_task(
 
     source = ROOT / "tasks" / f"{base}.toml"
     lines = (text if text is not None else source.read_text()).splitlines()
-    keys.setdefault("model", str((source.parent / _key(lines, "model")).resolve()))
+    model = _key(lines, "model")
+    if "model" not in keys and isinstance(model, str):  # relative to the shipped task: made absolute
+        keys["model"] = str((source.parent / model).resolve())
     for key, value in keys.items():
         toml = json.dumps(value) if isinstance(value, str | list) else repr(value).lower()
         for i, line in enumerate(lines):
@@ -76,7 +78,14 @@ def write_task(
     return path
 
 
-def _key(lines: list[str], key: str) -> str:
+def _key(lines: list[str], key: str):
+    """The value of the first line that sets ``key``, or None where there is none or it is not TOML."""
     import tomllib
 
-    return tomllib.loads("\n".join(line for line in lines if line.split("=", 1)[0].strip() == key))[key]
+    for line in lines:
+        if line.split("=", 1)[0].strip() == key:
+            try:
+                return tomllib.loads(line).get(key)
+            except tomllib.TOMLDecodeError:
+                return None
+    return None
