@@ -3,12 +3,16 @@
 Each task runs in its own process (at most JOBS at a time), writes its own run directory and
 reports back one row; a task that fails (does not converge, fails its validation, or raises)
 does not stop the others. At the end a Markdown table sums them up. Interrupting the batch
-(Ctrl-C, SIGTERM) stops every worker, and each removes the run directory it was assembling.
+(Ctrl-C, SIGTERM) stops every worker, and each removes the run directory it was assembling; the
+message says which finished run directories were kept. Workers also stop when the parent is
+killed outright.
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import os
 import signal
 import sys
 import time
@@ -39,14 +43,27 @@ class Outcome:
 
 
 def _terminate(signum, frame):
+    # once: a second SIGTERM (the parent's death signal, after pool.terminate's) must not break
+    # into the cleanup that the first one started
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise SystemExit(128 + signum)
 
 
-def _init_worker() -> None:
-    # SIGTERM from the parent becomes an exception, so a worker cleans up its partial directory;
-    # Ctrl-C is the parent's to handle
-    signal.signal(signal.SIGTERM, _terminate)
+PR_SET_PDEATHSIG = 1  # prctl(2): the signal a process gets when its parent dies
+
+
+def _init_worker(parent: int) -> None:
+    # Ctrl-C is the parent's to handle; SIGTERM ends an idle worker at once (run_one turns it into
+    # an exception while a task runs, so that the task removes its partial directory)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a parent killed outright (SIGKILL) cannot terminate its workers: the kernel sends them
+    # SIGTERM instead (Linux), and a worker whose parent is already gone stops at once
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:
+        raise SystemExit(128 + signal.SIGTERM)
 
 
 def run_one(task_file: str, run_dir: str, force: bool, quiet: bool) -> Outcome:
@@ -86,15 +103,36 @@ def run_one(task_file: str, run_dir: str, force: bool, quiet: bool) -> Outcome:
 
 
 def _star(args) -> dict:
-    return asdict(run_one(*args))
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return asdict(run_one(*args))
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+class BatchInterrupted(BaseException):
+    """A batch stopped by Ctrl-C or SIGTERM, with what it left on disk: the run directories of the
+    tasks that had finished (the unfinished ones removed their partial directories)."""
+
+    def __init__(self, signal_exit: int | None, finished: list[Outcome]):
+        self.signal_exit, self.finished = signal_exit, finished
+        super().__init__(self.left_on_disk())
+
+    def left_on_disk(self) -> str:
+        kept = [o.run_dir for o in self.finished if Path(o.run_dir).is_dir()]
+        if not kept:
+            return "no task had finished; the batch left no run directory"
+        what = "run directory" if len(kept) == 1 else "run directories"
+        return f"kept {len(kept)} {what} finished before it ({', '.join(kept)}); the unfinished tasks left none"
 
 
 def run_batch(jobs: list[tuple[str, str]], processes: int, force: bool, quiet: bool, report=None) -> list[Outcome]:
     """Run (task file, run directory) pairs in ``processes`` worker processes; ``report`` is
-    called with each Outcome as it arrives. Returns the outcomes in the order of ``jobs``."""
+    called with each Outcome as it arrives. Returns the outcomes in the order of ``jobs``; an
+    interruption raises BatchInterrupted, which says which run directories were kept."""
     context = multiprocessing.get_context("spawn")  # no fork of a parent that has loaded MuJoCo
     outcomes: dict[str, Outcome] = {}
-    pool = context.Pool(min(processes, len(jobs)), initializer=_init_worker)
+    pool = context.Pool(min(processes, len(jobs)), initializer=_init_worker, initargs=(os.getpid(),))
     try:
         work = [(task, out, force, quiet) for task, out in jobs]
         for row in pool.imap_unordered(_star, work):
@@ -104,8 +142,13 @@ def run_batch(jobs: list[tuple[str, str]], processes: int, force: bool, quiet: b
                 report(outcome)
         pool.close()
         pool.join()
-    except BaseException:
+    except (KeyboardInterrupt, SystemExit) as exc:
         pool.terminate()  # SIGTERM to every worker: each removes its partial directory
+        pool.join()
+        code = exc.code if isinstance(exc, SystemExit) else None
+        raise BatchInterrupted(code, list(outcomes.values())) from None
+    except BaseException:
+        pool.terminate()
         pool.join()
         raise
     return [outcomes[task] for task, _ in jobs]

@@ -13,6 +13,7 @@ import signal
 import sys
 from pathlib import Path
 
+from mjtraj.batch import BatchInterrupted
 from mjtraj.errors import MjtrajError
 from mjtraj.task import CONTROLLERS, PHASES_MAX
 
@@ -386,6 +387,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mjtraj: interrupted; the run did not finish and left no run directory", file=sys.stderr)
         return 130
+    except BatchInterrupted as exc:
+        word = "terminated" if exc.signal_exit == 128 + signal.SIGTERM else "interrupted"
+        print(f"mjtraj: {word}; {exc.left_on_disk()}", file=sys.stderr)
+        return exc.signal_exit if exc.signal_exit is not None else 130
     except SystemExit as exc:
         if exc.code == 128 + signal.SIGTERM:
             print("mjtraj: terminated; the run did not finish and left no run directory", file=sys.stderr)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import time
 import zipfile
 from pathlib import Path
 
@@ -23,6 +24,7 @@ import numpy as np
 from mjtraj.errors import MjtrajError
 from mjtraj.formulation.cycle import CycleFormulation
 from mjtraj.model import Robot
+from mjtraj.native_output import NativeOutput
 from mjtraj.optimize import Optimization, build_phase, optimize, task_robot
 from mjtraj.recording import write_recording
 from mjtraj.rundir import MARKER, RunDirectory, RunLock, is_run_directory
@@ -319,29 +321,56 @@ def simulation_arrays(result: Validation) -> dict[str, np.ndarray]:
     }
 
 
+NATIVE_OUTPUT = ".native-output"  # what the compiled libraries print, in the directory being assembled
+
+
+def _on_console(native: NativeOutput, fn):
+    """``fn`` (a progress callback) printing to the terminal, not to the libraries' file."""
+    if fn is None:
+        return None
+
+    def call(*args):
+        with native.console():
+            fn(*args)
+
+    return call
+
+
 def run_task(task: Task, out_dir: Path, force: bool = False, callback=None, stage=None) -> dict:
     """Optimize a task, validate the plan in MuJoCo and write its run directory; returns the report.
 
     The directory is assembled in a hidden sibling from the start and renamed into place at the
     end (mjtraj.rundir); an interrupted run (KeyboardInterrupt, SIGTERM turned into SystemExit)
     removes it, a killed one leaves it with an UNFINISHED marker, removed by the next run to the
-    same place. An existing directory is replaced only with ``force`` and only if mjtraj made it."""
-    stage = stage or (lambda text: None)
+    same place. An existing directory is replaced only with ``force`` and only if mjtraj made it.
+    What piqp and MuJoCo print goes to the run's solver.log and MUJOCO_LOG.TXT, not the console."""
     with RunDirectory(out_dir, force, about=f"mjtraj run of {task.file}") as rd:
-        robot = task_robot(task)
-        build_phase(task, robot)  # a task the robot cannot do is its one-line error, before any progress
-        stage(f"optimizing {task.name} ({task.optimization.formulation}, {task.phases_label})")
-        run = optimize(task, robot=robot, callback=callback)
-        return _write(task, run, rd, stage)
+        with NativeOutput(rd.path / NATIVE_OUTPUT) as native:
+            stage = _on_console(native, stage or (lambda text: None))
+            robot = task_robot(task)
+            build_phase(task, robot)  # a task the robot cannot do is its one-line error, before any progress
+            stage(f"optimizing {task.name} ({task.optimization.formulation}, {task.phases_label})")
+            run = optimize(task, robot=robot, callback=_on_console(native, callback))
+            return _write(task, run, rd, native, stage)
 
 
 def write_run(task: Task, run: Optimization, out_dir: Path, force: bool = False) -> dict:
     """Validate an optimized task in MuJoCo and write its run directory; returns the report."""
     with RunDirectory(out_dir, force, about=f"mjtraj run of {task.file}") as rd:
-        return _write(task, run, rd)
+        with NativeOutput(rd.path / NATIVE_OUTPUT) as native:
+            return _write(task, run, rd, native)
 
 
-def _write(task: Task, run: Optimization, rd: RunDirectory, stage=None) -> dict:
+def _library_messages(native: NativeOutput, folder: Path, when: str) -> list[str]:
+    """The libraries' lines for solver.log; MuJoCo's warnings written to folder/MUJOCO_LOG.TXT."""
+    mujoco_log = native.mujoco_log()
+    if mujoco_log:
+        (folder / "MUJOCO_LOG.TXT").write_text(mujoco_log)
+    lines, total = native.library_lines()
+    return ["", f"# What piqp and MuJoCo printed during {when} ({total} lines)", *lines] if total else []
+
+
+def _write(task: Task, run: Optimization, rd: RunDirectory, native: NativeOutput, stage=None) -> dict:
     stage = stage or (lambda text: None)
     tmp = rd.path
     robot = run.formulation.robot
@@ -353,6 +382,7 @@ def _write(task: Task, run: Optimization, rd: RunDirectory, stage=None) -> dict:
     arrays = trajectory_arrays(run, periods=periods)
     stage(f"simulating the plan in MuJoCo ({task.validation.controller} controller)")
     summary["validation"], result = validate_plan(robot, arrays, task.validation)
+    summary["messages"] = native.counts()  # of the optimization and the simulation: solver.log, MUJOCO_LOG.TXT
     arrays |= optimizer_arrays(run)
     stage("writing the run directory" + (" and the Rerun recording" if task.recording.enabled else ""))
     (tmp / "task.toml").write_text(resolved_toml(task))
@@ -361,9 +391,11 @@ def _write(task: Task, run: Optimization, rd: RunDirectory, stage=None) -> dict:
         np.savez(tmp / "simulation.npz", **simulation_arrays(result))
     (tmp / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
     (tmp / "report.md").write_text(report_markdown(task, summary))
-    (tmp / "solver.log").write_text("\n".join(run.result.log_lines()) + "\n")
     if task.recording.enabled:
         write_recording(tmp, stride=task.recording.stride)
+    library = _library_messages(native, tmp, "the run")
+    (tmp / "solver.log").write_text("\n".join(run.result.log_lines() + library) + "\n")
+    (tmp / NATIVE_OUTPUT).unlink()
     rd.commit(task.name)
     return summary
 
@@ -406,15 +438,25 @@ def _read_run(run_dir: Path) -> tuple[Task, dict, dict[str, np.ndarray]]:
 
 def validate_run(run_dir: Path, **overrides) -> dict:
     """Simulate the plan of a run directory again (``overrides``: controller, timestep, mu, hold)
-    and replace its validation: the report's block, report.md, simulation.npz and the recording.
-    Each file is written whole beside the old one before it replaces it, under the run lock."""
+    and replace its validation: the report's block, report.md, simulation.npz and the recording;
+    what piqp and MuJoCo printed is added to solver.log (and MUJOCO_LOG.TXT). Each file is written
+    whole beside the old one before it replaces it, under the run lock."""
     run_dir = Path(run_dir)
     task, summary, arrays = _read_run(run_dir)
     with RunLock(run_dir):
-        summary["validation"], result = validate_plan(task_robot(task), arrays, task.validation, **overrides)
-        files = {"report.json": json.dumps(summary, indent=2) + "\n", "report.md": report_markdown(task, summary)}
+        capture = run_dir / f"{NATIVE_OUTPUT}.partial-{os.getpid()}"
         written = []
         try:
+            with NativeOutput(capture) as native:
+                summary["validation"], result = validate_plan(task_robot(task), arrays, task.validation, **overrides)
+                summary["messages"] = native.counts()
+            log = (run_dir / "solver.log").read_text() if (run_dir / "solver.log").is_file() else ""
+            library = _library_messages(native, run_dir, f"mjtraj validate at {time.strftime('%Y-%m-%d %H:%M:%S')}")
+            files = {
+                "report.json": json.dumps(summary, indent=2) + "\n",
+                "report.md": report_markdown(task, summary),
+                "solver.log": log + "\n".join(library) + ("\n" if library else ""),
+            }
             if result is not None:
                 path = run_dir / f".simulation.npz.partial-{os.getpid()}.npz"
                 np.savez(path, **simulation_arrays(result))
@@ -427,6 +469,8 @@ def validate_run(run_dir: Path, **overrides) -> dict:
             for path, _ in written:
                 path.unlink(missing_ok=True)
             raise
+        finally:
+            capture.unlink(missing_ok=True)
         for path, target in written:
             os.replace(path, target)
         if task.recording.enabled:

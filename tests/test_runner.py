@@ -14,7 +14,7 @@ import pytest
 
 from mjtraj.cli import main
 
-from .conftest import ROOT
+from .conftest import ROOT, write_task
 
 BAD = sorted((Path(__file__).parent / "bad_tasks").glob("*.toml"))
 
@@ -176,3 +176,81 @@ def test_every_shipped_task_runs_end_to_end_and_passes(tmp_path):
         assert report["optimization"]["status"] == "converged"
         assert report["validation"]["passed"] and report["validation"]["failed"] == [], run.name
         assert (run / "recording.rrd").stat().st_size > 0
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _batch(tmp_path: Path, names: list[str]) -> tuple[subprocess.Popen, Path]:
+    tasks = [write_task(tmp_path, "planar_double_support", filename=f"{n}.toml", name=n) for n in names]
+    out = tmp_path / "runs"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mjtraj", "run", *map(str, tasks), "-o", str(out), "-j", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    return proc, out
+
+
+def test_workers_die_with_a_batch_parent_that_is_killed(tmp_path):
+    """SIGKILL of the batch's parent: its workers stop too (they used to finish their tasks, write
+    complete run directories, then die on a broken pipe), and each removes its partial directory."""
+    proc, out = _batch(tmp_path, ["a", "b"])
+    deadline = time.time() + 90
+    for line in proc.stderr:
+        if "iteration" in line or time.time() > deadline:
+            break
+    workers = _children(proc.pid)
+    assert len(workers) >= 2, workers
+    proc.kill()
+    proc.wait(timeout=30)
+    deadline = time.time() + 30
+    while any(_alive(w) for w in workers) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not any(_alive(w) for w in workers), "workers outlived their parent"
+    assert sorted(p.name for p in out.iterdir()) == [], "no run directory, no partial directory"
+
+
+def test_an_interrupted_batch_says_which_run_directories_it_kept(tmp_path):
+    """Ctrl-C after one task of a batch finished: the message names the run directory kept (it
+    said 'left no run directory'), and the unfinished task left nothing."""
+    arm = write_task(tmp_path, "arm2_vertical_line", filename="arm.toml", name="arm")
+    slow = write_task(tmp_path, "planar_double_support", filename="slow.toml", name="slow", max_iterations=5000)
+    out = tmp_path / "runs"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mjtraj", "run", str(arm), str(slow), "-o", str(out), "-j", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 120
+    for line in proc.stderr:
+        if "ok: arm" in line or time.time() > deadline:
+            break
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert (
+        f"interrupted; kept 1 run directory finished before it ({out / 'arm'}); the unfinished tasks left none" in err
+    )
+    assert "Traceback" not in err
+    assert sorted(p.name for p in out.iterdir()) == ["arm"]
