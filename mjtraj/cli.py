@@ -156,10 +156,12 @@ def _run_single(task, out: Path, args) -> int:
 
     report = run_task(task, out, force=args.force, callback=progress, stage=stage)
     o = report["optimization"]
+    cert = o.get("certification")
+    certified = "" if cert is None else ", certified" if cert["certified"] else ", NOT certified"
     print(
         f"{task.name}: {o['status']} in {o['iterations']} iterations, {o['seconds']:.2f} s; "
         f"energy {o['energy']:.6g} J, t_f {o['final_time']:.4f} s, constraint violation "
-        f"{o['constraint_violation']:.3g}, placement violation {o['path_violation']:.3g} m -> {out}"
+        f"{o['constraint_violation']:.3g}{certified}, placement violation {o['path_violation']:.3g} m -> {out}"
     )
     print(_validation_line(report["validation"]))
     return 0 if o["status"] == "converged" and report["validation"]["passed"] else 1

@@ -39,6 +39,9 @@ def compare(
             row = {key: summary[key] for key in ROW_KEYS if key in summary}
             row["phases"], row["method"] = n, method
             row["out_of_domain_evaluations"] = summary["out_of_domain_evaluations"]
+            cert = summary.get("certification")  # the constraints on the 10x grid: mjtraj.certify
+            row["certified"] = cert["certified"] if cert else None
+            row["certification_seconds"] = cert["seconds"] if cert else 0.0
             rows.append(row)
             if progress:
                 progress(row)
@@ -48,14 +51,15 @@ def compare(
 def markdown_table(rows: list[dict]) -> str:
     head = (
         "| N | method | params | iterations | evaluations | time (s) | energy (J) | t_f (s) "
-        "| path violation (m) | constraint violation | status |"
+        "| path violation (m) | constraint violation | certified | status |"
     )
-    lines = [head, "|" + "---|" * 11]
+    lines = [head, "|" + "---|" * 12]
     for r in rows:
+        certified = {True: "yes", False: "no", None: "–"}[r.get("certified")]
         lines.append(
             f"| {r['phases']} | {r['method']} | {r['n_params']} | {r['iterations']} | {r['evaluations']} | "
             f"{r['seconds']:.3f} | {r['energy']:.6f} | {r['final_time']:.4f} | {r['path_violation']:.2e} | "
-            f"{r['constraint_violation']:.2e} | {r['status']} |"
+            f"{r['constraint_violation']:.2e} | {certified} | {r['status']} |"
         )
     return "\n".join(lines)
 

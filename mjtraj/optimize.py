@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from mjtraj.certify import Certification, certify
 from mjtraj.errors import ModelError, TaskError
 from mjtraj.formulation import FORMULATIONS, TrajectoryFormulation, Verification
 from mjtraj.formulation.cycle import CycleFormulation
@@ -160,11 +161,12 @@ def build_formulation(
 
 @dataclass(frozen=True)
 class Optimization:
-    """A solved formulation with its dense-grid verification."""
+    """A solved formulation with its dense-grid verification (and certification, mjtraj.certify)."""
 
     formulation: TrajectoryFormulation | CycleFormulation
     result: SolverResult
     verification: Verification
+    certification: Certification | None = None
 
     def summary(self) -> dict:
         """The ``optimization`` block of report.json (DESIGN §7)."""
@@ -187,6 +189,8 @@ class Optimization:
             "method": self.formulation.method,
             "phases": fm.n_phases,
         }
+        if self.certification is not None:
+            out["certification"] = self.certification.summary()
         if isinstance(fm, CycleFormulation):
             out["walk"] = fm.report(r.x, v)
         return out
@@ -200,20 +204,21 @@ def optimize(
     robot: Robot | None = None,
     callback=None,
 ) -> Optimization:
-    """Solve a task (or a variant of it) and verify the result on a 10x denser grid."""
+    """Solve a task (or a variant of it), certify its constraints on the 10x denser grid where the
+    task asks for it (the feasible SQP only: mjtraj.certify), and verify the result there."""
     formulation = build_formulation(task, method, n_phases, robot)
     solver = solver or task.optimization.solver
     opt = task.optimization
+    certification = None
     if solver == "sqp":
-        result = solve(
-            formulation,
-            "sqp",
-            SQPOptions(
-                max_iterations=opt.max_iterations, tolerance=opt.tolerance, hessian=opt.hessian, callback=callback
-            ),
+        options = SQPOptions(
+            max_iterations=opt.max_iterations, tolerance=opt.tolerance, hessian=opt.hessian, callback=callback
         )
+        result = solve(formulation, "sqp", options)
+        if opt.certify:
+            result, certification = certify(formulation, result, lambda x0: solve(formulation, "sqp", options, x0=x0))
     else:
         if formulation.method == "reduced":
             formulation.strict = False  # SLSQP may step outside (23): evaluated clamped, counted
         result = solve(formulation, solver, max_iterations=opt.max_iterations, tolerance=opt.tolerance)
-    return Optimization(formulation, result, formulation.verify(result.x))
+    return Optimization(formulation, result, formulation.verify(result.x), certification)

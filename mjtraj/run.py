@@ -171,11 +171,29 @@ def report_markdown(task: Task, summary: dict) -> str:
         + ".",
         "",
     ]
+    if "certification" in o:
+        lines += [certification_line(o["certification"]), ""]
     if "walk" in o:
         lines += walk_markdown(o["walk"])
     if "validation" in summary:
         lines += validation_markdown(summary["validation"])
     return "\n".join(lines)
+
+
+def certification_line(c: dict) -> str:
+    """What certification (mjtraj.certify) came to, in one sentence."""
+    cost = (
+        f"{c['rounds']} re-solves with {c['added_samples']} constraint instants added, "
+        f"{c['iterations']} iterations, {c['seconds']:.2f} s"
+    )
+    if c["certified"]:
+        if c["rounds"] == 0:
+            return f"**Certified**: every constraint holds on the 10x grid within {c['tolerance']:g}."
+        return (
+            f"**Certified**: every constraint holds on the 10x grid within {c['tolerance']:g} "
+            f"(it was exceeded by {c['excess_before']:.3g}; {cost})."
+        )
+    return f"**Not certified**: {c['reason']}; worst excess {c['residual']:.3g} on the 10x grid ({cost})."
 
 
 def walk_markdown(w: dict) -> list[str]:

@@ -51,28 +51,53 @@ class Grid:
     ``per_phase`` samples per phase at s = j / per_phase (j = 0..per_phase-1), plus the final
     knot: N·per_phase + 1 samples, knots included. Quadrature weights are Simpson's rule per
     phase (per_phase even) or the trapezoid rule (odd), in units of h.
+
+    ``extra`` instants τ = phase + s in [0, N] follow the regular samples with zero weight: the
+    constraints are kept there too, the criterion's quadrature is unchanged (mjtraj.certify adds
+    them where a denser grid finds a constraint exceeded between the regular samples).
     """
 
     n_phases: int
     per_phase: int
+    extra: tuple[float, ...] = ()
 
     def __post_init__(self):
         if self.n_phases < 1 or self.per_phase < 1:
             raise ValueError("a grid needs at least one phase and one sample per phase")
+        if any(not 0.0 <= tau <= self.n_phases for tau in self.extra):
+            raise ValueError(f"extra instants must lie in [0, {self.n_phases}]")
 
     @cached_property
     def phase(self) -> np.ndarray:
         k = np.repeat(np.arange(self.n_phases), self.per_phase)
-        return np.append(k, self.n_phases - 1)
+        extra = np.minimum(np.floor(np.asarray(self.extra, dtype=float)), self.n_phases - 1).astype(int)
+        return np.concatenate([k, [self.n_phases - 1], extra])
 
     @cached_property
     def s(self) -> np.ndarray:
         s = np.tile(np.arange(self.per_phase) / self.per_phase, self.n_phases)
-        return np.append(s, 1.0)
+        extra = np.asarray(self.extra, dtype=float)
+        return np.concatenate([s, [1.0], extra - self.phase[self.regular_size :]])
+
+    @property
+    def regular_size(self) -> int:
+        """Samples of the regular grid (the extra ones follow them)."""
+        return self.n_phases * self.per_phase + 1
 
     @property
     def size(self) -> int:
-        return self.n_phases * self.per_phase + 1
+        return self.regular_size + len(self.extra)
+
+    @property
+    def tau(self) -> np.ndarray:
+        """Each sample's instant in phases, phase + s, in [0, N]."""
+        return self.phase + self.s
+
+    def with_extra(self, instants) -> Grid:
+        """This grid with more zero-weight instants (τ in [0, N]; repeats are dropped)."""
+        known = set(self.extra) | set(self.tau[: self.regular_size].tolist())
+        new = sorted({float(t) for t in instants} - known)
+        return Grid(self.n_phases, self.per_phase, tuple(sorted(self.extra + tuple(new))))
 
     def times(self, t_f: float) -> np.ndarray:
         """Sample instants in s for a final time t_f."""
@@ -89,13 +114,13 @@ class Grid:
         else:
             local = np.full(m + 1, 1.0 / m)
             local[[0, -1]] = 0.5 / m
-        w = np.zeros(self.size)
+        w = np.zeros(self.size)  # the extra instants weigh nothing
         for k in range(self.n_phases):
             w[k * m : k * m + m + 1] += local
         return w
 
     def denser(self, factor: int) -> Grid:
-        """The same phases sampled ``factor`` times more densely (verification grid)."""
+        """The same phases sampled ``factor`` times more densely (verification grid, no extras)."""
         return Grid(self.n_phases, self.per_phase * factor)
 
 

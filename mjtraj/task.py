@@ -218,6 +218,7 @@ class Optimization:
     max_iterations: _count(100_000) = 300
     tolerance: _number(above=0, high=1.0, doc="stationarity tolerance of the SQP") = 1e-9
     hessian: Literal["auto", "colored", "bfgs"] = "auto"  # "auto": colored where the problem has knot colors
+    certify: bool = True  # re-solve with samples added until every constraint holds on the 10x grid (mjtraj.certify)
 
 
 @checked(frozen=True, config=_CONFIG)

@@ -71,7 +71,9 @@ def test_a_run_keeps_the_libraries_messages_in_its_directory(tmp_path, monkeypat
     out, err = capfd.readouterr()
     assert PIQP_SAYS not in out + err and "Nan, Inf" not in out + err
     assert "iteration" in err and "simulating the plan" in err and "arm2_vertical_line: converged" in out
-    assert len((out + err).splitlines()) < 60
+    progress = ("  iteration ", "  optimizing ", "  simulating ", "  writing ")
+    assert all(line.startswith(progress) for line in err.splitlines()), err
+    assert len(out.splitlines()) == 2  # the summary: optimization and validation
     run = tmp_path / "run"
     log = (run / "solver.log").read_text()
     assert "What piqp and MuJoCo printed during the run (900 lines)" in log and log.count(PIQP_SAYS) == 300

@@ -150,15 +150,17 @@ def test_single_support_optimization_reaches_feasibility_with_clearance(biped):
 @pytest.mark.parametrize("name", ["planar_double_support", "planar_single_support"])
 def test_shipped_tasks_hold_their_constraints_on_the_dense_grid(name, shipped_run):
     """The shipped tasks as they are (N = 10): converged, no evaluation outside (23), the fixed
-    feet in place, and on the 10x grid friction and unilaterality (the contact margin, which also
-    keeps the CoP between heel and toe), the envelope and the clearance within 1e-3."""
+    feet in place, and certified: on the 10x grid friction and unilaterality (the contact margin,
+    which also keeps the CoP between heel and toe), the envelope, the clearance, the joint limits
+    and (23) hold within 1e-6 (between the optimizer's samples they went over by up to 1.5e-4)."""
     run = shipped_run(name)
     assert run.result.status == "converged", run.result.log_lines()[-2:]
     assert run.result.out_of_domain == 0
+    assert run.certification.certified, run.certification
     v = run.verification
     assert v.path_violation < 1e-12
-    for kind in ("contact_margin", "envelope", "clearance", "joint_limits"):
-        assert v.constraint_violation_by_kind.get(kind, 0.0) <= 1e-3, (kind, v.constraint_violation_by_kind)
+    for kind in ("contact_margin", "envelope", "clearance", "joint_limits", "ik_existence"):
+        assert v.constraint_violation_by_kind.get(kind, 0.0) <= 1e-6, (kind, v.constraint_violation_by_kind)
     assert run.summary()["contact_qp_failures"] == 0
 
 

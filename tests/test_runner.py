@@ -158,8 +158,9 @@ def test_a_terminated_run_cleans_up_and_says_so(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-# shipped tasks too long for the default test run: run by their own slow tests
-SLOW_TASKS = {"humanoid_walk"}
+# shipped tasks too long for this test: run end to end by their own tests (the humanoid walk by a
+# slow one, the humanoid single support by tests/test_humanoid.py)
+SLOW_TASKS = {"humanoid_walk", "humanoid_single_support"}
 
 
 def test_every_shipped_task_runs_end_to_end_and_passes(tmp_path):

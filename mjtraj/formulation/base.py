@@ -247,18 +247,11 @@ class TrajectoryFormulation(ABC):
         violation says by how much (23) fails.
         """
         dense = self.grid.denser(factor)
-        kinds: dict[str, float] = {}
-        d = self._domain_values(p, dense)
-        if d.size:
-            kinds["ik_existence"] = float(max(d.max(), 0.0))
-        try:
-            s = self.joint_samples(p, dense, jacobian=False)
-        except OutOfDomainError:
+        excess, energy = self._dense_excess(p, dense)
+        kinds = {name: float(values.max(initial=0.0)) for name, values in excess.items()}
+        if energy is None:
             nan = float("nan")
             return Verification(nan, nan, nan, kinds["ik_existence"], kinds)
-        energy, _, c, _ = self._criterion_and_inequalities(p, s, dense, 0.0, jacobian=False)
-        for name, sl in self._constraint_kinds(dense):
-            kinds[name] = float(max(c[sl].max(initial=-np.inf), 0.0))
         s_opt = self.joint_samples(p, self.grid, jacobian=False)
         smoothed, _, _, _ = self._criterion_and_inequalities(p, s_opt, self.grid, self.smoothing, jacobian=False)
         return Verification(
@@ -268,6 +261,45 @@ class TrajectoryFormulation(ABC):
             constraint_violation=max(kinds.values()),
             constraint_violation_by_kind=kinds,
         )
+
+    def dense_excess(self, p: np.ndarray, factor: int = 10) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """On the grid ``factor`` times denser: each sample's instant τ (phase + s) and, per kind of
+        constraint, its worst excess there (positive part, natural units); one entry, as a walk has
+        one per segment (mjtraj.certify)."""
+        dense = self.grid.denser(factor)
+        return [(dense.tau, self._dense_excess(p, dense)[0])]
+
+    def add_samples(self, instants: list) -> None:
+        """Keep the constraints also at these instants τ (one list, as dense_excess gives)."""
+        (taus,) = instants
+        self.grid = self.grid.with_extra(taus)
+
+    @property
+    def extra_samples(self) -> list[tuple[float, ...]]:
+        """The instants added to the grid (one tuple, as a walk has one per segment)."""
+        return [self.grid.extra]
+
+    @extra_samples.setter
+    def extra_samples(self, extras: list[tuple[float, ...]]) -> None:
+        (extra,) = extras
+        self.grid = Grid(self.n_phases, self.per_phase, tuple(extra))
+
+    def _dense_excess(self, p: np.ndarray, dense: Grid) -> tuple[dict[str, np.ndarray], float | None]:
+        """Per kind, the worst excess at each sample of ``dense`` (S,), and the exact criterion
+        (28) there; None for the criterion where q(t) does not exist (only (23) is then known)."""
+        excess: dict[str, np.ndarray] = {}
+        d = self._domain_values(p, dense)
+        if d.size:
+            excess["ik_existence"] = np.maximum(d.reshape(dense.size, -1).max(axis=1), 0.0)
+        try:
+            s = self.joint_samples(p, dense, jacobian=False)
+        except OutOfDomainError:
+            return excess, None
+        energy, _, c, _ = self._criterion_and_inequalities(p, s, dense, 0.0, jacobian=False)
+        for name, sl in self._constraint_kinds(dense):
+            rows = np.maximum(c[sl].reshape(dense.size, -1).max(axis=1, initial=-np.inf), 0.0)
+            excess[name] = np.maximum(excess[name], rows) if name in excess else rows
+        return excess, energy
 
     def _domain_values(self, p: np.ndarray, grid: Grid) -> np.ndarray:
         return np.zeros(0)

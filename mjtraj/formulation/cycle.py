@@ -305,6 +305,24 @@ class CycleFormulation:
             segment_energies=tuple(float(v.energy) for v in parts),
         )
 
+    def dense_excess(self, p: np.ndarray, factor: int = 10) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """Per segment, on its grid ``factor`` times denser: instants τ and each kind's excess."""
+        return [seg.dense_excess(pj, factor)[0] for seg, pj in zip(self.segments, self.local(p), strict=True)]
+
+    def add_samples(self, instants: list) -> None:
+        """Keep each segment's constraints also at its instants τ (a list per segment)."""
+        for seg, taus in zip(self.segments, instants, strict=True):
+            seg.add_samples([taus])
+
+    @property
+    def extra_samples(self) -> list[tuple[float, ...]]:
+        return [seg.grid.extra for seg in self.segments]
+
+    @extra_samples.setter
+    def extra_samples(self, extras: list[tuple[float, ...]]) -> None:
+        for seg, extra in zip(self.segments, extras, strict=True):
+            seg.extra_samples = [extra]
+
     @property
     def n_phases(self) -> list[int]:
         return [s.n_phases for s in self.walk.segments]
