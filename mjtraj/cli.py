@@ -171,15 +171,21 @@ def cmd_check(args) -> int:
     from mjtraj.optimize import build_formulation
     from mjtraj.task import load_task
 
-    for path in args.tasks:
-        task = load_task(path)
-        fm = build_formulation(task)  # loads the model, checks names and the boundary conditions
+    bad = 0
+    for path in args.tasks:  # every file, each bad one in its own line
+        try:
+            task = load_task(path)
+            fm = build_formulation(task)  # loads the model, checks names and the boundary conditions
+        except MjtrajError as exc:
+            bad += 1
+            print(f"mjtraj: error: {' '.join(str(exc).split())}", file=sys.stderr)
+            continue
         print(
             f"{path}: ok: {task.phase} of {task.model.name}, {fm.method} formulation, {task.phases_label} "
             f"({fm.n_params} parameters), boundary states reachable, validation with the "
             f"{task.validation.controller} controller"
         )
-    return 0
+    return 2 if bad else 0
 
 
 def cmd_schema(args) -> int:

@@ -51,22 +51,31 @@ def _set(text: str, section: str, key: str, index: int | None, value: str) -> st
     raise AssertionError(f"{section}.{key} not found")
 
 
+def _resolved(path: Path) -> str:
+    """The task with every default written out (RUN_DIR/task.toml), so every key is mutated."""
+    from mjtraj.run import resolved_toml
+
+    return resolved_toml(load_task(path))
+
+
+RESOLVED = {task: _resolved(task) for task in SHIPPED}
 CASES = [
     (task, key, index)
     for task in SHIPPED
-    for key, index in _numbers(tomllib.loads(task.read_text()))
+    for key, index in _numbers(tomllib.loads(RESOLVED[task]))
     if not key.startswith("task.")
 ]
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf", "1e308"])
 def test_no_number_of_any_shipped_task_takes_nan_inf_or_a_huge_value(tmp_path, value):
-    """Each number (and vector element) of every shipped task, replaced in turn: load_task says
-    which key in one line (they passed before, then gave tracebacks, hangs or false successes)."""
-    assert len(CASES) > 80
+    """Each number (and vector element) of every shipped task, its defaults written out, replaced
+    in turn: load_task says which key in one line (they passed before, then gave tracebacks,
+    hangs, floods of solver warnings or false successes)."""
+    assert len(CASES) >= 250  # every number of every section, defaults included (about 80 without)
     for task, dotted, index in CASES:
         section, key = dotted.split(".", 1)
-        text = _set(task.read_text(), section, key, index, value)
+        text = _set(RESOLVED[task], section, key, index, value)
         path = write_task(tmp_path, task.stem, text=text)
         with pytest.raises(TaskError) as info:
             load_task(path)
@@ -152,6 +161,18 @@ def test_every_shipped_task_satisfies_the_json_schema_and_bad_ones_do_not():
         copy = json.loads(json.dumps(data))
         spoil(copy)
         assert not validator.is_valid(copy), copy
+
+
+def test_check_reports_every_bad_file_not_only_the_first(tmp_path, capsys):
+    """check A B C with A and C bad: a line for each, B's ok line, exit 2."""
+    first = write_task(tmp_path, filename="a.toml", phases=0)
+    good = write_task(tmp_path, "arm2_vertical_line", filename="b.toml")
+    last = write_task(tmp_path, filename="c.toml", f_min=float("nan"))
+    assert main(["check", str(first), str(good), str(last)]) == 2
+    out, err = capsys.readouterr()
+    errors = err.strip().splitlines()
+    assert len(errors) == 2 and "a.toml: discretization.phases" in errors[0] and "c.toml: contacts.f_min" in errors[1]
+    assert out.count(": ok: ") == 1 and "b.toml" in out
 
 
 def test_schema_command_writes_the_schema(tmp_path, capsys):
