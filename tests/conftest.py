@@ -89,3 +89,20 @@ def _key(lines: list[str], key: str):
             except tomllib.TOMLDecodeError:
                 return None
     return None
+
+
+def start_mjtraj(*args: str, until: str = "iteration", timeout: float = 120.0):
+    """``python -m mjtraj ARGS`` started, returned once a line of its stderr holds ``until`` (or
+    after ``timeout`` s): e.g. the optimizer under way, or a batch's task finished."""
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mjtraj", *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.time() + timeout
+    for line in proc.stderr:
+        if until in line or time.time() > deadline:
+            break
+    return proc

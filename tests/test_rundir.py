@@ -19,7 +19,7 @@ from mjtraj.cli import main
 from mjtraj.errors import RunDirectoryError
 from mjtraj.rundir import MARKER, RunDirectory, name_problem
 
-from .conftest import ROOT, write_task
+from .conftest import ROOT, start_mjtraj, write_task
 
 ARM = "arm2_vertical_line"
 
@@ -152,16 +152,7 @@ def test_a_second_run_to_the_same_directory_is_refused_while_the_first_runs(tmp_
     first before); the first finishes, its directory whole."""
     task = write_task(tmp_path, "planar_double_support", name="ds")
     out = tmp_path / "ds"
-    first = subprocess.Popen(
-        [sys.executable, "-m", "mjtraj", "run", str(task), "-o", str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.time() + 60
-    for line in first.stderr:
-        if "iteration" in line or time.time() > deadline:
-            break
+    first = start_mjtraj("run", task, "-o", out)
     for force in ([], ["--force"]):
         second = subprocess.run(
             [sys.executable, "-m", "mjtraj", "run", str(task), "-o", str(out), "-q", *force],

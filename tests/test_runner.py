@@ -14,7 +14,7 @@ import pytest
 
 from mjtraj.cli import main
 
-from .conftest import ROOT, write_task
+from .conftest import ROOT, start_mjtraj, write_task
 
 BAD = sorted((Path(__file__).parent / "bad_tasks").glob("*.toml"))
 
@@ -116,24 +116,10 @@ def test_a_batch_runs_in_parallel_and_one_failure_does_not_stop_the_others(tmp_p
         short.unlink()
 
 
-def _start_and_wait_for_progress(task: Path, out: Path) -> subprocess.Popen:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mjtraj", "run", str(task), "-o", str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.time() + 60
-    for line in proc.stderr:  # the optimizer is under way once it reports an iteration
-        if "iteration" in line or time.time() > deadline:
-            break
-    return proc
-
-
 def test_a_killed_run_leaves_a_marked_partial_directory_that_the_next_run_removes(tmp_path):
     task = ROOT / "tasks" / "planar_double_support.toml"
     out = tmp_path / "ds"
-    proc = _start_and_wait_for_progress(task, out)
+    proc = start_mjtraj("run", task, "-o", out)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     assert not out.exists()
@@ -149,7 +135,7 @@ def test_a_killed_run_leaves_a_marked_partial_directory_that_the_next_run_remove
 def test_a_terminated_run_cleans_up_and_says_so(tmp_path):
     task = ROOT / "tasks" / "planar_double_support.toml"
     out = tmp_path / "ds"
-    proc = _start_and_wait_for_progress(task, out)
+    proc = start_mjtraj("run", task, "-o", out)
     os.kill(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM
@@ -199,26 +185,12 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def _batch(tmp_path: Path, names: list[str]) -> tuple[subprocess.Popen, Path]:
-    tasks = [write_task(tmp_path, "planar_double_support", filename=f"{n}.toml", name=n) for n in names]
-    out = tmp_path / "runs"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mjtraj", "run", *map(str, tasks), "-o", str(out), "-j", "2"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    return proc, out
-
-
 def test_workers_die_with_a_batch_parent_that_is_killed(tmp_path):
     """SIGKILL of the batch's parent: its workers stop too (they used to finish their tasks, write
     complete run directories, then die on a broken pipe), and each removes its partial directory."""
-    proc, out = _batch(tmp_path, ["a", "b"])
-    deadline = time.time() + 90
-    for line in proc.stderr:
-        if "iteration" in line or time.time() > deadline:
-            break
+    tasks = [write_task(tmp_path, "planar_double_support", filename=f"{n}.toml", name=n) for n in "ab"]
+    out = tmp_path / "runs"
+    proc = start_mjtraj("run", *tasks, "-o", out, "-j", "2")
     workers = _children(proc.pid)
     assert len(workers) >= 2, workers
     proc.kill()
@@ -236,16 +208,7 @@ def test_an_interrupted_batch_says_which_run_directories_it_kept(tmp_path):
     arm = write_task(tmp_path, "arm2_vertical_line", filename="arm.toml", name="arm")
     slow = write_task(tmp_path, "planar_double_support", filename="slow.toml", name="slow", max_iterations=5000)
     out = tmp_path / "runs"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mjtraj", "run", str(arm), str(slow), "-o", str(out), "-j", "2"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.time() + 120
-    for line in proc.stderr:
-        if "ok: arm" in line or time.time() > deadline:
-            break
+    proc = start_mjtraj("run", arm, slow, "-o", out, "-j", "2", until="ok: arm")
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
