@@ -116,7 +116,8 @@ def test_a_simulation_too_large_for_memory_is_refused_before_anything_is_built(t
 
 
 def test_task_files_that_are_not_files_or_not_text(tmp_path, capsys):
-    """A directory, a fifo, bytes that are not UTF-8, a symlink loop for the model: each one line
+    """A directory, a fifo, bytes that are not UTF-8, a read error (EIO: /proc/self/mem is a
+    regular file that cannot be read from its start), a symlink loop for the model: each one line
     naming the file and what it is (a directory or fifo used to "not exist")."""
     fifo = tmp_path / "fifo.toml"
     os.mkfifo(fifo)
@@ -131,6 +132,7 @@ def test_task_files_that_are_not_files_or_not_text(tmp_path, capsys):
         (binary, "not UTF-8 text (byte 18)"),
         (looped, "task.model: file"),
         (tmp_path / "none.toml", "does not exist"),
+        (Path("/proc/self/mem"), "cannot be read: Input/output error"),
     ):
         assert main(["check", str(path)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
