@@ -123,14 +123,17 @@ def _alive(pid: int) -> bool:
 
 
 def stale_partials(target: Path) -> list[Path]:
-    """Hidden directories of earlier runs to ``target`` that were killed before they finished."""
+    """Hidden directories of earlier runs to ``target`` that were killed before they finished: the
+    directory being assembled (marked UNFINISHED), or the run directory being replaced (marked as
+    a run directory, moved aside just before the new one took its place)."""
     target = Path(target)
     out = []
-    for path in target.parent.glob(f".{glob_escape(target.name)}.partial-*"):
-        pid = path.name.rsplit("-", 1)[-1]
-        if path.is_dir() and not path.is_symlink() and (not pid.isdigit() or not _alive(int(pid))):
-            if (path / UNFINISHED).is_file():  # only what a run of mjtraj left
-                out.append(path)
+    for kind, marker in (("partial", UNFINISHED), ("replaced", MARKER)):
+        for path in target.parent.glob(f".{glob_escape(target.name)}.{kind}-*"):
+            pid = path.name.rsplit("-", 1)[-1]
+            if path.is_dir() and not path.is_symlink() and (not pid.isdigit() or not _alive(int(pid))):
+                if (path / marker).is_file():  # only what a run of mjtraj left
+                    out.append(path)
     return out
 
 

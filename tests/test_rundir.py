@@ -231,3 +231,21 @@ def test_the_sentinel_check_can_fail(tmp_path):
     os.remove(tmp_path / "a")
     with pytest.raises(AssertionError):
         _survived(tmp_path, before)
+
+
+def test_what_a_killed_replacement_left_is_removed_by_the_next_run(tmp_path):
+    """A run killed between moving the old run directory aside and removing it leaves
+    .NAME.replaced-PID (a marked run directory); the next run to NAME removes it, and nothing
+    that is not mjtraj's."""
+    target = tmp_path / "run"
+    with RunDirectory(target) as rd:
+        rd.commit("run")
+    left = tmp_path / ".run.replaced-999999999"  # no such process
+    target.rename(left)
+    mine = tmp_path / ".run.replaced-999999998"  # the same name, but not a run directory
+    mine.mkdir()
+    (mine / "keep.txt").write_text("mine")
+    with RunDirectory(target) as rd:
+        assert rd.removed_stale == [left]
+        rd.commit("run")
+    assert not left.exists() and (mine / "keep.txt").read_text() == "mine"
