@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from mjtraj.cli import main
-from tests.conftest import ARM_TASK, ROOT
+from tests.conftest import ARM_TASK, ROOT, write_task
 
 ROW_KEYS = {
     "phases",
@@ -73,12 +73,9 @@ def _run(*args):
     ],
 )
 def test_bad_task_gives_one_line_and_exit_2(tmp_path, content, expect):
-    task = ROOT / "tasks" / f".bad_{abs(hash(content))}.toml"  # beside the shipped tasks, so "../assets" resolves
-    task.write_text(content)
-    try:
-        proc = _run("compare", str(task), "--phases", "4")
-    finally:
-        task.unlink()
+    task = tmp_path / "bad.toml"
+    task.write_text(content.replace('"../assets/', f'"{ROOT}/assets/'))
+    proc = _run("compare", str(task), "--phases", "4")
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and expect in lines[0], proc.stderr
@@ -96,14 +93,9 @@ def test_bad_phases_and_missing_file_are_one_line_errors(tmp_path):
 
 
 def _small_task(tmp_path, name="ds_small", phases=3, extra=""):
-    """The shipped double-support task with fewer phases, beside the shipped tasks (model path)."""
-    text = (ROOT / "tasks" / "planar_double_support.toml").read_text()
-    text = text.replace('name = "planar_double_support"', f'name = "{name}"').replace(
-        "phases = 10", f"phases = {phases}"
-    )
-    path = ROOT / "tasks" / f".{name}_{tmp_path.name}.toml"
-    path.write_text(text + extra)
-    return path
+    """The shipped double-support task with fewer phases and ``extra`` appended, in tmp_path."""
+    text = (ROOT / "tasks" / "planar_double_support.toml").read_text() + extra
+    return write_task(tmp_path, text=text, filename=f"{name}.toml", name=name, phases=phases)
 
 
 def test_run_writes_the_run_directory(tmp_path):

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -164,10 +166,11 @@ def _free_port() -> int:
 def test_view_connect_sends_the_recording_to_a_running_viewer(run_dir, tmp_path):
     """A headless Rerun gRPC server stands in for the viewer; what it receives is the recording."""
     port, received = _free_port(), tmp_path / "received.rrd"
-    server = subprocess.Popen(
+    server = subprocess.Popen(  # a session of its own: `python -m rerun` starts the viewer binary as a child
         RERUN + ["--serve-grpc", "--port", str(port), "--save", str(received)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        start_new_session=True,
     )
     try:
         deadline = time.time() + 20
@@ -184,12 +187,24 @@ def test_view_connect_sends_the_recording_to_a_running_viewer(run_dir, tmp_path)
         )
         assert proc.returncode == 0, proc.stderr
         time.sleep(1.0)
-    finally:
-        server.terminate()
+    finally:  # the whole process group: terminating the wrapper alone left the server running
+        os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=20)
+    deadline = time.time() + 20
+    while _group_alive(server.pid) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not _group_alive(server.pid), "the Rerun server outlived the test"
     stores = RrdReader(received).recordings()  # the file arrives as its own recording
     got = {entity for store in stores for entity in _columns(received, store=store)}
     assert "/plots/energy/simulated" in got and "/world/simulated/torso_geom_1" in got
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 def test_view_errors_are_one_line(tmp_path):

@@ -76,26 +76,13 @@ def test_every_command_has_help(command, capsys):
     assert exit_info.value.code == 0 and "usage: mjtraj " + command in capsys.readouterr().out
 
 
-def _task(tmp_path: Path, name: str, extra: str = "", phases: int = 3) -> Path:
-    """The shipped double-support task, smaller, written beside the shipped ones (model path)."""
-    text = (ROOT / "tasks" / "planar_double_support.toml").read_text()
-    text = text.replace('name = "planar_double_support"', f'name = "{name}"').replace(
-        "phases = 10", f"phases = {phases}"
-    )
-    for key, value in (line.split(" = ", 1) for line in extra.splitlines() if line):
-        text = text.replace(f"{key} = ", f"{key} = {value}  # was ", 1)
-    path = ROOT / "tasks" / f".{name}_{tmp_path.name}.toml"
-    path.write_text(text)
-    return path
-
-
 def _mjtraj(*args, **kwargs):
     return subprocess.run([sys.executable, "-m", "mjtraj", *args], capture_output=True, text=True, **kwargs)
 
 
 def test_a_batch_runs_in_parallel_and_one_failure_does_not_stop_the_others(tmp_path):
-    good = _task(tmp_path, "batch_good")
-    short = _task(tmp_path, "batch_short", extra="max_iterations = 2")
+    good = write_task(tmp_path, filename="good.toml", name="batch_good", phases=3)
+    short = write_task(tmp_path, filename="short.toml", name="batch_short", phases=3, max_iterations=2)
     out = tmp_path / "runs"
     try:
         proc = _mjtraj("run", str(good), str(short), "-o", str(out), "-j", "2", "-q")
