@@ -349,10 +349,6 @@ def _message(cls, error: dict, where: str) -> str:
     kind, ctx, value = error["type"], error.get("ctx") or {}, error.get("input")
     annotation, unit = _field_meta(cls, key)
     size = len(typing.get_args(annotation)) if typing.get_origin(annotation) is tuple else 0
-    if kind == "unexpected_keyword_argument":
-        return (
-            f"{where}.{key}: unknown key; keys of [{where.split(': ')[-1]}]: {', '.join(f.name for f in fields(cls))}"
-        )
     if size and (kind in ("tuple_type", "too_short", "too_long") or (kind == "missing" and len(loc) == 2)):
         got = f", got {_shown(value)}" if kind != "missing" else ""
         return f"{where}.{key}: must be a list of {_WORDS.get(size, size)} numbers{got}"
@@ -393,23 +389,18 @@ def _shown(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def _make(cls, table: Any, where: str):
+def _section(cls, table: Any, where: str):
     """A section made from its TOML table; TaskError naming the key if it is not one."""
     if not isinstance(table, dict):
         raise TaskError(f"{where}: must be a table")
+    names = [f.name for f in fields(cls)]
+    for key in table:  # unknown keys first: a misspelt key is the likeliest mistake
+        if key not in names:
+            raise TaskError(f"{where}.{key}: unknown key; keys of [{where.split(': ')[-1]}]: {', '.join(names)}")
     try:
         return cls(**{k: _tuples(v) for k, v in table.items()})
     except pydantic.ValidationError as exc:
         raise TaskError(_message(cls, exc.errors()[0], where)) from None
-
-
-def _section(cls, table: Any, where: str, required: tuple[str, ...] | None = None):
-    if isinstance(table, dict):
-        names = [f.name for f in fields(cls)]
-        for key in table:  # unknown keys first: a misspelt key is the likeliest mistake
-            if key not in names:
-                raise TaskError(f"{where}.{key}: unknown key; keys of [{where.split(': ')[-1]}]: {', '.join(names)}")
-    return _make(cls, table, where)
 
 
 def read_text(path: Path, what: str) -> str:
