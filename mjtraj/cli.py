@@ -43,6 +43,16 @@ def _phases_arg(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"--phases {text!r}: {exc} (use e.g. 4-10 or 4,6,8)") from None
 
 
+def _path(text: str) -> str:
+    """An argparse type for every path argument: no NUL byte (pathlib raises on it deep inside a
+    run, after the work is done) and not longer than the system allows."""
+    if "\0" in text:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a path (it holds a NUL byte)")
+    if len(os.fsencode(text)) > 4096:
+        raise argparse.ArgumentTypeError(f"a path of {len(text)} characters is longer than 4096")
+    return text
+
+
 def _writable(path: Path, option: str) -> Path:
     """An output file the user named: its folder exists, and it is not a directory or special file."""
     if not path.parent.is_dir():
@@ -301,12 +311,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Optimize a task with the reduced (II-D) and the full (II-C) formulation for "
         "each N and print a Markdown table (paper Fig. 3 and 4).",
     )
-    p.add_argument("task", help="task file (TOML)")
+    p.add_argument("task", type=_path, help="task file (TOML)")
     p.add_argument(
         "--phases", type=_phases_arg, default=_phases("4-10"), help="N values: 4-10, 4,6,8 or 10 (default 4-10)"
     )
-    p.add_argument("--json", help="also write the rows as JSON to this file")
-    p.add_argument("--plot", help="also draw time, iterations, energy, path violation against N to this PNG")
+    p.add_argument("--json", type=_path, help="also write the rows as JSON to this file")
+    p.add_argument("--plot", type=_path, help="also draw time, iterations, energy, path violation against N (PNG)")
     p.add_argument("--solver", choices=("sqp", "slsqp"), help="override the task's solver")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=cmd_compare)
@@ -317,10 +327,11 @@ def build_parser() -> argparse.ArgumentParser:
         "trajectory.npz, simulation.npz, report.json, report.md, recording.rrd, solver.log. Exit code 0 if the "
         "optimization converged and the validation passed, 1 if not.",
     )
-    p.add_argument("tasks", nargs="+", metavar="TASK", help="task file(s) (TOML)")
+    p.add_argument("tasks", nargs="+", type=_path, metavar="TASK", help="task file(s) (TOML)")
     p.add_argument(
         "-o",
         "--output",
+        type=_path,
         help="run directory (default: runs/TASK_NAME); with several tasks, the folder of their run directories",
     )
     p.add_argument("-j", "--jobs", type=_jobs, default=1, help="tasks run at once, one process each")
@@ -333,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Read each task file, load its model, check the names it uses and that its "
         "boundary conditions are reachable, without optimizing. Exit code 0 if all are fine.",
     )
-    p.add_argument("tasks", nargs="+", metavar="TASK", help="task file(s) (TOML)")
+    p.add_argument("tasks", nargs="+", type=_path, metavar="TASK", help="task file(s) (TOML)")
     p.set_defaults(func=cmd_check)
     p = sub.add_parser(
         "schema",
@@ -342,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
         "validate and complete TOML (taplo, Even Better TOML). mjtraj check does every check the schema does, "
         "and those that depend on the model.",
     )
-    p.add_argument("-o", "--output", help="write it to this file instead of stdout")
+    p.add_argument("-o", "--output", type=_path, help="write it to this file instead of stdout")
     p.set_defaults(func=cmd_schema)
     p = sub.add_parser("list", help="the shipped tasks, one line each", description="The shipped tasks, one line each.")
     p.set_defaults(func=cmd_list)
@@ -353,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
         "replace the validation block of report.json, report.md and simulation.npz. Exit code 0 "
         "if the validation passed, 1 if not.",
     )
-    p.add_argument("run_dir", help="run directory written by mjtraj run")
+    p.add_argument("run_dir", type=_path, help="run directory written by mjtraj run")
     p.add_argument("--controller", choices=CONTROLLERS, help="qp: whole-body QP; pd: planned torques + joint PD")
     p.add_argument("--timestep", type=_timestep, help="simulation step, s (default 0.001)")
     p.add_argument("--mu", type=_mu, help="floor friction (default: the planner's)")
@@ -365,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Open RUN_DIR/recording.rrd in the Rerun viewer, on the layout mjtraj wrote "
         "(robot planned and simulated, contact forces and cones, plots, the report).",
     )
-    p.add_argument("run_dir", help="run directory written by mjtraj run")
+    p.add_argument("run_dir", type=_path, help="run directory written by mjtraj run")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--web", action="store_true", help="serve a web viewer instead of the native one")
     where.add_argument(

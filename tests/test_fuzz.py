@@ -153,6 +153,7 @@ def arm_run(tmp_path_factory):
 OPTION_VALUES = st.one_of(
     st.sampled_from(["nan", "inf", "-inf", "-1", "0", "1e308", "1e-9", "abc", "", "1e", "0x10", "4-2", "9-4"]),
     st.sampled_from(["0.002", "0.5", "1", "2", "4", "4,5", "pd", "qp", "out.json", "out.png"]),  # some that work
+    st.sampled_from(["a\0b", "x" * 5000]),  # not paths: a NUL byte, too long
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.text(st.characters(exclude_categories=("Cs",)), max_size=12),
 )
@@ -164,12 +165,18 @@ OPTION_VALUES = st.one_of(
     option=st.sampled_from(["--timestep", "--mu", "--hold", "--controller", "--phases", "-j", "--json", "--plot"]),
     value=OPTION_VALUES,
 )
-def test_odd_option_values_are_refused_in_one_line_or_work(arm_run, command, option, value, capsys, tmp_path_factory):
+def test_odd_option_values_are_refused_in_one_line_or_work(
+    arm_run, command, option, value, capsys, tmp_path_factory, monkeypatch
+):
     """Every option of validate, compare and run with an odd value: a one-line error (exit 2) or
-    a result; a validate that works leaves a report with finite numbers."""
+    a result; a validate that works leaves a report with finite numbers. Run in a folder of its
+    own: an output file named by the odd value lands there, and nothing else is written."""
     if value.startswith("-") and value not in ("-1", "-inf"):
         return  # a value like "--x" is another option to argparse, not this one's value
     folder = tmp_path_factory.mktemp("opt")
+    monkeypatch.chdir(folder)
+    if option in ("--json", "--plot"):
+        value = value.lstrip("/")  # relative: inside the folder
     task = write_task(folder, "arm2_vertical_line")
     target = {"validate": str(arm_run), "compare": str(task), "run": str(task)}[command]
     extra = ["-o", str(folder / "out")] if command == "run" else []

@@ -195,6 +195,9 @@ def test_schema_command_writes_the_schema(tmp_path, capsys):
         (["run", "TASK", "-j", "0"], "-j/--jobs: 0 must be at least 1"),
         (["compare", "TASK", "--json", "DIR"], "--json DIR: is a directory"),
         (["compare", "TASK", "--phases", "4-1000000"], "--phases"),
+        (["compare", "TASK", "--json", "a\0b"], "--json: 'a\\x00b' is not a path (it holds a NUL byte)"),
+        (["validate", "a\0b"], "is not a path"),
+        (["run", "TASK", "-o", "a\0b"], "is not a path"),
     ],
 )
 def test_bad_options_are_one_line(tmp_path, args, expect, capsys):
