@@ -43,7 +43,8 @@ RUN_FILES = frozenset(
         "MUJOCO_LOG.TXT",
     }
 )
-_NAME = re.compile(r"[^\W_][\w.+-]*")
+NAME_PATTERN = r"[^\W_][\w.+-]*"  # a letter or digit, then letters, digits, _ . + -
+_NAME = re.compile(NAME_PATTERN)
 _LEFT_BY_MJTRAJ = re.compile(r"\..+\.partial-\d+(\.npz)?")  # what a killed `validate` or recording leaves
 
 

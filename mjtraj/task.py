@@ -60,7 +60,7 @@ from pydantic import ConfigDict, Field
 from pydantic.dataclasses import dataclass as checked
 
 from mjtraj.errors import TaskError
-from mjtraj.rundir import NAME_LIMIT, name_problem
+from mjtraj.rundir import NAME_LIMIT, NAME_PATTERN, name_problem
 
 PHASES = (
     "line_path",
@@ -74,7 +74,6 @@ PHASES = (
 FORMULATIONS = ("reduced", "full")
 SOLVERS = ("sqp", "slsqp")
 CONTROLLERS = ("qp", "pd")
-HESSIANS = ("auto", "colored", "bfgs")
 
 # Every section is a frozen dataclass checked by pydantic when it is made (from a task file or in
 # code): strict types (no "1" for 1, no true for 1), no NaN or ±inf, no unknown key, and each
@@ -213,8 +212,8 @@ class Criterion:
 
 @checked(frozen=True, config=_CONFIG)
 class Optimization:
-    formulation: Literal["reduced", "full"] = "reduced"
-    solver: Literal["sqp", "slsqp"] = "sqp"
+    formulation: Literal[FORMULATIONS] = "reduced"
+    solver: Literal[SOLVERS] = "sqp"
     max_iterations: _count(100_000) = 300
     tolerance: _number(above=0, high=1.0, doc="stationarity tolerance of the SQP") = 1e-9
     hessian: Literal["auto", "colored", "bfgs"] = "auto"  # "auto": colored where the problem has knot colors
@@ -225,7 +224,7 @@ class Optimization:
 class ValidationSpec:
     """How the plan is checked in MuJoCo (docs: validation) and the bound each metric must stay under."""
 
-    controller: Literal["qp", "pd"] = "qp"  # "qp": whole-body inverse-dynamics QP; "pd": planned torques + joint PD
+    controller: Literal[CONTROLLERS] = "qp"  # "qp": whole-body inverse-dynamics QP; "pd": planned torques + joint PD
     timestep: _number(above=0, high=0.1, unit=" s", doc="simulation step, s") = 0.001
     mu: _number(-1.0, 10.0, doc="floor μ; -1: the planner's") = -1.0
     hold: _number(0, 3600.0, unit=" s", doc="s simulated after the plan's end") = 0.0
@@ -261,7 +260,7 @@ class RecordingSpec:
 class TaskHead:
     """The [task] section."""
 
-    name: Annotated[str, Field(max_length=NAME_LIMIT, pattern=r"^[^\W_][\w.+-]*$", description="run name")]
+    name: Annotated[str, Field(max_length=NAME_LIMIT, pattern=f"^{NAME_PATTERN}$", description="run name")]
     model: Annotated[str, Field(min_length=1, max_length=4096, description="MJCF file, relative to the task file")]
     phase: Literal[PHASES]
     description: Text = ""  # one line, shown by mjtraj list
