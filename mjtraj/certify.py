@@ -14,7 +14,7 @@ is within the tolerance (the plan is certified) or after ``max_rounds`` rounds, 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -40,18 +40,8 @@ class Certification:
     reason: str = ""  # why it is not certified; empty if it is
 
     def summary(self) -> dict:
-        return {
-            "certified": self.certified,
-            "tolerance": self.tolerance,
-            "rounds": self.rounds,
-            "added_samples": self.added_samples,
-            "iterations": self.iterations,
-            "seconds": self.seconds,
-            "excess_before": self.excess_before,
-            "residual": self.residual,
-            "residual_by_kind": self.residual_by_kind,
-            "reason": self.reason,
-        }
+        """The report's ``certification`` block: every field."""
+        return asdict(self)
 
 
 def peaks(tau: np.ndarray, excess: dict[str, np.ndarray], tolerance: float) -> list[float]:

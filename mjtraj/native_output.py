@@ -24,6 +24,12 @@ import mujoco
 MAX_LINES = 2000  # kept of each kind of message; the rest are counted
 
 
+def _flush_python() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+
+
 def _flush_c() -> None:
     try:
         ctypes.CDLL(None).fflush(None)
@@ -42,20 +48,21 @@ class NativeOutput:
         self._previous_warning = None
 
     def __enter__(self) -> NativeOutput:
-        for stream in (sys.stdout, sys.stderr):
-            with contextlib.suppress(Exception):
-                stream.flush()
+        _flush_python()
         _flush_c()
+        self._saved = (os.dup(1), os.dup(2))
+        self._to_file()
+        self._previous_warning = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self._warning)
+        return self
+
+    def _to_file(self) -> None:
         fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_CLOEXEC, 0o644)
         try:
-            self._saved = (os.dup(1), os.dup(2))
             os.dup2(fd, 1)
             os.dup2(fd, 2)
         finally:
             os.close(fd)
-        self._previous_warning = mujoco.get_mju_user_warning()
-        mujoco.set_mju_user_warning(self._warning)
-        return self
 
     def _warning(self, message: str) -> None:
         self.mujoco_warnings[" ".join(str(message).split())] += 1
@@ -81,22 +88,13 @@ class NativeOutput:
         if self._saved is None:
             yield
             return
-        for stream in (sys.stdout, sys.stderr):
-            with contextlib.suppress(Exception):
-                stream.flush()
+        _flush_python()
         self._restore()
         try:
             yield
         finally:
-            for stream in (sys.stdout, sys.stderr):
-                with contextlib.suppress(Exception):
-                    stream.flush()
-            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CLOEXEC)
-            try:
-                os.dup2(fd, 1)
-                os.dup2(fd, 2)
-            finally:
-                os.close(fd)
+            _flush_python()
+            self._to_file()
 
     def library_lines(self) -> tuple[list[str], int]:
         """What the libraries printed: at most MAX_LINES lines (then a line saying how many more),
