@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis.configuration import set_hypothesis_home_dir
 
 from mjtraj.model import load_robot
 from mjtraj.phases import LinePath
 from mjtraj.task import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
+# hypothesis keeps a cache even without a database: in a temporary folder, not in the checkout
+set_hypothesis_home_dir(tempfile.mkdtemp(prefix="mjtraj-hypothesis-"))
 ARM = ROOT / "assets" / "arm2" / "arm2.xml"
 ARM_TASK = ROOT / "tasks" / "arm2_vertical_line.toml"
 Z_MAX = float(np.sqrt(0.5**2 - 0.363**2))
