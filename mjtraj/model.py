@@ -1,7 +1,8 @@
 """One robot, two engines: an MJCF file read by MuJoCo (simulation) and pinocchio (planning).
 
-The MJCF file is the single source of truth. Both engines put every joint's coordinates at the
-same addresses, but write a free joint differently: pinocchio's quaternion is xyzw and its
+The MJCF file is the single source of truth: a model file, or the one a robot description
+(``mjtraj.description``, a ``.toml`` file) generates from a URDF or MJCF. Both engines put every
+joint's coordinates at the same addresses, but write a free joint differently: pinocchio's quaternion is xyzw and its
 linear velocity is in the body frame, MuJoCo's are wxyz and in the world frame
 (``Robot.to_mujoco`` / ``to_pinocchio`` convert; planning is in pinocchio's, simulation in
 MuJoCo's). Motor constants live beside the bodies as MJCF ``<custom><numeric>`` entries, one
@@ -15,6 +16,9 @@ value per actuator in actuator order:
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,6 +65,11 @@ class Robot:
     motors: Motors
     actuated_joints: tuple[str, ...]  # joint names, actuator order
     actuated_v_index: np.ndarray  # index in pinocchio's v of each actuated joint
+    # from a robot description (None for a plain model file): the feet (side → Foot), the legs
+    # (side → joint names, base to foot) and what the description made (description.Generated)
+    feet: dict | None = None
+    legs: dict | None = None
+    generated: object | None = None
 
     @property
     def q_lower(self) -> np.ndarray:
@@ -260,8 +269,53 @@ def _check_coordinates(mj_model: mujoco.MjModel, pin_model: pin.Model, path: Pat
 
 
 def load_robot(path: str | Path) -> Robot:
-    """Load an MJCF file into MuJoCo and pinocchio and check the two agree on the joints."""
+    """Load an MJCF file, or the MJCF a robot description (``.toml``) makes, into MuJoCo and
+    pinocchio and check the two agree on the joints (and, for a description, on M and RNEA)."""
+    from mjtraj import description
+
     path = Path(path)
+    if description.is_description(path):
+        desc = description.read_description(path)
+        made = description.simulated_mjcf(desc)
+        with tempfile.TemporaryDirectory(prefix="mjtraj-robot-") as folder:
+            file = Path(folder) / f"{desc.robot.name}.xml"
+            file.write_text(made.xml, encoding="utf-8")
+            robot = _load_mjcf(file)
+        robot = dataclasses.replace(robot, path=desc.file, feet=desc.feet, legs=made.legs, generated=made)
+        problem = engines_disagree(robot)
+        if problem:
+            raise ModelError(f"{path}: pinocchio and MuJoCo disagree on the generated model: {problem}")
+        return robot
+    return _load_mjcf(path)
+
+
+def engines_disagree(robot: Robot, samples: int = 3, seed: int = 0) -> str | None:
+    """Where pinocchio's M and RNEA differ from MuJoCo's at random states (relative 1e-8), or None.
+    Contacts and limits are off in MuJoCo: they are constraint forces, not the dynamics (1)."""
+    m = copy.deepcopy(robot.mj_model)
+    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_LIMIT
+    d, data, nv = mujoco.MjData(m), robot.pin_model.createData(), m.nv
+    rng = np.random.default_rng(seed)
+    for _ in range(samples):
+        q = pin.randomConfiguration(robot.pin_model, -np.ones(robot.pin_model.nq), np.ones(robot.pin_model.nq))
+        v, a = rng.uniform(-2, 2, nv), rng.uniform(-5, 5, nv)
+        d.qpos[:], d.qvel[:], qacc = robot.to_mujoco(q, v, a)
+        mujoco.mj_forward(m, d)
+        M = np.zeros((nv, nv))
+        mujoco.mj_fullM(m, d, M)
+        d.qacc[:] = qacc
+        mujoco.mj_inverse(m, d)
+        T = robot.velocity_map(q)
+        M_pin = T.T @ pin.crba(robot.pin_model, data, q) @ T
+        tau = T.T @ pin.rnea(robot.pin_model, data, q, v, a)
+        for what, ours, theirs in (("M", M_pin, M), ("RNEA", tau, d.qfrc_inverse)):
+            error = float(np.abs(ours - theirs).max())
+            if error > 1e-8 * max(1.0, float(np.abs(theirs).max())):
+                return f"{what} differs by {error:.3g}"
+    return None
+
+
+def _load_mjcf(path: Path) -> Robot:
     if not path.is_file():
         raise ModelError(f"model file {path} does not exist")
     try:

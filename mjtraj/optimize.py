@@ -55,14 +55,14 @@ def _build_phase(task: Task, robot: Robot):
         return LinePath(robot, spec.site, spec.x, spec.z_start, spec.z_end, elbow=elbow, epsilon=spec.epsilon)
     c = task.contacts
     if task.phase.startswith("humanoid_"):
-        from mjtraj.phases.humanoid_double_support import CORNERS, HumanoidDoubleSupport
+        from mjtraj.phases.humanoid_double_support import HumanoidDoubleSupport
         from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport
 
-        for site in [f"{k}_{s}" for s in "lr" for k in (*CORNERS, "ankle")]:
-            try:
-                robot.frame_id(site)
-            except ModelError as exc:
-                raise TaskError(f"task.model: a humanoid phase needs the sole corner and ankle sites: {exc}") from None
+        if robot.feet is None:
+            raise TaskError(
+                f"task.model: a {task.phase} phase needs a robot description (robots/NAME.toml: base, feet, "
+                f"motors), not the model file {task.model.name}"
+            )
         mu = _friction(task, robot)
         if task.phase == "humanoid_walk":
             return _walk(task, robot, mu, HumanoidWalk)

@@ -29,7 +29,7 @@ def standing(robot, f_min=10.0):
 
 @pytest.fixture(scope="module")
 def humanoid():
-    return load_robot(ROOT / "assets" / "humanoid" / "humanoid.xml")
+    return load_robot(ROOT / "robots" / "humanoid.toml")
 
 
 def test_standing_keyframe_has_flat_soles_under_the_hips(humanoid):

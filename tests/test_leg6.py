@@ -17,7 +17,7 @@ LEGS = {"l": Leg6(0.3, 0.3, (0.0, 0.07, 0.0)), "r": Leg6(0.3, 0.3, (0.0, -0.07, 
 
 @pytest.fixture(scope="module")
 def humanoid():
-    return load_robot(Path(__file__).resolve().parents[1] / "assets" / "humanoid" / "humanoid.xml")
+    return load_robot(Path(__file__).resolve().parents[1] / "robots" / "humanoid.toml")
 
 
 def _random_pose(m, d, rng):

@@ -83,7 +83,7 @@ def main() -> None:
 
 
 def _humanoid_stand():
-    robot = load_robot(ROOT / "assets" / "humanoid" / "humanoid.xml")
+    robot = load_robot(ROOT / "robots" / "humanoid.toml")
     corners = tuple(f"{c}_{s}" for s in "lr" for c in CORNERS)
     q = robot.to_pinocchio(robot.mj_model.key("stand").qpos)
     f, u = ContactDynamics(robot, corners, mu=0.8, f_min=10.0, dim=3).at_rest(q)

@@ -8,11 +8,17 @@ so the inverse-model derivatives (21)-(22) of ``mjtraj.ik.inverse`` apply as the
 is a serial chain of three world slides and three hinges (yaw about world z, pitch about the
 turned y, roll about the turned x, all through the pelvis origin), and each leg continues it.
 
-The forward model y = F(θ) that the closed-form leg IK (``mjtraj.ik.leg6``) inverts has
-18 rows:
+The robot is a description's (``mjtraj.description``): its legs are the chains from the base to
+each foot, six hinges each (``mjtraj.ik.leg_chain``), inverted in closed form where their
+geometry allows (``mjtraj.ik.leg6``) and by Newton's method otherwise. The "ankle" is the foot
+frame's origin. The forward model y = F(θ) that the leg inverse models invert has 18 rows:
 - the base coordinates themselves;
-- per foot, the ankle point (x, y, z), the front-left sole corner's (y, z) and the back-right
-  corner's z. These six fix the foot's pose near flat: a 3-2-1 fixture of point coordinates.
+- per foot, the ankle point (x, y, z), the front-left sole corner's (y, z) and the back-left
+  corner's z. These six fix the foot's pose near flat: a 3-2-1 fixture of point coordinates. With
+  the corners (x1, y1) and (x0, y1) in the foot frame, the fixture's Jacobian with respect to the
+  foot's small rotations has determinant x1 y1 (x1 - x0): it is regular for any sole whose front
+  edge is ahead of the ankle and whose left edge is left of it. (The back-right corner instead
+  of the back-left gives x1 y0 - x0 y1, zero for a sole centred on the ankle.)
 
 Point coordinates on a chain of hinges have closed-form derivatives of every order: with the
 chain order i ≤ j ≤ k,
@@ -26,7 +32,7 @@ to the first derivative and nothing to the higher ones.
 Single support (``swing`` = the moving foot's side): the task is z = (pelvis pose, swing foot
 pose), both (x, y, z, roll, pitch, yaw) with ZYX angles. The forward model's rows for the swing
 foot (its fixture coordinates) are then a nonlinear function G of the foot's pose,
-G = (a, (a + R c_fl)_{y,z}, (a + R c_br)_z), whose derivatives up to the third come from those of
+G = (a, (a + R c_fl)_{y,z}, (a + R c_bl)_z), whose derivatives up to the third come from those of
 R = Rz Ry Rx (each factor's k-th derivative is [e]×^k times it); ``joint_motion`` takes them.
 (The fixture coordinates themselves as the task were tried first: near 10° of roll their chart
 is singular, since the front-left corner's y moves with roll as with yaw.)
@@ -40,14 +46,15 @@ from functools import cached_property
 import numpy as np
 import pinocchio as pin
 
+from mjtraj.description import SIDES
+from mjtraj.errors import ModelError
 from mjtraj.ik.inverse import TaskMotion, joint_motion
 from mjtraj.ik.leg6 import Leg6, rot_x, rot_y, rot_z
+from mjtraj.ik.leg_chain import LegChain
 from mjtraj.model import Robot
 
-SIDES = ("l", "r")
-LEG = ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll")
-# each foot's fixture: (site, coordinates used)
-FIXTURE = (("ankle", (0, 1, 2)), ("front_left", (1, 2)), ("back_right", (2,)))
+# each foot's fixture: (point, coordinates used); the point is the foot origin or a sole corner
+FIXTURE = (("origin", (0, 1, 2)), ("front_left", (1, 2)), ("back_left", (2,)))
 # task z = (x, y, z, roll, pitch, yaw) -> base θ = (x, y, z, yaw, pitch, roll)
 TASK_TO_BASE = np.array([0, 1, 2, 5, 4, 3])
 
@@ -78,28 +85,48 @@ class FixedFeet:
     def n_z(self) -> int:
         return 6 if self.swing is None else 12
 
+    numerical: bool = False  # Newton's method on every leg, even one with a closed form
+
+    def __post_init__(self):
+        if self.robot.feet is None:
+            raise ModelError(
+                f"model {self.robot.name}: a 3D phase needs a robot description (robots/NAME.toml) that names "
+                "the base and the feet, not a model file"
+            )
+        for side, foot in self.robot.feet.items():
+            (x1, y1, _), (x0, _, _) = foot.corner("front_left"), foot.corner("back_left")
+            if x1 * y1 * (x1 - x0) < 1e-5:
+                raise ModelError(
+                    f"model {self.robot.name}: the {side} sole's front edge must be ahead of the foot frame's "
+                    f"origin and its left edge left of it (sole_x max {x1}, sole_y max {y1})"
+                )
+
     @cached_property
-    def legs(self) -> dict[str, Leg6]:
-        """Each leg's closed-form inverse, with the lengths and the hip point read from the model."""
-        model = self.robot.pin_model
+    def chains(self) -> dict[str, LegChain]:
+        """Each leg's chain of hinges, from the model."""
+        feet, model = self.robot.feet, self.robot.pin_model
+        return {s: LegChain.from_model(model, self.robot.legs[s], feet[s].body, self.epsilon) for s in SIDES}
+
+    @cached_property
+    def legs(self) -> dict[str, Leg6 | LegChain]:
+        """Each leg's inverse model: the closed form where the geometry allows, Newton's otherwise."""
         out = {}
-        for side in SIDES:
-            hip = model.jointPlacements[model.getJointId(f"hip_yaw_{side}")].translation
-            knee = model.jointPlacements[model.getJointId(f"knee_{side}")].translation
-            ankle = model.jointPlacements[model.getJointId(f"ankle_pitch_{side}")].translation
-            out[side] = Leg6(float(-knee[2]), float(-ankle[2]), tuple(float(x) for x in hip), self.epsilon)
+        for side, chain in self.chains.items():
+            closed = None if self.numerical else chain.closed_form()
+            out[side] = closed if closed is not None else chain
         return out
 
     @cached_property
     def leg_v(self) -> dict[str, np.ndarray]:
         model = self.robot.pin_model
-        return {s: np.array([model.joints[model.getJointId(f"{j}_{s}")].idx_v for j in LEG]) for s in SIDES}
+        return {s: np.array([model.joints[j].idx_v for j in self.chains[s].joint_ids]) for s in SIDES}
 
     @cached_property
     def corners(self) -> tuple[np.ndarray, np.ndarray]:
-        """The front-left and back-right sole corners relative to the ankle, in the foot frame."""
-        ankle = self.robot.site_position_in_body("ankle_l")
-        return tuple(self.robot.site_position_in_body(f"{c}_l") - ankle for c in ("front_left", "back_right"))
+        """The front-left and back-left sole corners relative to the ankle (the swing foot's), in
+        the foot frame."""
+        foot = self.robot.feet[self.swing or "l"]
+        return foot.corner("front_left"), foot.corner("back_left")
 
     def foot_poses(self, z: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Every foot's ankle (S, 3) and orientation (S, 3, 3) for task coordinates z."""
@@ -127,9 +154,9 @@ class FixedFeet:
                 out = out @ np.linalg.matrix_power(hat, k) @ factor
             return out
 
-        fl, br = self.corners
+        fl, bl = self.corners
         # the three rows that move with the angles: (corner, coordinate)
-        moving = ((fl, 1), (fl, 2), (br, 2))
+        moving = ((fl, 1), (fl, 2), (bl, 2))
         angle_order = {3: 2, 4: 1, 5: 0}  # pose index -> position in (yaw, pitch, roll) orders
         G = np.zeros((S, 6))
         G1, G2, G3 = np.zeros((S, 6, 6)), np.zeros((S, 6, 6, 6)), np.zeros((S, 6, 6, 6, 6))
@@ -193,8 +220,11 @@ class FixedFeet:
         q = self.to_pinocchio(theta)
         axes, origins = np.zeros((S, 2, 12, 3)), np.zeros((S, 2, 12, 3))
         points = np.zeros((S, 2, len(FIXTURE), 3))
-        joint_ids = {s: [model.getJointId(f"{j}_{s}") for j in LEG] for s in SIDES}
-        local_axis = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+        feet = self.robot.feet
+        sites = {
+            s: [feet[s].origin_site if p == "origin" else feet[s].corner_site(p) for p, _ in FIXTURE] for s in SIDES
+        }
+        frame_ids = {s: [self.robot.frame_id(name) for name in sites[s]] for s in SIDES}
         for n in range(S):
             pin.framesForwardKinematics(model, data, q[n])
             p = theta[n, :3]
@@ -204,12 +234,13 @@ class FixedFeet:
             base_axes.append(Rz @ rot_y(np.array([pitch]))[0] @ np.eye(3)[0])
             for i, side in enumerate(SIDES):
                 axes[n, i, :6], origins[n, i, :6] = base_axes, p
-                for k, jid in enumerate(joint_ids[side]):
+                chain = self.chains[side]
+                for k, jid in enumerate(chain.joint_ids):
                     M = data.oMi[jid]
-                    axes[n, i, 6 + k] = M.rotation[:, local_axis[model.joints[jid].shortname()]]
+                    axes[n, i, 6 + k] = M.rotation @ chain.axes[k]
                     origins[n, i, 6 + k] = M.translation
-                for f, (site, _) in enumerate(FIXTURE):
-                    points[n, i, f] = data.oMf[self.robot.frame_id(f"{site}_{side}")].translation
+                for f, fid in enumerate(frame_ids[side]):
+                    points[n, i, f] = data.oMf[fid].translation
         return axes, origins, points
 
     def forward_tensors(self, theta: np.ndarray):

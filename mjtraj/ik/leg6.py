@@ -50,6 +50,11 @@ class Leg6:
     hip: tuple[float, float, float]
     epsilon: float = 1e-3
 
+    @property
+    def reach(self) -> float:
+        """The largest hip-to-ankle distance, m: the leg straight."""
+        return self.thigh + self.shank
+
     def forward(self, p_pelvis, R_pelvis, q):
         """Ankle point (S, 3) and foot orientation (S, 3, 3) for joint angles q (S, 6)."""
         q = np.atleast_2d(q)

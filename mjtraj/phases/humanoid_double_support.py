@@ -13,19 +13,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import mujoco
 import numpy as np
 import pinocchio as pin
 
 from mjtraj.contact import ContactDynamics
+from mjtraj.description import CORNERS, SIDES
 from mjtraj.dynamics import PhaseDynamics
-from mjtraj.errors import TaskError
-from mjtraj.ik.humanoid_stance import SIDES, TASK_TO_BASE, FixedFeet, rotation_derivatives
+from mjtraj.errors import ModelError, TaskError
+from mjtraj.ik.humanoid_stance import TASK_TO_BASE, FixedFeet, rotation_derivatives
 from mjtraj.ik.inverse import TaskMotion
 from mjtraj.model import Robot
 from mjtraj.phases.transfer import capped_feet, phase_caps
-
-CORNERS = ("front_left", "front_right", "back_left", "back_right")
 
 
 @dataclass(frozen=True)
@@ -41,12 +39,18 @@ class HumanoidDoubleSupport:
     f_min: float = 10.0
     epsilon: float = 1e-3
     transfer: tuple | None = None  # (landing, lifting) side, each "l", "r" or None: a walk's double support
+    numerical: bool = False  # Newton's leg inverse even where a closed form exists
 
     n_z = 6
     z_typical = (0.05, 0.05, 0.05, 0.1, 0.1, 0.1)
     extra_rows = {"contact_margin": 1}
 
     def __post_init__(self):
+        if self.robot.feet is None:
+            raise ModelError(
+                f"model {self.robot.name}: a 3D phase needs a robot description (robots/NAME.toml) that names "
+                "the base and the feet, not a model file"
+            )
         for key, pose in (("pelvis.start", self.start), ("pelvis.end", self.end)):
             margins = self.domain(np.array([pose]))[0][0]
             if np.any(margins > 0):
@@ -58,20 +62,16 @@ class HumanoidDoubleSupport:
 
     @property
     def sites(self) -> tuple[str, ...]:
-        return tuple(f"{c}_{s}" for s in SIDES for c in CORNERS)
+        return tuple(self.robot.feet[s].corner_site(c) for s in SIDES for c in CORNERS)
 
-    @cached_property
-    def ankle_height(self) -> float:
-        """Ankle above the sole, m (the feet are alike)."""
-        m = self.robot.mj_model
-        d = mujoco.MjData(m)
-        mujoco.mj_kinematics(m, d)
-        return float(d.site("ankle_l").xpos[2] - d.site("front_left_l").xpos[2])
+    def ankle_height(self, side: str) -> float:
+        """The foot origin (the "ankle") above the floor with the foot flat, m."""
+        return -self.robot.feet[side].sole_z
 
     @cached_property
     def feet(self) -> FixedFeet:
-        ankles = {s: np.array([*self.ankles[s], self.ankle_height]) for s in SIDES}
-        return FixedFeet(self.robot, ankles, {s: np.eye(3) for s in SIDES}, self.epsilon)
+        ankles = {s: np.array([*self.ankles[s], self.ankle_height(s)]) for s in SIDES}
+        return FixedFeet(self.robot, ankles, {s: np.eye(3) for s in SIDES}, self.epsilon, numerical=self.numerical)
 
     @property
     def z_start(self) -> np.ndarray:
@@ -111,7 +111,7 @@ class HumanoidDoubleSupport:
             offset = np.asarray(leg.hip)
             r = z[:, :3] + R @ offset - ankles[side]
             norm = np.linalg.norm(r, axis=1)
-            values[:, i] = norm - (leg.thigh + leg.shank) + leg.epsilon
+            values[:, i] = norm - leg.reach + leg.epsilon
             units[:, i] = r / norm[:, None]
             dtheta = np.zeros((S, 6))
             dtheta[:, :3] = units[:, i]

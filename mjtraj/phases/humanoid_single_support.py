@@ -25,12 +25,13 @@ from functools import cached_property
 
 import numpy as np
 
+from mjtraj.description import CORNERS, SIDES
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
-from mjtraj.ik.humanoid_stance import SIDES, FixedFeet
+from mjtraj.ik.humanoid_stance import FixedFeet
 from mjtraj.ik.inverse import TaskMotion
 from mjtraj.kinematics import SpatialPoint
-from mjtraj.phases.humanoid_double_support import CORNERS, HumanoidDoubleSupport
+from mjtraj.phases.humanoid_double_support import HumanoidDoubleSupport
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,8 @@ class HumanoidSingleSupport(HumanoidDoubleSupport):
         return 8, 1.5 * self.clearance
 
     def __post_init__(self):
+        if self.robot.feet is None:
+            super().__post_init__()  # says what is missing
         if self.stance not in SIDES:
             raise TaskError(f'stance.foot = "{self.stance}": must be "l" or "r"')
         if not self.step > 0:
@@ -77,17 +80,20 @@ class HumanoidSingleSupport(HumanoidDoubleSupport):
 
     @property
     def sites(self) -> tuple[str, ...]:  # the stance foot's corners
-        return tuple(f"{c}_{self.stance}" for c in CORNERS)
+        return self.robot.feet[self.stance].corner_sites
 
     @cached_property
     def feet(self) -> FixedFeet:
-        h = self.ankle_height
-        ankles = {self.stance: np.array([*self.ankles[self.stance], h]), self.swing: np.array([*self.swing_start, h])}
-        return FixedFeet(self.robot, ankles, {s: np.eye(3) for s in SIDES}, self.epsilon, swing=self.swing)
+        ankles = {
+            self.stance: np.array([*self.ankles[self.stance], self.ankle_height(self.stance)]),
+            self.swing: np.array([*self.swing_start, self.ankle_height(self.swing)]),
+        }
+        eye = {s: np.eye(3) for s in SIDES}
+        return FixedFeet(self.robot, ankles, eye, self.epsilon, swing=self.swing, numerical=self.numerical)
 
     def _flat(self, x: float, y: float) -> np.ndarray:
         """The swing foot's pose flat on the floor with its ankle at (x, y)."""
-        return np.array([x, y, self.ankle_height, 0.0, 0.0, 0.0])
+        return np.array([x, y, self.ankle_height(self.swing), 0.0, 0.0, 0.0])
 
     @property
     def z_start(self) -> np.ndarray:
@@ -121,14 +127,12 @@ class HumanoidSingleSupport(HumanoidDoubleSupport):
     @cached_property
     def _swing_corners(self) -> list[tuple[SpatialPoint, float, float]]:
         """The swing foot's sole corners with their lift-off and landing x."""
-        model = self.robot.pin_model
-        ankle = self.robot.site_position_in_body(f"ankle_{self.swing}")
+        model, foot = self.robot.pin_model, self.robot.feet[self.swing]
         out = []
         for c in CORNERS:
-            site = f"{c}_{self.swing}"
-            dx = self.robot.site_position_in_body(site)[0] - ankle[0]
-            x0 = self.swing_start[0] + dx
-            out.append((SpatialPoint.from_model(model, self.robot.frame_id(site)), x0, x0 + self.step))
+            x0 = self.swing_start[0] + foot.corner(c)[0]
+            point = SpatialPoint.from_model(model, self.robot.frame_id(foot.corner_site(c)))
+            out.append((point, x0, x0 + self.step))
         return out
 
     def clearance_rows(self, q: np.ndarray, derivatives: bool):
@@ -150,9 +154,9 @@ class HumanoidSingleSupport(HumanoidDoubleSupport):
     @cached_property
     def _inner_edge(self) -> tuple[float, float]:
         """The stance sole's inner edge y and the side the swing foot stays on (+1: left of it)."""
-        half_width = abs(self.robot.site_position_in_body(f"front_left_{self.stance}")[1])
+        sole_y = self.robot.feet[self.stance].sole_y
         side = 1.0 if self.swing == "l" else -1.0
-        return float(self.ankles[self.stance][1] + side * half_width), side
+        return float(self.ankles[self.stance][1] + (sole_y[1] if side > 0 else sole_y[0])), side
 
     def separation_rows(self, q: np.ndarray, derivatives: bool):
         """side (edge - y) + gap ≤ 0 for the swing sole's corners (S, 4), with d/dq (S, 4, nv)."""

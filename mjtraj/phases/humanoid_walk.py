@@ -15,8 +15,12 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import pinocchio as pin
 
-from mjtraj.phases.humanoid_double_support import CORNERS, HumanoidDoubleSupport
+from mjtraj.description import CORNERS, SIDES
+from mjtraj.errors import ModelError
+from mjtraj.ik.leg_chain import LegChain
+from mjtraj.phases.humanoid_double_support import HumanoidDoubleSupport
 from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport
 from mjtraj.phases.walk import PlanarWalk
 
@@ -29,6 +33,7 @@ class HumanoidWalk(PlanarWalk):
     (m, the pelvis' lateral swing) shape the initial guess."""
 
     sway: float = 0.03  # m
+    numerical: bool = False  # Newton's leg inverse even where a closed form exists
 
     pelvis_dims = 6  # (x, y, z, roll, pitch, yaw)
     swing_axes = (0, 2)  # the swing foot's x and height among (x, y, z, roll, pitch, yaw)
@@ -37,10 +42,21 @@ class HumanoidWalk(PlanarWalk):
         """The feet are side by side under the hips: they cannot overlap."""
 
     @cached_property
+    def _chains(self) -> dict[str, LegChain]:
+        if self.robot.feet is None:
+            raise ModelError(
+                f"model {self.robot.name}: a 3D walk needs a robot description (robots/NAME.toml) that names "
+                "the base and the feet, not a model file"
+            )
+        model, feet = self.robot.pin_model, self.robot.feet
+        return {s: LegChain.from_model(model, self.robot.legs[s], feet[s].body, self.epsilon) for s in SIDES}
+
+    @cached_property
     def foot_y(self) -> float:
-        """The ankles' lateral offset: under the hips."""
-        model = self.robot.pin_model
-        return float(abs(model.jointPlacements[model.getJointId("hip_yaw_l")].translation[1]))
+        """The ankles' lateral offset: where the left foot's origin is, in the base frame, with the
+        leg's hinges at zero (under the hip, for a leg that hangs straight)."""
+        p, _ = self._chains["l"].forward(np.zeros(3), np.eye(3), np.zeros((1, 6)))
+        return float(abs(p[0, 1]))
 
     def guess_pelvis(self, t: float) -> np.ndarray:
         """Constant forward speed and height, upright, swaying over the stance foot in single
@@ -64,7 +80,7 @@ class HumanoidWalk(PlanarWalk):
 
     @property
     def _common(self) -> dict:
-        return dict(mu=self.mu, f_min=self.f_min, epsilon=self.epsilon)
+        return dict(mu=self.mu, f_min=self.f_min, epsilon=self.epsilon, numerical=self.numerical)
 
     def _double_support(self, feet: dict, start, end, transfer) -> HumanoidDoubleSupport:
         return HumanoidDoubleSupport(self.robot, feet, start, end, transfer=transfer, **self._common)
@@ -101,21 +117,39 @@ class HumanoidWalk(PlanarWalk):
 
     @property
     def sites(self) -> tuple[str, ...]:
-        return tuple(f"{c}_{s}" for s in "lr" for c in CORNERS)
+        return tuple(self.robot.feet[s].corner_site(c) for s in SIDES for c in CORNERS)
 
     # --- the sagittal mirror ----------------------------------------------------------------
     @cached_property
     def _joint_mirror(self) -> tuple[np.ndarray, np.ndarray]:
-        """For the leg joints in v order (after the free flyer's 6): the index of the mirrored
-        joint and the sign (hinges about x or z change sign, about y not)."""
-        model = self.robot.pin_model
-        names = list(model.names)
-        index, sign = [], []
-        for j in range(2, model.njoints):  # 1 is the free flyer
-            other = model.getJointId(self._other(names[j]))
-            index.append(model.joints[other].idx_v)
-            sign.append(1.0 if model.joints[j].shortname() == "JointModelRY" else -1.0)
-        return np.array(index), np.array(sign)
+        """For the leg joints in v order (after the free flyer's 6): the v index of the mirrored
+        joint (the same hinge of the other leg) and the sign that maps one angle onto the other.
+        An axis is a pseudovector: the mirror y → -y turns (a_x, a_y, a_z) into (-a_x, a_y, -a_z),
+        which is the other hinge's axis (sign +1) or its opposite (sign -1), or the legs are not
+        mirror images."""
+        model, chains = self.robot.pin_model, self._chains
+        data = model.createData()
+        q = np.zeros(model.nq)
+        q[6] = 1.0  # the free flyer's quaternion (xyzw)
+        pin.forwardKinematics(model, data, q)
+        axis = {
+            jid: data.oMi[jid].rotation @ ch.axes[k] for ch in chains.values() for k, jid in enumerate(ch.joint_ids)
+        }
+        pairs = {}
+        for a, b in (("l", "r"), ("r", "l")):
+            for ja, jb in zip(chains[a].joint_ids, chains[b].joint_ids, strict=True):
+                dot = float(axis[ja] * np.array([-1.0, 1.0, -1.0]) @ axis[jb])
+                if abs(abs(dot) - 1.0) > 1e-6:
+                    raise ModelError(
+                        f"model {self.robot.name}: joints {model.names[ja]} and {model.names[jb]} are not mirror "
+                        "images in the sagittal plane; a walk's half cycle needs mirrored legs (walk.steps = 2 too)"
+                    )
+                pairs[ja] = (jb, np.sign(dot))
+        index, sign = np.zeros(model.nv - 6, dtype=int), np.zeros(model.nv - 6)
+        for ja, (jb, s) in pairs.items():
+            index[model.joints[ja].idx_v - 6] = model.joints[jb].idx_v
+            sign[model.joints[ja].idx_v - 6] = s
+        return index, sign
 
     def mirror(self, q, v, a, u, f, on):
         """A plan (pinocchio's coordinates) mirrored: base y and the quaternion's x, z negated, the
@@ -132,22 +166,16 @@ class HumanoidWalk(PlanarWalk):
             x2[:, 1] *= -1.0
             x2[:, [3, 5]] *= -1.0
             x2[:, index] = x[:, 6:] * sign
-        joints = list(self.robot.actuated_joints)
-        model = self.robot.pin_model
-        u_index = np.array([joints.index(self._other(j)) for j in joints])
-        u_sign = np.array(
-            [1.0 if model.joints[model.getJointId(j)].shortname() == "JointModelRY" else -1.0 for j in joints]
-        )
+        v_of_u = list(self.robot.actuated_v_index)
+        u_index = np.array([v_of_u.index(index[v - 6]) for v in v_of_u])
+        u_sign = sign[np.array(v_of_u) - 6]
         u2 = np.empty_like(u)
         u2[:, u_index] = u * u_sign
-        sites = list(self.sites)
-        swap = {
-            "front_left": "front_right",
-            "front_right": "front_left",
-            "back_left": "back_right",
-            "back_right": "back_left",
-        }
-        m_sites = np.array([sites.index(f"{swap[s[:-2]]}_{'r' if s.endswith('_l') else 'l'}") for s in sites])
+        sites, feet = list(self.sites), self.robot.feet
+        swap = {"front_left": "front_right", "front_right": "front_left", "back_left": "back_right"}
+        swap["back_right"] = "back_left"
+        mirrored = [feet[o].corner_site(swap[c]) for s, o in (("l", "r"), ("r", "l")) for c in CORNERS]
+        m_sites = np.array([sites.index(name) for name in mirrored])
         f2, on2 = np.empty_like(f), np.empty_like(on)
         f2[:, m_sites], on2[:, m_sites] = f * np.array([1.0, -1.0, 1.0]), on
         return q2, v2, a2, u2, f2, on2

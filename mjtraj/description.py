@@ -1,0 +1,512 @@
+"""Robot descriptions: all mjtraj needs to know about a legged robot, in a small TOML file.
+
+A description names a URDF or MJCF model, the floating base, each foot's frame and sole, how the
+joints that are not a leg's are locked, and the motor constants. From it mjtraj writes the MJCF
+that MuJoCo simulates (``simulated_mjcf``) and that pinocchio plans with, so both engines read one
+file:
+
+- the base body gets a free joint (unless it has one);
+- every joint that is not on a leg (the chain from the base to a foot) is removed, its body fixed
+  at the locked posture (an SRDF ``group_state`` such as ``half_sitting``, then ``[posture]``
+  values, else 0): the locked links' masses stay in the model;
+- each leg joint gets a torque motor (gear 1, ctrlrange ±u_max), in the order left leg, right leg;
+- each foot gets its sole as a box (the only geometry that touches the floor), the sites mjtraj
+  puts forces at (``Foot``) and the motor constants as ``<custom><numeric>`` (``mjtraj.model``);
+- a URDF's ``package://NAME/...`` paths become files: NAME is a folder above the model file or
+  beside one.
+
+    [robot]     name, model (URDF or MJCF), package (optional: a PyPI distribution that holds the
+                model, e.g. "example-robot-data"; otherwise the path is relative to this file),
+                base (the floating base body), friction (Coulomb μ of the soles), description
+    [posture]   srdf (optional, relative like model), state (the SRDF group_state), values
+                (joint → rad; overrides the SRDF)
+    [feet.left], [feet.right]
+                frame (the foot body; its z axis is the sole's normal), sole_x, sole_y ([min, max] m
+                in the foot frame), sole_z (the sole plane's z in the foot frame, m)
+    [motors.default], [motors.joints.NAME]
+                resistance (Ω), kem (N·m/A), torque_max (N·m), speed_max (rad/s), per leg joint
+
+A constant the file does not give comes from the model (a URDF's ``<limit effort velocity>``, an
+MJCF's ``motor_*`` numerics) and else from the default motor model (``DEFAULT_MOTOR``); the robot
+lists which constants were defaulted (``Robot.defaulted``).
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import math
+import os
+import re
+import tomllib
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from pydantic.dataclasses import dataclass as checked
+
+from mjtraj.errors import ModelError, TaskError
+from mjtraj.model import MOTOR_KEYS
+from mjtraj.task import _CONFIG, Name, Position, Text, _number, _section, read_text
+
+SIDES = ("l", "r")
+SIDE_NAMES = {"l": "left", "r": "right"}
+CORNERS = ("front_left", "front_right", "back_left", "back_right")
+SOLE_THICKNESS = 0.02  # m, the sole box mjtraj adds under each foot
+SRDF_ROOT = "root_joint"  # an SRDF's name for the floating base, which a posture does not lock
+
+# The default motor model, for a leg joint whose constants neither the description nor the model
+# gives: u_max and θ̇_max from the model's limits (there is no default for these), K_em such that
+# u_max takes DEFAULT_PEAK_CURRENT, and R such that the Joule loss at u_max, R (u_max / K_em)²,
+# is DEFAULT_LOSS_RATIO of the peak mechanical power u_max θ̇_max (a geared servo of the size the
+# joint needs: the shipped humanoid's motors lose 0.5 to 2.4 of it).
+DEFAULT_PEAK_CURRENT = 20.0  # A
+DEFAULT_LOSS_RATIO = 0.5
+MOTOR_FIELDS = ("resistance", "kem", "torque_max", "speed_max")
+
+
+@checked(frozen=True, config=_CONFIG)
+class RobotHead:
+    name: Name
+    model: Text  # URDF (.urdf) or MJCF (.xml)
+    base: Name  # the floating base body
+    package: Text | None = None  # a PyPI distribution holding the model
+    friction: _number(above=0, high=10.0, doc="Coulomb μ of the soles on the floor") | None = None
+    description: Text = ""
+
+
+@checked(frozen=True, config=_CONFIG)
+class PostureSpec:
+    srdf: Text | None = None
+    state: Name | None = None
+    values: dict[Name, _number(-100.0, 100.0, unit=" rad")] = field(default_factory=dict)
+
+
+@checked(frozen=True, config=_CONFIG)
+class FootSpec:
+    frame: Name
+    sole_x: tuple[Position, Position]
+    sole_y: tuple[Position, Position]
+    sole_z: Position
+
+
+@checked(frozen=True, config=_CONFIG)
+class MotorSpec:
+    resistance: _number(above=0, high=1e3, unit=" Ω") | None = None
+    kem: _number(above=0, high=1e3, unit=" N·m/A") | None = None
+    torque_max: _number(above=0, high=1e5, unit=" N·m") | None = None
+    speed_max: _number(above=0, high=1e3, unit=" rad/s") | None = None
+
+
+@dataclass(frozen=True)
+class Foot:
+    """A foot: its body, its sole rectangle in the body frame, and the names of the sites mjtraj
+    gives it (the foot frame's origin, the sole's centre and corners)."""
+
+    side: str  # "l" or "r"
+    body: str
+    sole_x: tuple[float, float]
+    sole_y: tuple[float, float]
+    sole_z: float
+
+    @property
+    def origin_site(self) -> str:
+        return f"ankle_{self.side}"
+
+    @property
+    def sole_site(self) -> str:
+        return f"sole_{self.side}"
+
+    def corner_site(self, corner: str) -> str:
+        return f"{corner}_{self.side}"
+
+    @property
+    def corner_sites(self) -> tuple[str, ...]:
+        return tuple(self.corner_site(c) for c in CORNERS)
+
+    def corner(self, corner: str) -> np.ndarray:
+        """A sole corner in the foot frame, m."""
+        front, left = corner.split("_")
+        x = self.sole_x[1] if front == "front" else self.sole_x[0]
+        y = self.sole_y[1] if left == "left" else self.sole_y[0]
+        return np.array([x, y, self.sole_z])
+
+    @property
+    def sole_centre(self) -> np.ndarray:
+        return np.array([sum(self.sole_x) / 2, sum(self.sole_y) / 2, self.sole_z])
+
+
+@dataclass(frozen=True)
+class Description:
+    """A robot description file, read and checked; ``model_path`` and ``srdf_path`` resolved."""
+
+    file: Path
+    robot: RobotHead
+    posture: PostureSpec
+    feet: dict[str, Foot]  # side → foot
+    motors: dict[str, MotorSpec]  # joint → constants given
+    default_motor: MotorSpec
+    model_path: Path
+    srdf_path: Path | None
+
+
+def is_description(path: str | Path) -> bool:
+    return Path(path).suffix.lower() == ".toml"
+
+
+def _package_file(package: str, relative: str, where: str) -> Path:
+    """A file of an installed distribution, found by the end of its path."""
+    try:
+        dist = importlib.metadata.distribution(package)
+    except importlib.metadata.PackageNotFoundError:
+        raise ModelError(f'{where}: package "{package}" is not installed (pip install {package})') from None
+    tail = "/" + relative.strip("/")
+    for f in dist.files or ():
+        if ("/" + str(f)).endswith(tail):
+            return Path(dist.locate_file(f))
+    raise ModelError(f'{where}: "{relative}" is not a file of package {package}')
+
+
+def _resolve(head_package: str | None, relative: str, base: Path, where: str) -> Path:
+    if head_package is not None:
+        return _package_file(head_package, relative, where)
+    path = Path(os.path.abspath(base / relative))
+    if not path.is_file():
+        raise ModelError(f"{where}: file {path} does not exist")
+    return path
+
+
+def read_description(path: str | Path) -> Description:
+    """A description file, checked; every error one line naming the file and the key."""
+    path = Path(os.path.abspath(path))
+    text = read_text(path, "robot description")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise TaskError(f"{path}: not valid TOML: {exc}") from None
+    for key in data:
+        if key not in ("robot", "posture", "feet", "motors"):
+            raise TaskError(f"{path}: [{key}]: unknown section; sections: robot, posture, feet, motors")
+    if "robot" not in data:
+        raise TaskError(f"{path}: [robot]: missing (name, model, base)")
+    head = _section(RobotHead, data["robot"], f"{path}: robot")
+    posture = _section(PostureSpec, data.get("posture", {}), f"{path}: posture")
+    if (posture.srdf is None) != (posture.state is None):
+        raise TaskError(f"{path}: posture: srdf and state go together (an SRDF file and its group_state)")
+    feet_table = data.get("feet", {})
+    if not isinstance(feet_table, dict) or set(feet_table) != {"left", "right"}:
+        got = ", ".join(sorted(feet_table)) if isinstance(feet_table, dict) else "not a table"
+        raise TaskError(f"{path}: [feet]: needs [feet.left] and [feet.right], got {got or 'none'}")
+    feet = {}
+    for side in SIDES:
+        spec = _section(FootSpec, feet_table[SIDE_NAMES[side]], f"{path}: feet.{SIDE_NAMES[side]}")
+        for key in ("sole_x", "sole_y"):
+            lo, hi = getattr(spec, key)
+            if not lo < hi:
+                raise TaskError(f"{path}: feet.{SIDE_NAMES[side]}.{key}: need min < max, got [{lo}, {hi}]")
+        feet[side] = Foot(side, spec.frame, spec.sole_x, spec.sole_y, spec.sole_z)
+    motors_table = data.get("motors", {})
+    if not isinstance(motors_table, dict) or not set(motors_table) <= {"default", "joints"}:
+        raise TaskError(f"{path}: [motors]: takes [motors.default] and [motors.joints.NAME] only")
+    default = _section(MotorSpec, motors_table.get("default", {}), f"{path}: motors.default")
+    joints = motors_table.get("joints", {})
+    if not isinstance(joints, dict):
+        raise TaskError(f"{path}: motors.joints: must be a table of joint tables")
+    motors = {name: _section(MotorSpec, spec, f"{path}: motors.joints.{name}") for name, spec in joints.items()}
+    model_path = _resolve(head.package, head.model, path.parent, f"{path}: robot.model")
+    if model_path.suffix.lower() not in (".urdf", ".xml", ".mjcf"):
+        raise TaskError(f"{path}: robot.model: {model_path.name} is neither a URDF (.urdf) nor an MJCF (.xml)")
+    srdf = None if posture.srdf is None else _resolve(head.package, posture.srdf, path.parent, f"{path}: posture.srdf")
+    return Description(path, head, posture, feet, motors, default, model_path, srdf)
+
+
+# --- the simulated MJCF --------------------------------------------------------------------------
+def _package_paths(text: str, model: Path, where: str) -> str:
+    """A URDF's ``package://NAME/rest`` made absolute: NAME is a folder above the model or beside one."""
+
+    def resolve(match: re.Match) -> str:
+        name, rest = match.group(1), match.group(2)
+        for folder in model.parents:
+            for candidate in (folder, folder / name):
+                if candidate.name == name and candidate.is_dir():
+                    return str(candidate / rest)
+        raise ModelError(f'{where}: package "{name}" of "{match.group(0)}" is not a folder above or beside the model')
+
+    return re.sub(r"package://([^/\"']+)/([^\"']+)", resolve, text)
+
+
+def _urdf_spec(desc: Description) -> tuple[mujoco.MjSpec, dict[str, tuple[float, float]]]:
+    """MuJoCo's reading of a URDF (its mesh paths made absolute), and each joint's (effort,
+    velocity) limits."""
+    where = f"{desc.file}: robot.model"
+    text = _package_paths(desc.model_path.read_text(encoding="utf-8"), desc.model_path, where)
+    limits = {}
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ModelError(f"{where}: {desc.model_path.name} is not valid XML: {exc}") from None
+    for joint in root.iter("joint"):
+        limit = joint.find("limit")
+        if limit is not None:
+            limits[joint.get("name")] = (float(limit.get("effort", "nan")), float(limit.get("velocity", "nan")))
+    for mujoco_tag in root.findall("mujoco"):
+        root.remove(mujoco_tag)
+    ET.SubElement(root, "mujoco").append(
+        ET.Element("compiler", strippath="false", discardvisual="false", fusestatic="false")
+    )
+    try:
+        spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
+    except ValueError as exc:
+        raise ModelError(f"{where}: MuJoCo cannot read it: {' '.join(str(exc).split())}") from None
+    spec.option.timestep = 0.001
+    return spec, limits
+
+
+def _posture(desc: Description) -> tuple[dict[str, float], str]:
+    """Locked joint values (joint → value) and where they came from."""
+    values, source = {}, "0"
+    if desc.srdf_path is not None:
+        where = f"{desc.file}: posture.srdf"
+        try:
+            root = ET.fromstring(desc.srdf_path.read_text(encoding="utf-8"))
+        except (ET.ParseError, UnicodeDecodeError) as exc:
+            raise ModelError(f"{where}: {desc.srdf_path.name} is not valid XML: {exc}") from None
+        states = {s.get("name"): s for s in root.iter("group_state")}
+        if desc.posture.state not in states:
+            raise TaskError(
+                f"{desc.file}: posture.state: no group_state {desc.posture.state!r} in {desc.srdf_path.name}; "
+                f"states: {', '.join(sorted(n for n in states if n)) or 'none'}"
+            )
+        for joint in states[desc.posture.state].iter("joint"):
+            parts = joint.get("value", "").split()
+            if joint.get("name") != SRDF_ROOT and len(parts) == 1:
+                values[joint.get("name")] = float(parts[0])
+        source = f"{desc.srdf_path.name} {desc.posture.state}"
+    values.update(desc.posture.values)
+    if desc.posture.values:
+        source += " and [posture] values" if source != "0" else "[posture] values"
+    return values, source
+
+
+def _chain(spec: mujoco.MjSpec, base: mujoco.MjsBody, foot: mujoco.MjsBody) -> list:
+    """The joints on the way from the base body down to the foot body, base first."""
+    joints, body = [], foot
+    while body.name != base.name:
+        joints = list(body.joints) + joints
+        body = body.parent
+        if body is None or body.name == "world":
+            return []
+    return joints
+
+
+def _quat_mul(a, b):
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, np.asarray(a, float), np.asarray(b, float))
+    return out
+
+
+@dataclass
+class Generated:
+    """What ``simulated_mjcf`` made: the MJCF text, the legs (side → joint names), the locked
+    joints and the posture's source, and the constants that were defaulted (joint → fields)."""
+
+    xml: str
+    legs: dict[str, tuple[str, ...]]
+    locked: tuple[str, ...]
+    posture_source: str
+    motors: dict[str, dict[str, float]]
+    defaulted: dict[str, tuple[str, ...]]
+    friction: float
+    friction_defaulted: bool
+
+
+def simulated_mjcf(desc: Description) -> Generated:
+    """The MJCF mjtraj simulates and plans with, from a description (module docstring)."""
+    where = f"{desc.file}"
+    urdf = desc.model_path.suffix.lower() == ".urdf"
+    if urdf:
+        spec, limits = _urdf_spec(desc)
+    else:
+        try:
+            spec = mujoco.MjSpec.from_file(str(desc.model_path))
+        except ValueError as exc:
+            raise ModelError(f"{where}: robot.model: MuJoCo cannot read it: {' '.join(str(exc).split())}") from None
+        limits = {}
+    try:
+        original = spec.compile()
+    except ValueError as exc:
+        raise ModelError(f"{where}: robot.model: MuJoCo cannot compile it: {' '.join(str(exc).split())}") from None
+    bodies = {b.name: b for b in spec.bodies}
+    if desc.robot.base not in bodies:
+        raise TaskError(f"{where}: robot.base: no body {desc.robot.base!r} in {desc.model_path.name}")
+    base = bodies[desc.robot.base]
+    legs = {}
+    for side, foot in desc.feet.items():
+        key = f"{where}: feet.{SIDE_NAMES[side]}.frame"
+        if foot.body not in bodies:
+            raise TaskError(f"{key}: no body {foot.body!r} in {desc.model_path.name}")
+        chain = _chain(spec, base, bodies[foot.body])
+        if not chain:
+            raise TaskError(f"{key}: body {foot.body!r} is not below the base {desc.robot.base!r}")
+        hinges = [j for j in chain if j.type == mujoco.mjtJoint.mjJNT_HINGE]
+        if len(hinges) != 6 or len(chain) != 6:
+            names = ", ".join(j.name or "(unnamed)" for j in chain)
+            raise TaskError(
+                f"{key}: the leg from {desc.robot.base!r} to {foot.body!r} has {len(chain)} joints "
+                f"({len(hinges)} hinges: {names}); a 3D leg has 6 hinges"
+            )
+        legs[side] = tuple(j.name for j in chain)
+    leg_joints = [j for side in SIDES for j in legs[side]]
+    # motor constants: the description, then the model, then the default motor model
+    numerics = {original.numeric(i).name: np.array(original.numeric(i).data) for i in range(original.nnumeric)}
+    actuated = [original.joint(original.actuator_trnid[i, 0]).name for i in range(original.nu)]
+    model_motor: dict[str, dict[str, float]] = {j: {} for j in leg_joints}
+    for f, key in zip(MOTOR_FIELDS, MOTOR_KEYS, strict=True):
+        if key in numerics and numerics[key].size == len(actuated):
+            for joint, value in zip(actuated, numerics[key], strict=True):
+                if joint in model_motor:
+                    model_motor[joint][f] = float(value)
+    for joint in leg_joints:
+        effort, velocity = limits.get(joint, (math.nan, math.nan))
+        if effort > 0 and "torque_max" not in model_motor[joint]:
+            model_motor[joint]["torque_max"] = effort
+        if velocity > 0 and "speed_max" not in model_motor[joint]:
+            model_motor[joint]["speed_max"] = velocity
+    unknown = sorted(set(desc.motors) - set(leg_joints))
+    if unknown:
+        raise TaskError(f"{where}: motors.joints.{unknown[0]}: not a leg joint; leg joints: {', '.join(leg_joints)}")
+    motors, defaulted = {}, {}
+    for joint in leg_joints:
+        given = desc.motors.get(joint, MotorSpec())
+        values, missing = {}, []
+        for f in MOTOR_FIELDS:
+            value = getattr(given, f)
+            if value is None:
+                value = model_motor[joint].get(f)
+            if value is None and getattr(desc.default_motor, f) is not None:
+                value = getattr(desc.default_motor, f)
+            if value is None:
+                missing.append(f)
+            values[f] = value
+        for f in ("torque_max", "speed_max"):
+            if values[f] is None:
+                raise TaskError(
+                    f"{where}: motors.joints.{joint}.{f}: not given, and the model has no limit to take it from"
+                )
+        if values["kem"] is None:
+            values["kem"] = values["torque_max"] / DEFAULT_PEAK_CURRENT
+        if values["resistance"] is None:
+            loss = DEFAULT_LOSS_RATIO * values["torque_max"] * values["speed_max"]
+            values["resistance"] = loss / (values["torque_max"] / values["kem"]) ** 2
+        motors[joint] = values
+        if missing:
+            defaulted[joint] = tuple(missing)
+    friction = desc.robot.friction
+    friction_defaulted = False
+    if friction is None:
+        friction = float(numerics["friction"][0]) if "friction" in numerics else 0.8
+        friction_defaulted = "friction" not in numerics
+    # lock every other joint at its posture: its body fixed where the joint put it
+    posture, source = _posture(desc)
+    joint_names = {spec.joints[i].name for i in range(len(spec.joints))}
+    strangers = sorted(set(posture) - joint_names)
+    if strangers:
+        raise TaskError(f"{where}: posture: no joint {strangers[0]!r} in {desc.model_path.name}")
+    locked = []
+    for joint in list(spec.joints):
+        if joint.name in leg_joints:
+            continue
+        body = joint.parent
+        if joint.type == mujoco.mjtJoint.mjJNT_FREE:
+            if body.name != base.name:
+                raise TaskError(f"{where}: robot.model: body {body.name!r} has a free joint; only the base may")
+            continue
+        if body.name == base.name:
+            raise TaskError(f"{where}: robot.base: the base {base.name!r} has a {joint.type.name} joint; it must float")
+        jid = mujoco.mj_name2id(original, mujoco.mjtObj.mjOBJ_JOINT, joint.name)
+        kind = int(original.jnt_type[jid])
+        if kind not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            raise TaskError(f"{where}: robot.model: joint {joint.name!r} is a ball joint, which mjtraj cannot lock")
+        value = posture.get(joint.name, 0.0)
+        bid = original.jnt_bodyid[jid]
+        pos, quat = original.body_pos[bid].copy(), original.body_quat[bid].copy()
+        axis, anchor = original.jnt_axis[jid], original.jnt_pos[jid]
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, quat)
+        R = R.reshape(3, 3)
+        if kind == int(mujoco.mjtJoint.mjJNT_HINGE):
+            turn = np.zeros(4)
+            mujoco.mju_axisAngle2Quat(turn, axis, value)
+            Rj = np.zeros(9)
+            mujoco.mju_quat2Mat(Rj, turn)
+            pos = pos + R @ (anchor - Rj.reshape(3, 3) @ anchor)
+            quat = _quat_mul(quat, turn)
+        else:
+            pos = pos + R @ (axis * value)
+        body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+        body.pos, body.quat = pos, quat
+        locked.append(joint.name)
+        spec.delete(joint)
+    floating = any(j.type == mujoco.mjtJoint.mjJNT_FREE for j in base.joints)
+    if not floating:
+        base.add_freejoint(name="root")
+    # keyframes stay where they still fit: nothing locked, nothing added, the same motors
+    same = floating and not locked and original.nu == len(leg_joints)
+    for element in list(spec.actuators) + list(spec.sensors) + list(spec.numerics) + ([] if same else list(spec.keys)):
+        spec.delete(element)
+    for element in list(spec.equalities) + list(spec.tendons) + list(spec.excludes) + list(spec.pairs):
+        spec.delete(element)
+    # only the soles touch the floor
+    floor = None
+    for geom in spec.geoms:
+        if geom.parent.name == "world" and geom.type == mujoco.mjtGeom.mjGEOM_PLANE:
+            floor = geom
+        else:
+            geom.contype, geom.conaffinity = 0, 0
+    if floor is None:
+        floor = spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1])
+        floor.rgba = [0.85, 0.85, 0.85, 1]
+    floor.contype, floor.conaffinity = 1, 1
+    existing_sites = {s.name: s for s in spec.sites}
+    for side, foot in desc.feet.items():
+        body = bodies[foot.body]
+        for geom in list(body.geoms):
+            if geom.name == foot.sole_site:
+                spec.delete(geom)
+        centre = foot.sole_centre
+        half = [(foot.sole_x[1] - foot.sole_x[0]) / 2, (foot.sole_y[1] - foot.sole_y[0]) / 2, SOLE_THICKNESS / 2]
+        sole = body.add_geom(
+            name=foot.sole_site,
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=half,
+            pos=centre + [0, 0, SOLE_THICKNESS / 2],
+            rgba=[0.3, 0.3, 0.35, 1],
+        )
+        sole.contype, sole.conaffinity, sole.mass, sole.density = 1, 1, 0.0, 0.0
+        points = {foot.origin_site: np.zeros(3), foot.sole_site: centre}
+        points |= {foot.corner_site(c): foot.corner(c) for c in CORNERS}
+        for name, position in points.items():
+            if name in existing_sites:
+                site = existing_sites[name]
+                if site.parent.name != body.name or np.abs(np.asarray(site.pos) - position).max() > 1e-9:
+                    raise TaskError(
+                        f"{where}: feet.{SIDE_NAMES[side]}: the model has a site {name!r} elsewhere than mjtraj "
+                        f"puts it ({position.tolist()} in {body.name!r}); rename it"
+                    )
+                continue
+            body.add_site(name=name, pos=position, size=[0.008, 0.008, 0.008])
+    for joint in leg_joints:
+        limit = motors[joint]["torque_max"]
+        spec.add_actuator(
+            name=joint, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT, ctrllimited=1, ctrlrange=[-limit, limit]
+        )
+    for f, key in zip(MOTOR_FIELDS, MOTOR_KEYS, strict=True):
+        spec.add_numeric(name=key, data=[motors[j][f] for j in leg_joints])
+    spec.add_numeric(name="friction", data=[friction])
+    spec.modelname = desc.robot.name
+    try:
+        spec.compile()
+    except ValueError as exc:
+        raise ModelError(f"{where}: the simulated model does not compile: {' '.join(str(exc).split())}") from None
+    return Generated(spec.to_xml(), legs, tuple(locked), source, motors, defaulted, friction, friction_defaulted)
