@@ -178,11 +178,20 @@ def _run_single(task, out: Path, args) -> int:
 
 
 def cmd_check(args) -> int:
+    from mjtraj.description import holds_robot, summary_lines
+    from mjtraj.model import load_robot
     from mjtraj.optimize import build_formulation
     from mjtraj.task import load_task
 
     bad = 0
     for path in args.tasks:  # every file, each bad one in its own line
+        if holds_robot(path):  # a robot description: what mjtraj robot prints
+            try:
+                print("\n".join(summary_lines(load_robot(path))))
+            except MjtrajError as exc:
+                bad += 1
+                print(f"mjtraj: error: {' '.join(str(exc).split())}", file=sys.stderr)
+            continue
         try:
             task = load_task(path)
             fm = build_formulation(task)  # loads the model, checks names and the boundary conditions
@@ -196,6 +205,26 @@ def cmd_check(args) -> int:
             f"{task.validation.controller} controller"
         )
     return 2 if bad else 0
+
+
+def cmd_robot(args) -> int:
+    from mjtraj.description import is_description, summary_lines
+    from mjtraj.model import load_robot
+
+    if not is_description(args.robot):
+        raise MjtrajError(f"{args.robot}: not a robot description (a .toml file with [robot] and [feet])")
+    robot = load_robot(args.robot)
+    if args.output:
+        path = _writable(Path(args.output), "-o")
+        tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+        try:
+            tmp.write_text(robot.generated.xml)
+            os.replace(tmp, path)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise MjtrajError(f"-o {path}: cannot be written: {exc.strerror}") from None
+    print("\n".join(summary_lines(robot)))
+    return 0
 
 
 def cmd_schema(args) -> int:
@@ -340,11 +369,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
     p = sub.add_parser(
         "check",
-        help="check task files without optimizing",
+        help="check task files (and robot descriptions) without optimizing",
         description="Read each task file, load its model, check the names it uses and that its "
-        "boundary conditions are reachable, without optimizing. Exit code 0 if all are fine.",
+        "boundary conditions are reachable, without optimizing; a robot description is loaded and "
+        "summarized as by mjtraj robot. Exit code 0 if all are fine.",
     )
-    p.add_argument("tasks", nargs="+", type=_path, metavar="TASK", help="task file(s) (TOML)")
+    p.add_argument("tasks", nargs="+", type=_path, metavar="TASK", help="task file(s) or robot description(s) (TOML)")
     p.set_defaults(func=cmd_check)
     p = sub.add_parser(
         "schema",
@@ -355,6 +385,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("-o", "--output", type=_path, help="write it to this file instead of stdout")
     p.set_defaults(func=cmd_schema)
+    p = sub.add_parser(
+        "robot",
+        help="what mjtraj finds in a robot description: legs, inverse models, soles, motors",
+        description="Load a robot description (robots/NAME.toml), check that pinocchio and MuJoCo agree on the "
+        "model it makes, and print its legs and their inverse models, soles, locked joints and motor constants.",
+    )
+    p.add_argument("robot", type=_path, help="robot description, robots/NAME.toml")
+    p.add_argument("-o", "--output", type=_path, help="also write the generated MJCF (what MuJoCo simulates) here")
+    p.set_defaults(func=cmd_robot)
     p = sub.add_parser("list", help="the shipped tasks, one line each", description="The shipped tasks, one line each.")
     p.set_defaults(func=cmd_list)
     p = sub.add_parser(

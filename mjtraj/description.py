@@ -152,7 +152,17 @@ class Description:
 
 
 def is_description(path: str | Path) -> bool:
+    """Whether a model path names a robot description (a TOML file) rather than a model file."""
     return Path(path).suffix.lower() == ".toml"
+
+
+def holds_robot(path: str | Path) -> bool:
+    """Whether a TOML file is a robot description ([robot], no [task]); False if it cannot be read."""
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False
+    return "robot" in data and "task" not in data
 
 
 def _package_file(package: str, relative: str, where: str) -> Path:
@@ -185,6 +195,8 @@ def read_description(path: str | Path) -> Description:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise TaskError(f"{path}: not valid TOML: {exc}") from None
+    if "task" in data:
+        raise TaskError(f"{path}: a task file, not a robot description (mjtraj check or mjtraj run it)")
     for key in data:
         if key not in ("robot", "posture", "feet", "motors"):
             raise TaskError(f"{path}: [{key}]: unknown section; sections: robot, posture, feet, motors")
@@ -285,7 +297,7 @@ def _posture(desc: Description) -> tuple[dict[str, float], str]:
         source = f"{desc.srdf_path.name} {desc.posture.state}"
     values.update(desc.posture.values)
     if desc.posture.values:
-        source += " and [posture] values" if source != "0" else "[posture] values"
+        source = f"{source} and [posture] values" if desc.srdf_path is not None else "[posture] values, the rest 0"
     return values, source
 
 
@@ -510,3 +522,43 @@ def simulated_mjcf(desc: Description) -> Generated:
     except ValueError as exc:
         raise ModelError(f"{where}: the simulated model does not compile: {' '.join(str(exc).split())}") from None
     return Generated(spec.to_xml(), legs, tuple(locked), source, motors, defaulted, friction, friction_defaulted)
+
+
+def summary_lines(robot) -> list[str]:
+    """What a description gave: the robot, its legs and which inverse model each takes, the soles,
+    the locked joints, the motors (defaulted constants marked *), for ``mjtraj robot``."""
+    from mjtraj.ik.leg_chain import LegChain
+
+    made: Generated = robot.generated
+    lines = [
+        f"{robot.path}: {robot.name}, {robot.total_mass:.2f} kg, nq = {robot.pin_model.nq}, "
+        f"{len(robot.actuated_joints)} motors",
+        f"  locked: {len(made.locked)} joints at {made.posture_source}" if made.locked else "  locked: none",
+    ]
+    for side in SIDES:
+        foot = robot.feet[side]
+        chain = LegChain.from_model(robot.pin_model, robot.legs[side], foot.body, 1e-3)
+        closed = chain.closed_form()
+        if closed is not None:
+            ik = f"closed form (hip axes meet; thigh {closed.thigh:.3f} m, shank {closed.shank:.3f} m)"
+        else:
+            ik = f"numerical (Newton; reach {chain.reach:.3f} m)"
+        lines.append(f"  {SIDE_NAMES[side]} leg: {', '.join(robot.legs[side])}; inverse model {ik}")
+        length, width = foot.sole_x[1] - foot.sole_x[0], foot.sole_y[1] - foot.sole_y[0]
+        lines.append(
+            f"  {SIDE_NAMES[side]} sole: {length:.3f} x {width:.3f} m, {-foot.sole_z:.3f} m below {foot.body}'s origin"
+        )
+    lines.append(f"  sole friction μ = {made.friction:g}" + (" (defaulted)" if made.friction_defaulted else ""))
+    lines.append("  motors (* defaulted):")
+    lines.append(f"    {'joint':<28} {'R (ohm)':>9} {'K_em (N·m/A)':>13} {'u_max (N·m)':>12} {'speed_max (rad/s)':>18}")
+    for joint in robot.actuated_joints:
+        values, defaulted = made.motors[joint], made.defaulted.get(joint, ())
+        cells = [f"{values[f]:.4g}" + ("*" if f in defaulted else " ") for f in MOTOR_FIELDS]
+        lines.append(f"    {joint:<28} {cells[0]:>9} {cells[1]:>13} {cells[2]:>12} {cells[3]:>18}")
+    if made.defaulted:
+        lines.append(
+            f"  * default motor model: K_em = u_max / {DEFAULT_PEAK_CURRENT:g} A, R such that the Joule loss at u_max "
+            f"is {DEFAULT_LOSS_RATIO:g} u_max speed_max"
+        )
+    lines.append("  pinocchio and MuJoCo agree on the generated model (M, RNEA)")
+    return lines

@@ -404,6 +404,8 @@ def _write(task: Task, run: Optimization, rd: RunDirectory, native: NativeOutput
     arrays |= optimizer_arrays(run)
     stage("writing the run directory" + (" and the Rerun recording" if task.recording.enabled else ""))
     (tmp / "task.toml").write_text(resolved_toml(task))
+    if robot.generated is not None:  # the MJCF a robot description made: what was simulated
+        (tmp / "model.xml").write_text(robot.generated.xml)
     np.savez(tmp / "trajectory.npz", **arrays)
     if result is not None:
         np.savez(tmp / "simulation.npz", **simulation_arrays(result))

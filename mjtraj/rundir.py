@@ -41,6 +41,7 @@ RUN_FILES = frozenset(
         "recording.rrd",
         "solver.log",
         "MUJOCO_LOG.TXT",
+        "model.xml",
     }
 )
 NAME_PATTERN = r"[^\W_][\w.+-]*"  # a letter or digit, then letters, digits, _ . + -
