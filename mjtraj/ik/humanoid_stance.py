@@ -194,6 +194,12 @@ class FixedFeet:
             theta[:, 6 + 6 * i : 12 + 6 * i] = self.legs[side].inverse(z[:, :3], R, *poses[side])
         return theta
 
+    def unreached(self, z: np.ndarray) -> np.ndarray:
+        """(S, 2) bool: where a leg's inverse model finds no angles for task coordinates z (inside
+        its reach, Newton's method can still miss: a stretched knee, the other knee branch)."""
+        theta = self.theta(z)
+        return np.stack([np.isnan(theta[:, 6 + 6 * i : 12 + 6 * i]).any(axis=1) for i in range(len(SIDES))], axis=1)
+
     def margin(self, z: np.ndarray) -> np.ndarray:
         """(23) per leg (S, 2): ≤ 0 where both legs reach their ankles with room ε."""
         z = np.atleast_2d(z)

@@ -16,7 +16,9 @@ how the angles were found: ``mjtraj.ik.inverse`` takes them from the forward mod
 
 The existence condition (23) is the reach: the distance from the first hinge's origin (fixed in
 the base) to the foot frame's origin (fixed in the foot) stays ε below its largest value over the
-knee's range, the other hinges at zero.
+knee's range, the other hinges at zero. Where the hip axes do not meet (G1's), other hinges can
+stretch the leg a little further: the bound is conservative there, and a pose Newton does not
+reach is out of the domain all the same.
 """
 
 from __future__ import annotations

@@ -25,6 +25,8 @@ from mjtraj.ik.inverse import TaskMotion
 from mjtraj.model import Robot
 from mjtraj.phases.transfer import capped_feet, phase_caps
 
+UNREACHED = 0.01  # m, the (23) value of a leg whose inverse model found no angles
+
 
 @dataclass(frozen=True)
 class HumanoidDoubleSupport:
@@ -94,8 +96,15 @@ class HumanoidDoubleSupport:
     def domain(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(23) per leg (S, 2) and d/dz (S, 2, 6): |r| - (A + B) + ε, r = R_footᵀ (hip - ankle)
         with the feet flat (R_foot = I) and hip = p + R(Θ) hip_offset."""
-        values, grads, _ = self.leg_reach(np.atleast_2d(z), self.feet.ankles)
-        return values, grads
+        z = np.atleast_2d(z)
+        values, grads, _ = self.leg_reach(z, self.feet.ankles)
+        return self.unreached_as_outside(z, values), grads
+
+    def unreached_as_outside(self, z: np.ndarray, reach: np.ndarray) -> np.ndarray:
+        """The legs' (23) values (S, 2), UNREACHED where the inverse model finds no angles although
+        the reach allows them (a numerical leg's miss): outside the domain, so the feasible SQP
+        backtracks from such a point as from any other outside it."""
+        return np.where(self.feet.unreached(z), np.maximum(reach, UNREACHED), reach)
 
     def leg_reach(self, z: np.ndarray, ankles: dict):
         """Each leg's |hip - ankle| - (A + B) + ε (S, 2) for the pelvis z[:, :6] and ankle points

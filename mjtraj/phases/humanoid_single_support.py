@@ -112,7 +112,7 @@ class HumanoidSingleSupport(HumanoidDoubleSupport):
         ankles = {self.stance: self.feet.ankles[self.stance], self.swing: z[:, 6:9]}
         reach, d_pelvis, units = self.leg_reach(z, ankles)
         values, grads = np.zeros((S, 8)), np.zeros((S, 8, 12))
-        values[:, :2], grads[:, :2, :6] = reach, d_pelvis
+        values[:, :2], grads[:, :2, :6] = self.unreached_as_outside(z, reach), d_pelvis
         swing = SIDES.index(self.swing)
         grads[:, swing, 6:9] = -units[:, swing]
         values[:, 2:5], values[:, 5:8] = z[:, 9:12] - self.tilt, -z[:, 9:12] - self.tilt

@@ -1,0 +1,252 @@
+"""Robots from their descriptions: the generated model in both engines, the legs' inverse models
+(closed form and Newton) and their derivatives, weight at rest, and one-line errors."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mjtraj.contact import GRAVITY, ContactDynamics
+from mjtraj.description import CORNERS, read_description, simulated_mjcf
+from mjtraj.errors import MjtrajError
+from mjtraj.ik.humanoid_stance import FixedFeet
+from mjtraj.ik.leg6 import Leg6
+from mjtraj.ik.leg_chain import LegChain
+from mjtraj.model import engines_disagree, load_robot
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOTS = sorted((ROOT / "robots").glob("*.toml"))
+
+
+@pytest.fixture(scope="module")
+def robots():
+    return {path.stem: load_robot(path) for path in ROBOTS}
+
+
+@pytest.mark.parametrize("name", [p.stem for p in ROBOTS])
+def test_pinocchio_and_mujoco_agree_on_every_generated_model(robots, name):
+    """M and RNEA of the generated MJCF agree between the engines at 20 random states (1e-8)."""
+    assert engines_disagree(robots[name], samples=20, seed=1) is None
+
+
+@pytest.mark.parametrize(
+    ("name", "urdf", "mass"),
+    [
+        ("talos", "talos_data/robots/talos_reduced.urdf", 90.272192),
+        ("g1", "g1_description/urdf/g1_29dof_rev_1_0.urdf", 33.34114202),
+    ],
+)
+def test_locked_links_keep_their_masses_and_places(robots, name, urdf, mass):
+    """The generated model weighs what the URDF does (pinocchio's reading of the URDF), and with
+    the legs at zero every body is where MuJoCo's reading of the URDF puts it with the locked
+    joints at the posture (to the MJCF's printed precision)."""
+    robot = robots[name]
+    desc = read_description(robot.path)
+    reference = pin.buildModelFromUrdf(str(desc.model_path))
+    assert sum(i.mass for i in reference.inertias) == pytest.approx(mass, rel=1e-9)
+    assert robot.total_mass == pytest.approx(mass, rel=1e-6)
+    from mjtraj.description import _posture, _urdf_spec
+
+    original = _urdf_spec(desc)[0].compile()
+    posture, _ = _posture(desc)
+    d0 = mujoco.MjData(original)
+    for j in range(original.njnt):
+        name_j = original.joint(j).name
+        if name_j in posture and name_j not in robot.actuated_joints:
+            d0.qpos[original.jnt_qposadr[j]] = posture[name_j]
+    mujoco.mj_kinematics(original, d0)
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[3] = 1.0  # the free joint at the origin, upright; the legs at zero
+    mujoco.mj_kinematics(m, d)
+    for b in range(1, m.nbody):
+        b0 = mujoco.mj_name2id(original, mujoco.mjtObj.mjOBJ_BODY, m.body(b).name)
+        np.testing.assert_allclose(d.xpos[b], d0.xpos[b0], atol=1e-5, err_msg=m.body(b).name)
+        np.testing.assert_allclose(d.xmat[b], d0.xmat[b0], atol=1e-5, err_msg=m.body(b).name)
+
+
+def _chain(robot, side):
+    return LegChain.from_model(robot.pin_model, robot.legs[side], robot.feet[side].body, 1e-3)
+
+
+def test_closed_form_is_found_where_the_geometry_allows_it(robots):
+    for side in "lr":
+        assert isinstance(_chain(robots["talos"], side).closed_form(), Leg6)
+        assert isinstance(_chain(robots["humanoid"], side).closed_form(), Leg6)
+        assert _chain(robots["g1"], side).closed_form() is None  # hip axes do not meet
+
+
+@pytest.mark.parametrize(("name", "closed"), [("talos", True), ("talos", False), ("g1", False), ("humanoid", True)])
+def test_leg_inverse_round_trip_against_pinocchio_forward_kinematics(robots, name, closed, rng):
+    """Random leg angles (knee bent, within the limits) → pinocchio's foot pose → the inverse
+    model gives the angles back (1e-9 rad), from any base pose; the closed form's (23) holds."""
+    robot = robots[name]
+    model, data = robot.pin_model, robot.pin_model.createData()
+    for side in "lr":
+        chain = _chain(robot, side)
+        leg = chain.closed_form() if closed else chain
+        S = 40
+        lo, hi = np.maximum(chain.lower, -0.5), np.minimum(chain.upper, 0.5)
+        angles = rng.uniform(lo, hi, (S, 6))
+        angles[:, 3] = rng.uniform(0.2, min(1.8, chain.upper[3]), S)
+        p_base, R_base, p_foot, R_foot = np.zeros((S, 3)), np.zeros((S, 3, 3)), np.zeros((S, 3)), np.zeros((S, 3, 3))
+        fid = model.getFrameId(robot.feet[side].body, pin.FrameType.BODY)
+        for n in range(S):
+            q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
+            for jid, value in zip(chain.joint_ids, angles[n], strict=True):
+                q[model.joints[jid].idx_q] = value
+            pin.framesForwardKinematics(model, data, q)
+            base = data.oMi[1]
+            p_base[n], R_base[n] = base.translation, base.rotation
+            p_foot[n], R_foot[n] = data.oMf[fid].translation, data.oMf[fid].rotation
+        got = leg.inverse(p_base, R_base, p_foot, R_foot)
+        np.testing.assert_allclose(got, angles, atol=1e-9)
+        if closed:  # the closed form's reach is exact; a chain's is the knee's alone (conservative)
+            assert np.all(leg.margin(p_base, R_base, p_foot, R_foot) < 0)
+
+
+def _feet_standing(robot, numerical):
+    """Both feet flat under the hips, the base 0.9 of the leg's reach above the ankles."""
+    chains = {s: _chain(robot, s) for s in "lr"}
+    ankles = {}
+    for s, chain in chains.items():
+        p, _ = chain.forward(np.zeros(3), np.eye(3), np.zeros((1, 6)))
+        ankles[s] = np.array([p[0, 0], p[0, 1], -robot.feet[s].sole_z])
+    height = -robot.feet["l"].sole_z + 0.9 * chains["l"].reach - chains["l"].hip[2]
+    feet = FixedFeet(robot, ankles, {s: np.eye(3) for s in "lr"}, 1e-3, numerical=numerical)
+    return feet, height
+
+
+def _motion(height, t):
+    amp, w = np.array([0.03, 0.02, -0.02, 0.05, 0.04, 0.06]), np.array([1.0, 1.3, 0.7, 1.7, 0.9, 1.1])
+    base = np.array([0.0, 0.0, height, 0.0, 0.0, 0.0])
+    t = np.asarray(t)[:, None]
+    return base + amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w * w * np.sin(w * t)
+
+
+@pytest.mark.parametrize("name", ["talos", "g1"])
+def test_joint_motion_derivatives_against_central_differences(robots, name):
+    """Along a smooth 6D base motion with both feet fixed, the legs keep the feet in place
+    (pinocchio, 1e-9 m) and the Jacobians (21)-(22) of (θ, θ̇, θ̈) with respect to (z, ż)
+    equal central differences (1e-6 relative)."""
+    robot = robots[name]
+    feet, height = _feet_standing(robot, numerical=True)
+    t = np.array([0.3, 0.8, 1.4])
+    z, zd, zdd = _motion(height, t)
+    motion = feet.motion(z, zd, zdd)
+    assert np.all(np.isfinite(motion.q))
+    model, data = robot.pin_model, robot.pin_model.createData()
+    for q in feet.to_pinocchio(motion.q):
+        pin.framesForwardKinematics(model, data, q)
+        for s in "lr":
+            np.testing.assert_allclose(
+                data.oMf[robot.frame_id(robot.feet[s].origin_site)].translation, feet.ankles[s], atol=1e-9
+            )
+    step = 1e-6
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = step
+        p, m = feet.motion(z + e, zd, zdd), feet.motion(z - e, zd, zdd)
+        for got, plus, minus in ((motion.dq_dz, p.q, m.q), (motion.dqd_dz, p.qd, m.qd), (motion.dqdd_dz, p.qdd, m.qdd)):
+            fd = (plus - minus) / (2 * step)
+            np.testing.assert_allclose(got[:, :, k], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+        p, m = feet.motion(z, zd + e, zdd), feet.motion(z, zd - e, zdd)
+        fd = (p.qdd - m.qdd) / (2 * step)
+        np.testing.assert_allclose(motion.dqdd_dzd[:, :, k], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+
+
+def test_numerical_and_closed_form_legs_give_the_same_motion_on_talos(robots):
+    """Where both apply, Newton's angles and so the derivatives (21)-(22) are the closed form's."""
+    robot = robots["talos"]
+    (closed, height), (newton, _) = _feet_standing(robot, False), _feet_standing(robot, True)
+    assert isinstance(closed.legs["l"], Leg6) and isinstance(newton.legs["l"], LegChain)
+    z, zd, zdd = _motion(height, np.array([0.2, 0.9, 1.6]))
+    a, b = closed.motion(z, zd, zdd), newton.motion(z, zd, zdd)
+    for field in ("q", "qd", "qdd", "dq_dz", "dqd_dz", "dqdd_dz", "dqdd_dzd"):
+        np.testing.assert_allclose(getattr(b, field), getattr(a, field), atol=1e-9, err_msg=field)
+
+
+@pytest.mark.parametrize("name", ["talos", "g1"])
+def test_planned_forces_at_rest_carry_the_weight(robots, name):
+    """QP (14) at rest on both flat feet: the corner forces sum to (0, 0, m g) (1e-9 m g)."""
+    robot = robots[name]
+    feet, height = _feet_standing(robot, numerical=True)
+    q = feet.to_pinocchio(feet.theta(np.array([[0.0, 0.0, height, 0.0, 0.0, 0.0]])))[0]
+    sites = tuple(robot.feet[s].corner_site(c) for s in "lr" for c in CORNERS)
+    f, u = ContactDynamics(robot, sites, mu=0.8, f_min=10.0, dim=3).at_rest(q)
+    weight = robot.total_mass * GRAVITY
+    np.testing.assert_allclose(f.sum(axis=0), [0.0, 0.0, weight], atol=1e-9 * weight)
+    assert np.all(f[:, 2] >= 10.0 - 1e-6) and u.shape == (12,)
+
+
+def _description(tmp_path, **changes):
+    """The humanoid's description copied beside its model, with lines replaced."""
+    text = (ROOT / "robots" / "humanoid.toml").read_text()
+    text = text.replace('model = "../assets/humanoid/humanoid.xml"', f'model = "{ROOT}/assets/humanoid/humanoid.xml"')
+    for old, new in changes.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ('frame = "foot_l"', 'frame = "shank_l"', "has 4 joints"),
+        ('frame = "foot_l"', 'frame = "nothing"', "no body 'nothing'"),
+        ('base = "pelvis"', 'base = "thigh_l"', "from 'thigh_l' to 'foot_l' has 3 joints"),
+        ("sole_z = -0.08\n", "sole_z = -0.08\nextra = 1\n", "feet.left.extra: unknown key"),
+        ('name = "humanoid"', 'name = "humanoid"\nfriction = -1.0', "robot.friction"),
+        ("[feet.left]", "[posture]\nvalues = { wrist = 0.1 }\n\n[feet.left]", "no joint 'wrist'"),
+        ('base = "pelvis"', 'base = "pelvis"\npackage = "no-such-package-here"', "is not installed"),
+        ("sole_x = [-0.08, 0.14]", "sole_x = [0.14, -0.08]", "need min < max"),
+    ],
+)
+def test_bad_descriptions_are_one_line_errors(tmp_path, old, new, message):
+    path = _description(tmp_path, **{old: new})
+    with pytest.raises(MjtrajError, match=message.replace("(", r"\(")) as info:
+        load_robot(path)
+    assert "\n" not in str(info.value)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mjtraj", "robot", str(path)], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+def test_mjtraj_robot_prints_the_legs_and_writes_the_model(tmp_path):
+    out = tmp_path / "talos.xml"
+    proc = subprocess.run(
+        [sys.executable, "-m", "mjtraj", "robot", str(ROOT / "robots" / "talos.toml"), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "90.27 kg" in proc.stdout and "20 joints at talos.srdf half_sitting" in proc.stdout
+    assert proc.stdout.count("inverse model closed form") == 2 and "resistance" not in proc.stderr
+    assert mujoco.MjModel.from_xml_path(str(out)).nu == 12
+
+
+def test_a_model_with_its_own_keyframes_keeps_them_and_the_soles(robots):
+    """The shipped humanoid's MJCF needs nothing locked or added: its keyframe stays, and the sole
+    boxes are the only geometry that touches the floor."""
+    m = robots["humanoid"].mj_model
+    assert m.nkey == 1 and m.key("stand").qpos.shape == (19,)
+    touching = sorted(m.geom(i).name for i in range(m.ngeom) if m.geom_contype[i] or m.geom_conaffinity[i])
+    assert touching == ["floor", "sole_l", "sole_r"]
+
+
+def test_a_description_outside_the_checkout_needs_no_code(tmp_path):
+    """The humanoid's model and a description of it copied elsewhere load and plan a standing pose."""
+    shutil.copy(ROOT / "assets" / "humanoid" / "humanoid.xml", tmp_path / "mine.xml")
+    text = (ROOT / "robots" / "humanoid.toml").read_text().replace("../assets/humanoid/humanoid.xml", "mine.xml")
+    (tmp_path / "mine.toml").write_text(text)
+    robot = load_robot(tmp_path / "mine.toml")
+    assert simulated_mjcf(read_description(tmp_path / "mine.toml")).legs == robot.legs
