@@ -469,6 +469,10 @@ def simulated_mjcf(desc: Description) -> Generated:
         spec.delete(element)
     for element in list(spec.equalities) + list(spec.tendons) + list(spec.excludes) + list(spec.pairs):
         spec.delete(element)
+    if urdf:  # a URDF's collision geometry (MuJoCo's group 0): the soles replace it
+        for geom in list(spec.geoms):
+            if geom.group == 0 and geom.parent.name != "world":
+                spec.delete(geom)
     # only the soles touch the floor
     floor = None
     for geom in spec.geoms:

@@ -85,6 +85,11 @@ def _geoms(rec: rr.RecordingStream, m: mujoco.MjModel, root: str, q: np.ndarray,
         elif kind in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_ELLIPSOID):
             radii = [size[0]] * 3 if kind == mujoco.mjtGeom.mjGEOM_SPHERE else size
             shape = rr.Ellipsoids3D(half_sizes=[radii], colors=[color], fill_mode="solid")
+        elif kind == mujoco.mjtGeom.mjGEOM_MESH and m.geom_dataid[g] >= 0:
+            vertices, faces, normals = _mesh(m, int(m.geom_dataid[g]))
+            shape = rr.Mesh3D(
+                vertex_positions=vertices, triangle_indices=faces, vertex_normals=normals, albedo_factor=color
+            )
         else:
             continue
         rec.log(entity, shape, static=True)
@@ -93,6 +98,40 @@ def _geoms(rec: rr.RecordingStream, m: mujoco.MjModel, root: str, q: np.ndarray,
             indexes=_time(t),
             columns=rr.Transform3D.columns(translation=pos[:, g], mat3x3=mat[:, g].reshape(S, 9)),
         )
+
+
+def _mesh(m: mujoco.MjModel, mesh: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A MuJoCo mesh in its geom's frame: vertices (V, 3), triangles (F, 3) and vertex normals
+    (the area-weighted mean of the faces' normals), for Rerun's Mesh3D."""
+    v0, nv = m.mesh_vertadr[mesh], m.mesh_vertnum[mesh]
+    f0, nf = m.mesh_faceadr[mesh], m.mesh_facenum[mesh]
+    vertices = np.asarray(m.mesh_vert[v0 : v0 + nv], dtype=np.float32)
+    faces = np.asarray(m.mesh_face[f0 : f0 + nf], dtype=np.uint32)
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    face_normals = np.cross(b - a, c - a)
+    normals = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(normals, faces[:, k], face_normals)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return vertices, faces, np.where(length > 0, normals / np.maximum(length, 1e-30), 0.0).astype(np.float32)
+
+
+def eye(m: mujoco.MjModel, q: np.ndarray) -> rrb.EyeControls3D:
+    """Where the 3D view opens: at the robot's bodies over the plan (MuJoCo's q (S, nq)), from the
+    front left and a little above, far enough to see the whole robot and the way it goes."""
+    d = mujoco.MjData(m)
+    points = []
+    for qi in q[:: max(1, len(q) // 20)]:
+        d.qpos[:] = qi
+        mujoco.mj_kinematics(m, d)
+        points.append(d.xpos[1:].copy())
+    points = np.concatenate(points)
+    low, high = points.min(axis=0), points.max(axis=0)
+    low[2] = 0.0  # the floor under the feet
+    target = (low + high) / 2
+    size = float(np.linalg.norm(high - low))
+    position = target + max(size, 0.5) * np.array([0.55, -1.1, 0.35])
+    return rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=position, look_target=target, eye_up=[0.0, 0.0, 1.0])
 
 
 def _usage_color(usage: np.ndarray) -> np.ndarray:
@@ -108,7 +147,13 @@ def _energy_cumulative(t, u, v, robot: Robot) -> np.ndarray:
 
 
 def blueprint(
-    joints: list[str], motors: list[str], feet: list[str], points: list[str], steps: list[int], switches: bool = False
+    joints: list[str],
+    motors: list[str],
+    feet: list[str],
+    points: list[str],
+    steps: list[int],
+    switches: bool = False,
+    eye_controls: rrb.EyeControls3D | None = None,
 ):
     """The layout the viewer opens on: the robot and the report on the left, the plots on the right."""
     joint_views = [rrb.TimeSeriesView(origin=f"plots/joints/{j}", name=j) for j in joints]
@@ -134,7 +179,9 @@ def blueprint(
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(origin="world", name="robot: planned (ghost) and simulated"),
+                rrb.Spatial3DView(
+                    origin="world", name="robot: planned (ghost) and simulated", eye_controls=eye_controls
+                ),
                 rrb.TextDocumentView(origin="report", name="report"),
                 row_shares=[3, 2],
             ),
@@ -181,7 +228,9 @@ def write_recording(run_dir: Path, path: Path | None = None, stride: int = 1) ->
     # a new id per recording: two runs of one task opened together stay apart in the viewer
     rec = rr.RecordingStream("mjtraj", recording_id=f"{task.name}-{uuid.uuid4().hex[:8]}")
     try:
-        layout = blueprint(joints, motors, bodies, sites + _others(sim, sites), steps, "contact_active" in plan)
+        layout = blueprint(
+            joints, motors, bodies, sites + _others(sim, sites), steps, "contact_active" in plan, eye(m, plan["q"])
+        )
         rec.save(tmp, default_blueprint=layout)
         rec.log("report", rr.TextDocument(report_md, media_type=rr.MediaType.MARKDOWN), static=True)
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)

@@ -250,3 +250,27 @@ def test_a_description_outside_the_checkout_needs_no_code(tmp_path):
     (tmp_path / "mine.toml").write_text(text)
     robot = load_robot(tmp_path / "mine.toml")
     assert simulated_mjcf(read_description(tmp_path / "mine.toml")).legs == robot.legs
+
+
+def test_the_recording_draws_meshes_and_frames_the_robot(robots):
+    """A URDF robot's visual meshes become Rerun meshes (faces inside the vertex list, unit
+    normals but at vertices of degenerate faces); the 3D view opens on the robot: its target
+    within the bodies' box, the eye outside it."""
+    from mjtraj.recording import _mesh, eye
+
+    m = robots["talos"].mj_model
+    meshes = [g for g in range(m.ngeom) if int(m.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_MESH)]
+    assert meshes and all(m.geom_contype[g] == 0 for g in meshes)  # visual only: the soles touch the floor
+    vertices, faces, normals = _mesh(m, int(m.geom_dataid[meshes[0]]))
+    norms = np.linalg.norm(normals, axis=1)
+    assert faces.max() < len(vertices) and np.all((np.abs(norms - 1) < 1e-5) | (norms == 0))
+    assert np.mean(norms > 0) > 0.99  # zero only where no face has area
+    d = mujoco.MjData(m)
+    d.qpos[2], d.qpos[3] = 1.0, 1.0
+    mujoco.mj_kinematics(m, d)
+    low, high = d.xpos[1:].min(axis=0), d.xpos[1:].max(axis=0)
+    controls = eye(m, d.qpos[None].copy())
+    target = np.asarray(controls.look_target.as_arrow_array().to_pylist()[0])
+    position = np.asarray(controls.position.as_arrow_array().to_pylist()[0])
+    assert np.all(target[:2] >= low[:2] - 1e-9) and np.all(target[:2] <= high[:2] + 1e-9)
+    assert np.linalg.norm(position - target) > np.linalg.norm(high - low)
