@@ -39,7 +39,7 @@ import os
 import re
 import tomllib
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import mujoco
@@ -109,6 +109,7 @@ class Foot:
     sole_x: tuple[float, float]
     sole_y: tuple[float, float]
     sole_z: float
+    planar: bool = False  # a planar robot's foot: forces at its heel and toe, in x-z
 
     @property
     def origin_site(self) -> str:
@@ -116,7 +117,37 @@ class Foot:
 
     @property
     def sole_site(self) -> str:
+        """The sole geom, and a site on the sole: its centre (3D), below the ankle (planar)."""
         return f"sole_{self.side}"
+
+    @property
+    def heel_site(self) -> str:
+        return f"heel_{self.side}"
+
+    @property
+    def toe_site(self) -> str:
+        return f"toe_{self.side}"
+
+    @property
+    def contact_sites(self) -> tuple[str, ...]:
+        """Where the planned forces act: heel and toe (planar) or the four corners (3D)."""
+        return (self.heel_site, self.toe_site) if self.planar else self.corner_sites
+
+    @property
+    def length(self) -> float:
+        """Heel to toe, m."""
+        return self.sole_x[1] - self.sole_x[0]
+
+    def sites(self) -> dict[str, np.ndarray]:
+        """Every site mjtraj gives the foot, with its place in the foot frame."""
+        out = {self.origin_site: np.zeros(3)}
+        if self.planar:
+            out[self.sole_site] = np.array([0.0, 0.0, self.sole_z])
+            out[self.heel_site] = np.array([self.sole_x[0], 0.0, self.sole_z])
+            out[self.toe_site] = np.array([self.sole_x[1], 0.0, self.sole_z])
+            return out
+        out[self.sole_site] = self.sole_centre
+        return out | {self.corner_site(c): self.corner(c) for c in CORNERS}
 
     def corner_site(self, corner: str) -> str:
         return f"{corner}_{self.side}"
@@ -312,6 +343,62 @@ def _chain(spec: mujoco.MjSpec, base: mujoco.MjsBody, foot: mujoco.MjsBody) -> l
     return joints
 
 
+def _planar_root(base: mujoco.MjsBody, model: mujoco.MjModel) -> tuple[str, str, str] | None:
+    """The base's joints if they make it a planar robot's root: slide along x, slide along z and
+    a hinge about y, in this order; None otherwise."""
+    joints = list(base.joints)
+    if len(joints) != 3:
+        return None
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j.name) for j in joints]
+    slide, hinge = int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)
+    kinds = [int(model.jnt_type[i]) for i in ids]
+    axes = [np.abs(model.jnt_axis[i]) for i in ids]
+    expected = np.eye(3)[[0, 2, 1]]
+    if kinds != [slide, slide, hinge] or any(np.abs(a - e).max() > 1e-9 for a, e in zip(axes, expected, strict=True)):
+        return None
+    return tuple(j.name for j in joints)
+
+
+def _planar_legs(spec, model, base, root, legs, where) -> None:
+    """Check a planar robot against what the planar phases take, and turn every hinge about -y
+    (mjtraj's convention: a positive angle turns +x towards +z): a hinge about +y has its axis and
+    range negated, which renames its coordinate and changes nothing else. The root hinge must
+    turn about the hips' axis at the base's origin, each leg joint sit at its body's origin, and
+    each leg hang along -z at zero angles: thigh from hip to knee, shank from knee to ankle."""
+    by_name = {j.name: j for j in spec.joints}
+
+    def jid(name):
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+    for name in (root[2], *legs["l"], *legs["r"]):
+        if name != root[2] and np.abs(model.jnt_pos[jid(name)]).max() > 1e-9:
+            raise TaskError(
+                f"{where}: robot.model: leg joint {name!r} must sit at its body's origin (its pos is not 0)"
+            )
+        if model.jnt_axis[jid(name)][1] > 0:
+            by_name[name].axis = -np.asarray(model.jnt_axis[jid(name)])
+            lo, hi = model.jnt_range[jid(name)]
+            by_name[name].range = [-hi, -lo]
+    anchor = model.jnt_pos[jid(root[2])]
+    if np.abs(anchor[[0, 2]]).max() > 1e-9:
+        raise TaskError(f"{where}: robot.model: the root hinge {root[2]!r} must be at the base body's origin")
+    for side, names in legs.items():
+        bodies = [model.body(model.jnt_bodyid[jid(n)]) for n in names]
+        hip = bodies[0].pos
+        if abs(hip[0]) > 1e-9 or abs(hip[2]) > 1e-9:
+            raise TaskError(
+                f"{where}: robot.model: the root hinge {root[2]!r} must turn about the hips' axis "
+                f"({bodies[0].name!r} is at x, z = {hip[0]:g}, {hip[2]:g} in {base.name!r})"
+            )
+        for upper, lower in zip(bodies[:-1], bodies[1:], strict=True):
+            if abs(lower.pos[0]) > 1e-9 or lower.pos[2] >= 0 or np.abs(lower.quat - [1, 0, 0, 0]).max() > 1e-9:
+                raise TaskError(
+                    f"{where}: robot.model: the {SIDE_NAMES[side]} leg must hang along -z at zero angles "
+                    f"({lower.name!r} is at x, z = {lower.pos[0]:g}, {lower.pos[2]:g} from {upper.name!r})"
+                )
+    base.pos = [0.0, 0.0, 0.0]  # the root coordinates (x, z) are then the hips' axis
+
+
 def _quat_mul(a, b):
     out = np.zeros(4)
     mujoco.mju_mulQuat(out, np.asarray(a, float), np.asarray(b, float))
@@ -331,6 +418,7 @@ class Generated:
     defaulted: dict[str, tuple[str, ...]]
     friction: float
     friction_defaulted: bool
+    planar_root: tuple[str, ...] | None = None  # a planar robot's root joints (slide x, slide z, pitch)
 
 
 def simulated_mjcf(desc: Description) -> Generated:
@@ -353,6 +441,8 @@ def simulated_mjcf(desc: Description) -> Generated:
     if desc.robot.base not in bodies:
         raise TaskError(f"{where}: robot.base: no body {desc.robot.base!r} in {desc.model_path.name}")
     base = bodies[desc.robot.base]
+    root = _planar_root(base, original)
+    planar = root is not None
     legs = {}
     for side, foot in desc.feet.items():
         key = f"{where}: feet.{SIDE_NAMES[side]}.frame"
@@ -362,14 +452,17 @@ def simulated_mjcf(desc: Description) -> Generated:
         if not chain:
             raise TaskError(f"{key}: body {foot.body!r} is not below the base {desc.robot.base!r}")
         hinges = [j for j in chain if j.type == mujoco.mjtJoint.mjJNT_HINGE]
-        if len(hinges) != 6 or len(chain) != 6:
+        size = 3 if planar else 6
+        if len(hinges) != size or len(chain) != size:
             names = ", ".join(j.name or "(unnamed)" for j in chain)
             raise TaskError(
                 f"{key}: the leg from {desc.robot.base!r} to {foot.body!r} has {len(chain)} joints "
-                f"({len(hinges)} hinges: {names}); a 3D leg has 6 hinges"
+                f"({len(hinges)} hinges: {names}); a {'planar' if planar else '3D'} leg has {size} hinges"
             )
         legs[side] = tuple(j.name for j in chain)
     leg_joints = [j for side in SIDES for j in legs[side]]
+    if planar:
+        _planar_legs(spec, original, base, root, legs, where)
     # motor constants: the description, then the model, then the default motor model
     numerics = {original.numeric(i).name: np.array(original.numeric(i).data) for i in range(original.nnumeric)}
     actuated = [original.joint(original.actuator_trnid[i, 0]).name for i in range(original.nu)]
@@ -427,7 +520,7 @@ def simulated_mjcf(desc: Description) -> Generated:
         raise TaskError(f"{where}: posture: no joint {strangers[0]!r} in {desc.model_path.name}")
     locked = []
     for joint in list(spec.joints):
-        if joint.name in leg_joints:
+        if joint.name in leg_joints or (planar and joint.name in root):
             continue
         body = joint.parent
         if joint.type == mujoco.mjtJoint.mjJNT_FREE:
@@ -460,7 +553,7 @@ def simulated_mjcf(desc: Description) -> Generated:
         body.pos, body.quat = pos, quat
         locked.append(joint.name)
         spec.delete(joint)
-    floating = any(j.type == mujoco.mjtJoint.mjJNT_FREE for j in base.joints)
+    floating = planar or any(j.type == mujoco.mjtJoint.mjJNT_FREE for j in base.joints)
     if not floating:
         base.add_freejoint(name="root")
     # keyframes stay where they still fit: nothing locked, nothing added, the same motors
@@ -500,9 +593,7 @@ def simulated_mjcf(desc: Description) -> Generated:
             rgba=[0.3, 0.3, 0.35, 1],
         )
         sole.contype, sole.conaffinity, sole.mass, sole.density = 1, 1, 0.0, 0.0
-        points = {foot.origin_site: np.zeros(3), foot.sole_site: centre}
-        points |= {foot.corner_site(c): foot.corner(c) for c in CORNERS}
-        for name, position in points.items():
+        for name, position in replace(foot, planar=planar).sites().items():
             if name in existing_sites:
                 site = existing_sites[name]
                 if site.parent.name != body.name or np.abs(np.asarray(site.pos) - position).max() > 1e-9:
@@ -522,10 +613,20 @@ def simulated_mjcf(desc: Description) -> Generated:
     spec.add_numeric(name="friction", data=[friction])
     spec.modelname = desc.robot.name
     try:
-        spec.compile()
+        compiled = spec.compile()
     except ValueError as exc:
         raise ModelError(f"{where}: the simulated model does not compile: {' '.join(str(exc).split())}") from None
-    return Generated(spec.to_xml(), legs, tuple(locked), source, motors, defaulted, friction, friction_defaulted)
+    # every body's inertia written out, as MuJoCo computed it (from geoms where the model has no
+    # <inertial>): pinocchio reads <inertial> only
+    for body in spec.bodies:
+        if body.name == "world" or not body.name:
+            continue
+        i = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_BODY, body.name)
+        body.mass, body.ipos, body.iquat = compiled.body_mass[i], compiled.body_ipos[i], compiled.body_iquat[i]
+        body.inertia, body.explicitinertial = compiled.body_inertia[i], True
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.compile()
+    return Generated(spec.to_xml(), legs, tuple(locked), source, motors, defaulted, friction, friction_defaulted, root)
 
 
 def summary_lines(robot) -> list[str]:
@@ -534,13 +635,23 @@ def summary_lines(robot) -> list[str]:
     from mjtraj.ik.leg_chain import LegChain
 
     made: Generated = robot.generated
+    kind = f"planar (root {', '.join(made.planar_root)})" if made.planar_root else "3D (free-floating base)"
     lines = [
-        f"{robot.path}: {robot.name}, {robot.total_mass:.2f} kg, nq = {robot.pin_model.nq}, "
+        f"{robot.path}: {robot.name}, {robot.total_mass:.2f} kg, {kind}, nq = {robot.pin_model.nq}, "
         f"{len(robot.actuated_joints)} motors",
         f"  locked: {len(made.locked)} joints at {made.posture_source}" if made.locked else "  locked: none",
     ]
     for side in SIDES:
         foot = robot.feet[side]
+        if foot.planar:
+            model = robot.pin_model
+            thigh, shank = (-model.jointPlacements[model.getJointId(j)].translation[2] for j in robot.legs[side][1:])
+            ik = f"closed form (planar, hip-knee-ankle; thigh {thigh:.3f} m, shank {shank:.3f} m)"
+            lines.append(f"  {SIDE_NAMES[side]} leg: {', '.join(robot.legs[side])}; inverse model {ik}")
+            lines.append(
+                f"  {SIDE_NAMES[side]} sole: heel to toe {foot.length:.3f} m, {-foot.sole_z:.3f} m below the ankle"
+            )
+            continue
         chain = LegChain.from_model(robot.pin_model, robot.legs[side], foot.body, 1e-3)
         closed = chain.closed_form()
         if closed is not None:

@@ -281,7 +281,9 @@ def load_robot(path: str | Path) -> Robot:
             file = Path(folder) / f"{desc.robot.name}.xml"
             file.write_text(made.xml, encoding="utf-8")
             robot = _load_mjcf(file)
-        robot = dataclasses.replace(robot, path=desc.file, feet=desc.feet, legs=made.legs, generated=made)
+        planar = made.planar_root is not None
+        feet = {side: dataclasses.replace(foot, planar=planar) for side, foot in desc.feet.items()}
+        robot = dataclasses.replace(robot, path=desc.file, feet=feet, legs=made.legs, generated=made)
         problem = engines_disagree(robot)
         if problem:
             raise ModelError(f"{path}: pinocchio and MuJoCo disagree on the generated model: {problem}")

@@ -89,13 +89,11 @@ def _build_phase(task: Task, robot: Robot):
             f_min=c.f_min,
             epsilon=c.epsilon,
         )
-    for site in ("heel_l", "toe_l", "heel_r", "toe_r", "sole_l", "sole_r"):
-        try:
-            robot.frame_id(site)  # the planar phases need them
-        except ModelError as exc:
-            raise TaskError(
-                f"task.model: a {task.phase} phase needs the biped's heel, toe and sole sites: {exc}"
-            ) from None
+    if robot.feet is None or not robot.feet["l"].planar:
+        raise TaskError(
+            f"task.model: a {task.phase} phase needs the description of a planar robot (robots/NAME.toml: base "
+            f"on a planar root, feet, motors), not {task.model.name}"
+        )
     mu = _friction(task, robot)
     if task.phase == "walk":
         return _walk(task, robot, mu, PlanarWalk)

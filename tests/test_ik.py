@@ -90,7 +90,7 @@ def test_path_boundary_is_reachable_and_inside_the_joint_limits(arm_path, arm):
     assert arm_path.z_max == pytest.approx(np.sqrt(0.25 - 0.363**2))
 
 
-BIPED = Path(__file__).resolve().parents[1] / "assets" / "planar_biped" / "planar_biped.xml"
+BIPED = Path(__file__).resolve().parents[1] / "robots" / "planar_biped.toml"
 
 
 def _biped_leg_state(robot, q, side):

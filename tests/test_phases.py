@@ -15,7 +15,7 @@ from mjtraj.phases.single_support import SingleSupport
 from mjtraj.solver import SQPOptions, solve
 
 ROOT = Path(__file__).resolve().parents[1]
-BIPED = ROOT / "assets" / "planar_biped" / "planar_biped.xml"
+BIPED = ROOT / "robots" / "planar_biped.toml"
 
 
 @pytest.fixture(scope="module")

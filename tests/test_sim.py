@@ -16,7 +16,7 @@ from mjtraj.sim.simulation import SimOptions, contact_model, read_contacts, simu
 from mjtraj.sim.validation import validate
 from mjtraj.task import ValidationSpec
 
-BIPED = Path(__file__).resolve().parents[1] / "assets" / "planar_biped" / "planar_biped.xml"
+BIPED = Path(__file__).resolve().parents[1] / "robots" / "planar_biped.toml"
 SITES = ("heel_l", "toe_l", "heel_r", "toe_r")
 THRESHOLDS = ValidationSpec().thresholds
 

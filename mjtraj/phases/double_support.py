@@ -21,22 +21,26 @@ from mjtraj.contact import ContactDynamics
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
 from mjtraj.ik.inverse import TaskMotion
-from mjtraj.phases.stance import SIDES, PlanarStance
+from mjtraj.phases.stance import SIDES, PlanarStance, require_planar
 from mjtraj.phases.transfer import capped_feet, phase_caps
 
 # ankle - hip as an affine function of the pelvis (x, z, pitch)
 HIP_TO_ANKLE = np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
-def stack_motion(root_z, root_zd, root_zdd, parts, n_z: int) -> TaskMotion:
-    """q = (pelvis, left leg, right leg), the pelvis being the first three task coordinates."""
+def stack_motion(root_z, root_zd, root_zdd, parts, n_z: int, order: np.ndarray) -> TaskMotion:
+    """q = (pelvis, left leg, right leg), the pelvis being the first three task coordinates, put
+    at the model's addresses ``order`` (``PlanarStance.q_order``)."""
     S = root_z.shape[0]
     eye = np.zeros((S, 3, n_z))
     eye[:, :, :3] = np.eye(3)
     zero = np.zeros((S, 3, n_z))
 
     def cat(root, key):
-        return np.concatenate([root] + [getattr(m, key) for m in parts], axis=1)
+        stacked = np.concatenate([root] + [getattr(m, key) for m in parts], axis=1)
+        out = np.empty_like(stacked)
+        out[:, order] = stacked
+        return out
 
     return TaskMotion(
         q=cat(root_z, "q"),
@@ -59,12 +63,16 @@ class DoubleSupport(PlanarStance):
 
     transfer: tuple[str | None, str | None] | None = None  # (landing, lifting) side, each "l", "r" or None
 
-    sites = ("heel_l", "toe_l", "heel_r", "toe_r")
     n_z = 3
     z_typical = (0.05, 0.05, 0.1)  # m, m, rad: how much a pelvis coordinate may move
     extra_rows = {"contact_margin": 1}
 
+    @property
+    def sites(self) -> tuple[str, ...]:
+        return tuple(site for side in SIDES for site in self.robot.feet[side].contact_sites)
+
     def __post_init__(self):
+        require_planar(self.robot)
         gap, length = abs(self.ankle_x[1] - self.ankle_x[0]), self.foot_length
         if gap < length:
             raise TaskError(
@@ -111,7 +119,7 @@ class DoubleSupport(PlanarStance):
             leg.motion(z, zd, zdd, ankle, HIP_TO_ANKLE, pitch_row=2, foot_pitch=0.0)
             for leg, ankle in zip(self.legs, self.ankles, strict=True)
         ]
-        return stack_motion(z, zd, zdd, parts, 3)
+        return stack_motion(z, zd, zdd, parts, 3, self.q_order)
 
     def clamp(self, z: np.ndarray) -> np.ndarray:
         """Pelvis pulled back within reach of both ankles (for baselines; counted)."""

@@ -29,7 +29,7 @@ from mjtraj.errors import TaskError
 from mjtraj.ik.inverse import TaskMotion
 from mjtraj.kinematics import PlanarPoint
 from mjtraj.phases.double_support import HIP_TO_ANKLE, stack_motion
-from mjtraj.phases.stance import SIDES, PlanarStance
+from mjtraj.phases.stance import SIDES, PlanarStance, require_planar
 
 
 @dataclass(frozen=True)
@@ -51,6 +51,7 @@ class SingleSupport(PlanarStance):
     extra_rows = {"contact_margin": 1, "clearance": 2}
 
     def __post_init__(self):
+        require_planar(self.robot)
         if self.stance not in SIDES:
             raise TaskError(f'stance.foot = "{self.stance}": must be "l" or "r"')
         if self.clearance < 0:
@@ -78,7 +79,7 @@ class SingleSupport(PlanarStance):
 
     @property
     def sites(self) -> tuple[str, ...]:  # the stance foot's contacts
-        return (f"heel_{self.stance}", f"toe_{self.stance}")
+        return self.robot.feet[self.stance].contact_sites
 
     @cached_property
     def stance_ankle(self) -> np.ndarray:
@@ -112,7 +113,7 @@ class SingleSupport(PlanarStance):
         m_st = stance.motion(z, zd, zdd, self.stance_ankle, Y_st, pitch_row=2, foot_pitch=0.0)
         m_sw = swing.motion(z, zd, zdd, np.zeros(2), Y_sw, pitch_row=2, foot_pitch_row=5)
         parts = [m_st, m_sw] if self.stance == "l" else [m_sw, m_st]
-        return stack_motion(z[:, :3], zd[:, :3], zdd[:, :3], parts, 6)
+        return stack_motion(z[:, :3], zd[:, :3], zdd[:, :3], parts, 6, self.q_order)
 
     def clamp(self, z: np.ndarray) -> np.ndarray:
         """Swing ankle and pelvis pulled back within reach (for baselines; counted)."""
@@ -131,7 +132,7 @@ class SingleSupport(PlanarStance):
     def _swing_points(self) -> list[tuple[PlanarPoint, float, float]]:
         """Heel and toe of the swing foot with their lift-off and landing x."""
         out = []
-        for site in (f"heel_{self.swing}", f"toe_{self.swing}"):
+        for site in self.robot.feet[self.swing].contact_sites:
             point = PlanarPoint.from_model(self.robot.pin_model, self.robot.frame_id(site))
             dx = self.robot.site_position_in_body(site)[0]
             out.append((point, self.swing_x + dx, self.swing_x + self.step + dx))

@@ -24,14 +24,24 @@ from mjtraj.model import Robot
 SIDES = ("l", "r")
 
 
+def require_planar(robot: Robot) -> None:
+    """A planar phase needs a planar robot's description (its root, legs and feet)."""
+    if robot.feet is None or not robot.feet["l"].planar:
+        raise ModelError(
+            f"model {robot.name}: a planar phase needs the description of a planar robot (robots/NAME.toml "
+            "whose base has a planar root: slide x, slide z, hinge about y)"
+        )
+
+
 def planar_leg(robot: Robot, side: str, epsilon: float) -> tuple[PlanarLeg, float]:
-    """The leg's lengths from the model, and the ankle's height above a flat sole, m."""
-    thigh = -robot.body_position_in_parent(f"shank_{side}")[2]
-    shank = -robot.body_position_in_parent(f"foot_{side}")[2]
-    sole = robot.site_position_in_body(f"sole_{side}")
+    """The leg's lengths from the model (hip to knee, knee to ankle), and the ankle's height above
+    a flat sole, m."""
+    model = robot.pin_model
+    knee, ankle = (model.getJointId(j) for j in robot.legs[side][1:])
+    thigh, shank = -model.jointPlacements[knee].translation[2], -model.jointPlacements[ankle].translation[2]
     if thigh <= 0 or shank <= 0:
         raise ModelError(f"model {robot.name}: leg {side} must hang along -z")
-    return PlanarLeg(float(thigh), float(shank), knee=-1, epsilon=epsilon), float(-sole[2])
+    return PlanarLeg(float(thigh), float(shank), knee=-1, epsilon=epsilon), float(-robot.feet[side].sole_z)
 
 
 @dataclass(frozen=True)
@@ -55,8 +65,19 @@ class PlanarStance:
 
     @cached_property
     def foot_length(self) -> float:
-        """Heel to toe, m (the feet are alike)."""
-        return float(self.robot.site_position_in_body("toe_l")[0] - self.robot.site_position_in_body("heel_l")[0])
+        """Heel to toe, m (the longer foot)."""
+        return max(foot.length for foot in self.robot.feet.values())
+
+    @cached_property
+    def q_order(self) -> np.ndarray:
+        """Where (root x, z, pitch, left leg, right leg) sit in the model's q (= q̇)."""
+        model, root = self.robot.pin_model, self.robot.generated.planar_root
+        names = (*root, *self.robot.legs["l"], *self.robot.legs["r"])
+        return np.array([model.joints[model.getJointId(n)].idx_q for n in names])
+
+    def site_side(self, site: str) -> str:
+        """The foot ("l" or "r") a contact site belongs to."""
+        return next(s for s, foot in self.robot.feet.items() if site in foot.sites())
 
     @cached_property
     def contact(self) -> ContactDynamics:
@@ -75,7 +96,7 @@ class PlanarStance:
 
     def site_targets(self, ankles: dict[str, np.ndarray]) -> np.ndarray:
         """Where each contact site must stay: on the floor below its fixed foot's ankle."""
-        return np.array([ankles[s[-1]] + self.robot.site_position_in_body(s)[[0, 2]] for s in self.sites])
+        return np.array([ankles[self.site_side(s)] + self.robot.site_position_in_body(s)[[0, 2]] for s in self.sites])
 
     def placement_error(self, q: np.ndarray, targets: np.ndarray) -> float:
         """max distance of a contact site from its place on the floor (pinocchio's kinematics), m."""
@@ -97,7 +118,7 @@ class PlanarStance:
         model = self.robot.pin_model
         values, jac = np.zeros((q.shape[0], 2)), np.zeros((q.shape[0], 2, model.nv))
         for i, (side, leg) in enumerate(zip(SIDES, self.legs, strict=True)):
-            joint = model.joints[model.getJointId(f"knee_{side}")]
+            joint = model.joints[model.getJointId(self.robot.legs[side][1])]
             A, B, theta = leg.thigh, leg.shank, q[:, joint.idx_q]
             reach = np.sqrt(A**2 + B**2 + 2 * A * B * np.cos(theta))
             values[:, i] = reach - (A + B) + leg.epsilon
@@ -116,8 +137,9 @@ class PlanarStance:
 
     def _sole(self, side: str, ankle: np.ndarray):
         """A foot's sole point (as a planar chain), its target on the floor, its pitch row."""
-        point = PlanarPoint.from_model(self.robot.pin_model, self.robot.frame_id(f"sole_{side}"))
-        target = ankle + self.robot.site_position_in_body(f"sole_{side}")[[0, 2]]
+        sole = self.robot.feet[side].sole_site
+        point = PlanarPoint.from_model(self.robot.pin_model, self.robot.frame_id(sole))
+        target = ankle + self.robot.site_position_in_body(sole)[[0, 2]]
         pitch = np.zeros(self.robot.pin_model.nv)
         pitch[list(point.hinges)] = 1.0  # foot pitch = θ + hip + knee + ankle
         return point, target, pitch

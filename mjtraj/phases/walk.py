@@ -86,7 +86,7 @@ class PlanarWalk:
 
     def _check_feet(self) -> None:
         """The feet must not overlap: a step is at least a foot's length (heel to toe)."""
-        foot = float(self.robot.site_position_in_body("toe_l")[0] - self.robot.site_position_in_body("heel_l")[0])
+        foot = max(f.length for f in self.robot.feet.values())
         if self.step < foot:
             raise TaskError(
                 f"walk.step = {self.step}: the feet overlap (a foot is {foot:.3g} m long; a step is at least that)"
@@ -211,41 +211,43 @@ class PlanarWalk:
 
     # --- left/right symmetry ----------------------------------------------------------------
     @cached_property
+    def _other_joint(self) -> dict[str, str]:
+        """Each leg joint's counterpart on the other leg (the same hinge of the chain); the root's
+        joints are their own."""
+        legs = self.robot.legs
+        pairs = {a: b for a, b in zip(legs["l"], legs["r"], strict=True)}
+        return pairs | {b: a for a, b in pairs.items()}
+
+    @cached_property
     def mirror_q(self) -> np.ndarray:
         """Permutation of q (= of q̇: the planar model has no free joint) swapping the legs."""
-        names = list(self.robot.pin_model.names[1:])
-        perm = []
-        for name in names:
-            other = name[:-2] + ("_r" if name.endswith("_l") else "_l") if name[-2:] in ("_l", "_r") else name
-            perm.append(names.index(other))
-        return np.array(perm)
+        model = self.robot.pin_model
+        perm = np.arange(model.nq)
+        for a, b in self._other_joint.items():
+            perm[model.joints[model.getJointId(a)].idx_q] = model.joints[model.getJointId(b)].idx_q
+        return perm
 
     @cached_property
     def mirror_u(self) -> np.ndarray:
         """The same permutation on the actuated joints (motor order)."""
         joints = list(self.robot.actuated_joints)
-        return np.array([joints.index(self._other(j)) for j in joints])
-
-    @staticmethod
-    def _other(name: str) -> str:
-        if name.endswith("_l"):
-            return name[:-2] + "_r"
-        if name.endswith("_r"):
-            return name[:-2] + "_l"
-        return name
+        return np.array([joints.index(self._other_joint.get(j, j)) for j in joints])
 
     @cached_property
     def root_x(self) -> int:
         """Index of the pelvis x in q."""
-        return self.robot.pin_model.joints[self.robot.pin_model.getJointId("root_x")].idx_q
+        model = self.robot.pin_model
+        return model.joints[model.getJointId(self.robot.generated.planar_root[0])].idx_q
 
     @property
     def sites(self) -> tuple[str, ...]:
         """Every contact point of the walk, in the order of the plan's force arrays."""
-        return ("heel_l", "toe_l", "heel_r", "toe_r")
+        return tuple(site for side in ("l", "r") for site in self.robot.feet[side].contact_sites)
 
     def mirror_sites(self) -> np.ndarray:
-        return np.array([self.sites.index(self._other(s)) for s in self.sites])
+        """Heel to heel and toe to toe of the other foot."""
+        n = len(self.robot.feet["l"].contact_sites)
+        return np.concatenate([np.arange(n, 2 * n), np.arange(n)])
 
     def mirror(self, q, v, a, u, f, on):
         """A plan's samples with the legs swapped: q, q̇, q̈ (S, n), u (S, nu), contact forces
