@@ -445,6 +445,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mjtraj: interrupted; the run did not finish and left no run directory", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `mjtraj robot R | head`: the reader had enough
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except BatchInterrupted as exc:
         word = "terminated" if exc.signal_exit == 128 + signal.SIGTERM else "interrupted"
         print(f"mjtraj: {word}; {exc.left_on_disk()}", file=sys.stderr)

@@ -624,6 +624,7 @@ def simulated_mjcf(desc: Description) -> Generated:
         i = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_BODY, body.name)
         body.mass, body.ipos, body.iquat = compiled.body_mass[i], compiled.body_ipos[i], compiled.body_iquat[i]
         body.inertia, body.explicitinertial = compiled.body_inertia[i], True
+        body.fullinertia = [np.nan] * 6  # the principal axes are in iquat now
     spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
     spec.compile()
     return Generated(spec.to_xml(), legs, tuple(locked), source, motors, defaulted, friction, friction_defaulted, root)
