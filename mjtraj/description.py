@@ -306,6 +306,23 @@ def _urdf_spec(desc: Description) -> tuple[mujoco.MjSpec, dict[str, tuple[float,
     return spec, limits
 
 
+def _actuator_limits(model: mujoco.MjModel) -> dict[str, tuple[float, float]]:
+    """Per joint driven by an MJCF motor (a direct torque: gain × gear × ctrl, no bias), the
+    largest torque it gives (its ctrlrange, and its forcerange where that is tighter), and no
+    speed limit: (torque, NaN)."""
+    out = {}
+    for i in range(model.nu):
+        if model.actuator_trntype[i] != mujoco.mjtTrn.mjTRN_JOINT or model.actuator_biastype[i] != 0:
+            continue
+        gain = abs(model.actuator_gainprm[i, 0] * model.actuator_gear[i, 0])
+        torque = gain * np.abs(model.actuator_ctrlrange[i]).max() if model.actuator_ctrllimited[i] else math.inf
+        if model.actuator_forcelimited[i]:
+            torque = min(torque, abs(model.actuator_gear[i, 0]) * np.abs(model.actuator_forcerange[i]).max())
+        if math.isfinite(torque) and torque > 0:
+            out[model.joint(model.actuator_trnid[i, 0]).name] = (float(torque), math.nan)
+    return out
+
+
 def _posture(desc: Description) -> tuple[dict[str, float], str]:
     """Locked joint values (joint → value) and where they came from."""
     values, source = {}, "0"
@@ -377,7 +394,7 @@ def _planar_legs(spec, model, base, root, legs, where) -> None:
             )
         if model.jnt_axis[jid(name)][1] > 0:
             by_name[name].axis = -np.asarray(model.jnt_axis[jid(name)])
-            lo, hi = model.jnt_range[jid(name)]
+            lo, hi = by_name[name].range  # in the file's unit (degrees unless compiler angle="radian")
             by_name[name].range = [-hi, -lo]
     anchor = model.jnt_pos[jid(root[2])]
     if np.abs(anchor[[0, 2]]).max() > 1e-9:
@@ -472,6 +489,7 @@ def simulated_mjcf(desc: Description) -> Generated:
             for joint, value in zip(actuated, numerics[key], strict=True):
                 if joint in model_motor:
                     model_motor[joint][f] = float(value)
+    limits = _actuator_limits(original) | limits
     for joint in leg_joints:
         effort, velocity = limits.get(joint, (math.nan, math.nan))
         if effort > 0 and "torque_max" not in model_motor[joint]:

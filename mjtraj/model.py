@@ -292,8 +292,16 @@ def load_robot(path: str | Path) -> Robot:
 
 
 def engines_disagree(robot: Robot, samples: int = 3, seed: int = 0) -> str | None:
-    """Where pinocchio's M and RNEA differ from MuJoCo's at random states (relative 1e-8), or None.
+    """Where pinocchio's joint limits, M or RNEA differ from MuJoCo's (M and RNEA at random states,
+    relative 1e-8), or None.
     Contacts and limits are off in MuJoCo: they are constraint forces, not the dynamics (1)."""
+    for j in range(robot.mj_model.njnt):  # the joint limits the planner keeps are the simulated ones
+        if robot.mj_model.jnt_limited[j] and robot.pin_model.existJointName(robot.mj_model.joint(j).name):
+            name = robot.mj_model.joint(j).name
+            idx = robot.pin_model.joints[robot.pin_model.getJointId(name)].idx_q
+            lims = robot.pin_model.lowerPositionLimit[idx], robot.pin_model.upperPositionLimit[idx]
+            if np.abs(np.array(lims) - robot.mj_model.jnt_range[j]).max() > 1e-9:
+                return f"joint {name} has limits {lims} in pinocchio, {tuple(robot.mj_model.jnt_range[j])} in MuJoCo"
     m = copy.deepcopy(robot.mj_model)
     m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_LIMIT
     d, data, nv = mujoco.MjData(m), robot.pin_model.createData(), m.nv

@@ -274,3 +274,122 @@ def test_the_recording_draws_meshes_and_frames_the_robot(robots):
     position = np.asarray(controls.position.as_arrow_array().to_pylist()[0])
     assert np.all(target[:2] >= low[:2] - 1e-9) and np.all(target[:2] <= high[:2] + 1e-9)
     assert np.linalg.norm(position - target) > np.linalg.norm(high - low)
+
+
+def _strider_xml() -> str:
+    """A planar biped of the test's own: other names, a 0.32 m thigh, its right leg listed first,
+    hinges about +y, motors with their own limits, no <custom> numerics."""
+
+    def leg(side: str, y: float) -> str:
+        return f"""
+      <body name="{side}_upper" pos="0 {y} 0">
+        <joint name="{side}_hip" type="hinge" axis="0 1 0" range="-2.0 1.2"/>
+        <inertial pos="0 0 -0.15" mass="6.5" diaginertia="0.055 0.055 0.01"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -0.32" size="0.05"/>
+        <body name="{side}_lower" pos="0 0 -0.32">
+          <joint name="{side}_knee" type="hinge" axis="0 1 0" range="0 2.4"/>
+          <inertial pos="0 0 -0.15" mass="3.5" diaginertia="0.027 0.027 0.004"/>
+          <geom type="capsule" fromto="0 0 0 0 0 -0.3" size="0.04"/>
+          <body name="{side}_sole" pos="0 0 -0.3">
+            <joint name="{side}_ankle" type="hinge" axis="0 1 0" range="-0.8 0.8"/>
+            <inertial pos="0.05 0 -0.04" mass="1" diaginertia="0.001 0.0035 0.004"/>
+            <geom type="box" pos="0.05 0 -0.04" size="0.1 0.05 0.02"/>
+          </body>
+        </body>
+      </body>"""
+
+    motors = "".join(
+        f'<motor joint="{s}_{j}" ctrlrange="-{u} {u}"/>' for s in "RL" for j, u in (("hip", 150), ("knee", 150))
+    ) + "".join(f'<motor joint="{s}_ankle" gear="10" ctrlrange="-10 10"/>' for s in "RL")
+    return f"""<mujoco model="strider">
+  <compiler angle="radian"/>
+  <worldbody>
+    <geom name="ground" type="plane" size="10 1 0.1"/>
+    <body name="hips" pos="0 0 1.0">
+      <joint name="px" type="slide" axis="1 0 0"/>
+      <joint name="pz" type="slide" axis="0 0 1"/>
+      <joint name="pitch" type="hinge" axis="0 1 0"/>
+      <inertial pos="0 0 0.25" mass="34" diaginertia="1.2 1.2 0.3"/>
+      <geom type="box" pos="0 0 0.25" size="0.1 0.15 0.25"/>{leg("R", -0.1)}{leg("L", 0.1)}
+    </body>
+  </worldbody>
+  <actuator>{motors}</actuator>
+</mujoco>
+"""
+
+
+STRIDER = """
+[robot]
+name = "strider"
+model = "strider.xml"
+base = "hips"
+
+[feet.left]
+frame = "L_sole"
+sole_x = [-0.05, 0.15]
+sole_y = [-0.05, 0.05]
+sole_z = -0.06
+
+[feet.right]
+frame = "R_sole"
+sole_x = [-0.05, 0.15]
+sole_y = [-0.05, 0.05]
+sole_z = -0.06
+
+[motors.default]
+resistance = 0.3
+kem = 2.0
+speed_max = 8.0
+"""
+
+STRIDER_WALK = """
+[task]
+name = "strider_walk"
+model = "strider.toml"
+phase = "walk"
+
+[contacts]
+epsilon = 0.01
+
+[walk]
+step = 0.3
+speed = 0.4
+height = 0.62
+double_support_fraction_bounds = [0.2, 0.5]
+double_support_phases = 3
+single_support_phases = 4
+simulated_cycles = 1
+
+[discretization]
+samples_per_phase = 4
+
+[optimization]
+max_iterations = 600
+tolerance = 1e-5
+hessian = "colored"
+certify = false
+"""
+
+
+def test_a_planar_biped_of_its_own_walks_from_a_description_alone(tmp_path):
+    """The test's own planar biped (strider: other names and lengths, right leg first, +y hinges,
+    no numerics) walks with mjtraj run from a description and a task file: converged, and the
+    plan passes every default validation bound in MuJoCo."""
+    (tmp_path / "strider.xml").write_text(_strider_xml())
+    (tmp_path / "strider.toml").write_text(STRIDER)
+    (tmp_path / "walk.toml").write_text(STRIDER_WALK)
+    robot = load_robot(tmp_path / "strider.toml")
+    assert robot.feet["l"].planar and robot.legs["r"] == ("R_hip", "R_knee", "R_ankle")
+    assert robot.motors.torque_max.tolist() == [150.0, 150.0, 100.0, 150.0, 150.0, 100.0]  # from the motors
+    proc = subprocess.run(
+        [sys.executable, "-m", "mjtraj", "run", str(tmp_path / "walk.toml"), "-o", str(tmp_path / "run")],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    import json
+
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert report["optimization"]["status"] == "converged" and report["validation"]["passed"]
+    assert (tmp_path / "run" / "model.xml").is_file()  # what was simulated
