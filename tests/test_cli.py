@@ -99,9 +99,10 @@ def _small_task(tmp_path, name="ds_small", phases=3, extra=""):
 
 
 def test_run_writes_the_run_directory(tmp_path):
-    """mjtraj run: task.toml, trajectory.npz, simulation.npz, report.json (optimization and
-    validation blocks), report.md, recording.rrd, solver.log; no overwrite; mjtraj validate replaces the
-    validation with another controller or floor."""
+    """mjtraj run: task.toml, model.xml (the MJCF the description made), trajectory.npz,
+    simulation.npz, report.json (optimization and validation blocks), report.md, recording.rrd,
+    solver.log; no overwrite; mjtraj validate replaces the validation with another controller or
+    floor."""
     task = _small_task(tmp_path)
     out = tmp_path / "run"
     try:
@@ -109,6 +110,7 @@ def test_run_writes_the_run_directory(tmp_path):
         assert proc.returncode == 0, proc.stderr
         assert sorted(p.name for p in out.iterdir()) == [
             ".mjtraj-run",
+            "model.xml",
             "recording.rrd",
             "report.json",
             "report.md",

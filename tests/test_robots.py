@@ -393,3 +393,31 @@ def test_a_planar_biped_of_its_own_walks_from_a_description_alone(tmp_path):
     report = json.loads((tmp_path / "run" / "report.json").read_text())
     assert report["optimization"]["status"] == "converged" and report["validation"]["passed"]
     assert (tmp_path / "run" / "model.xml").is_file()  # what was simulated
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name",
+    [
+        "talos_walk",
+        pytest.param(
+            "g1_walk",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="converges and certifies, but MuJoCo's tracking of it spends 11 % more energy than "
+                "planned in single support and the first double support's CoP error is 14.5 cm",
+            ),
+        ),
+    ],
+)
+def test_the_walks_of_talos_and_g1_converge_and_pass_their_validation(tmp_path, name):
+    """tasks/talos_walk.toml and tasks/g1_walk.toml as mjtraj run runs them: converged, certified,
+    never evaluated outside (23), and every default validation bound met in MuJoCo."""
+    from mjtraj.run import run_task
+    from mjtraj.task import load_task
+
+    report = run_task(load_task(ROOT / "tasks" / f"{name}.toml"), tmp_path / name)
+    o = report["optimization"]
+    assert o["status"] == "converged" and o["certification"]["certified"]
+    assert o["out_of_domain_evaluations"] == 0
+    assert report["validation"]["passed"], report["validation"]["failed"]

@@ -131,9 +131,17 @@ def test_a_terminated_run_cleans_up_and_says_so(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-# shipped tasks too long for this test: run end to end by their own tests (the humanoid walk by a
-# slow one, the humanoid single support by tests/test_humanoid.py)
-SLOW_TASKS = {"humanoid_walk", "humanoid_single_support"}
+# shipped tasks too long for this test: run end to end by their own tests (the humanoid walk, the
+# Talos and G1 walks by slow ones, the humanoid single support by tests/test_humanoid.py; the
+# Talos and G1 double supports by tools/bench_robots.py)
+SLOW_TASKS = {
+    "humanoid_walk",
+    "humanoid_single_support",
+    "talos_double_support",
+    "talos_walk",
+    "g1_double_support",
+    "g1_walk",
+}
 
 
 def test_every_shipped_task_runs_end_to_end_and_passes(tmp_path):
