@@ -37,6 +37,7 @@ import importlib.metadata
 import math
 import os
 import re
+import stat
 import tomllib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
@@ -188,8 +189,11 @@ def is_description(path: str | Path) -> bool:
 
 
 def holds_robot(path: str | Path) -> bool:
-    """Whether a TOML file is a robot description ([robot], no [task]); False if it cannot be read."""
+    """Whether a TOML file is a robot description ([robot], no [task]); False if it is not a
+    regular file (a fifo would block) or cannot be read: the task reader then says why."""
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return False
         data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         return False

@@ -50,7 +50,7 @@ from mjtraj.description import SIDES
 from mjtraj.errors import ModelError
 from mjtraj.ik.inverse import TaskMotion, joint_motion
 from mjtraj.ik.leg6 import Leg6, rot_x, rot_y, rot_z
-from mjtraj.ik.leg_chain import LegChain
+from mjtraj.ik.leg_chain import LegChain, leg_chains
 from mjtraj.model import Robot
 
 # each foot's fixture: (point, coordinates used); the point is the foot origin or a sole corner
@@ -88,11 +88,7 @@ class FixedFeet:
     numerical: bool = False  # Newton's method on every leg, even one with a closed form
 
     def __post_init__(self):
-        if self.robot.feet is None:
-            raise ModelError(
-                f"model {self.robot.name}: a 3D phase needs a robot description (robots/NAME.toml) that names "
-                "the base and the feet, not a model file"
-            )
+        self.chains  # noqa: B018  (a model file or a planar robot: one line, now)
         for side, foot in self.robot.feet.items():
             (x1, y1, _), (x0, _, _) = foot.corner("front_left"), foot.corner("back_left")
             if x1 * y1 * (x1 - x0) < 1e-5:
@@ -104,8 +100,7 @@ class FixedFeet:
     @cached_property
     def chains(self) -> dict[str, LegChain]:
         """Each leg's chain of hinges, from the model."""
-        feet, model = self.robot.feet, self.robot.pin_model
-        return {s: LegChain.from_model(model, self.robot.legs[s], feet[s].body, self.epsilon) for s in SIDES}
+        return leg_chains(self.robot, self.epsilon)
 
     @cached_property
     def legs(self) -> dict[str, Leg6 | LegChain]:

@@ -39,6 +39,18 @@ KNEE = 3  # the knee is the fourth hinge: three at the hip, one at the knee, two
 KNEE_SEED = 0.6  # rad, the seed's knee bend
 
 
+def leg_chains(robot, epsilon: float) -> dict:
+    """Each leg of a robot description's 3D robot (side → LegChain); ModelError for a model file
+    or a planar robot, which have none."""
+    if robot.feet is None or robot.feet["l"].planar:
+        raise ModelError(
+            f"model {robot.name}: a 3D phase needs the description of a 3D robot (robots/NAME.toml with a "
+            "floating base, its feet and 6-hinge legs)"
+        )
+    model = robot.pin_model
+    return {s: LegChain.from_model(model, robot.legs[s], robot.feet[s].body, epsilon) for s in robot.legs}
+
+
 def rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rodrigues: rotations (S, 3, 3) by ``angle`` (S,) about the unit ``axis`` (3,)."""
     K = np.cross(axis, -np.eye(3))  # [axis]×

@@ -19,9 +19,10 @@ import pinocchio as pin
 from mjtraj.contact import ContactDynamics
 from mjtraj.description import CORNERS, SIDES
 from mjtraj.dynamics import PhaseDynamics
-from mjtraj.errors import ModelError, TaskError
+from mjtraj.errors import TaskError
 from mjtraj.ik.humanoid_stance import TASK_TO_BASE, FixedFeet, rotation_derivatives
 from mjtraj.ik.inverse import TaskMotion
+from mjtraj.ik.leg_chain import leg_chains
 from mjtraj.model import Robot
 from mjtraj.phases.transfer import capped_feet, phase_caps
 
@@ -48,11 +49,7 @@ class HumanoidDoubleSupport:
     extra_rows = {"contact_margin": 1}
 
     def __post_init__(self):
-        if self.robot.feet is None:
-            raise ModelError(
-                f"model {self.robot.name}: a 3D phase needs a robot description (robots/NAME.toml) that names "
-                "the base and the feet, not a model file"
-            )
+        leg_chains(self.robot, self.epsilon)  # a model file or a planar robot: one line, now
         for key, pose in (("pelvis.start", self.start), ("pelvis.end", self.end)):
             margins = self.domain(np.array([pose]))[0][0]
             if np.any(margins > 0):

@@ -30,6 +30,7 @@ from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import TaskError
 from mjtraj.ik.humanoid_stance import FixedFeet
 from mjtraj.ik.inverse import TaskMotion
+from mjtraj.ik.leg_chain import leg_chains
 from mjtraj.kinematics import SpatialPoint
 from mjtraj.phases.humanoid_double_support import HumanoidDoubleSupport
 
@@ -57,8 +58,7 @@ class HumanoidSingleSupport(HumanoidDoubleSupport):
         return 8, 1.5 * self.clearance
 
     def __post_init__(self):
-        if self.robot.feet is None:
-            super().__post_init__()  # says what is missing
+        leg_chains(self.robot, self.epsilon)  # a model file or a planar robot: one line, now
         if self.stance not in SIDES:
             raise TaskError(f'stance.foot = "{self.stance}": must be "l" or "r"')
         if not self.step > 0:

@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from mjtraj.description import CORNERS, SIDES
 from mjtraj.errors import ModelError
-from mjtraj.ik.leg_chain import LegChain
+from mjtraj.ik.leg_chain import LegChain, leg_chains
 from mjtraj.phases.humanoid_double_support import HumanoidDoubleSupport
 from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport
 from mjtraj.phases.walk import PlanarWalk
@@ -43,13 +43,7 @@ class HumanoidWalk(PlanarWalk):
 
     @cached_property
     def _chains(self) -> dict[str, LegChain]:
-        if self.robot.feet is None:
-            raise ModelError(
-                f"model {self.robot.name}: a 3D walk needs a robot description (robots/NAME.toml) that names "
-                "the base and the feet, not a model file"
-            )
-        model, feet = self.robot.pin_model, self.robot.feet
-        return {s: LegChain.from_model(model, self.robot.legs[s], feet[s].body, self.epsilon) for s in SIDES}
+        return leg_chains(self.robot, self.epsilon)
 
     @cached_property
     def foot_y(self) -> float:
