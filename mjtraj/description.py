@@ -426,6 +426,55 @@ def _quat_mul(a, b):
     return out
 
 
+def _lock(spec, original, posture: dict, keep: set, base, desc: Description) -> list[str]:
+    """Remove every joint not in ``keep`` (but the base's free joint), its body fixed where the
+    joint at its posture value put it: x_parent = T_body J_1(q_1) J_2(q_2) ... in the body's joint
+    order, J = the hinge's rotation about its anchor or the slide's translation. The locked joints'
+    names."""
+    where = f"{desc.file}"
+    joint_names = {spec.joints[i].name for i in range(len(spec.joints))}
+    strangers = sorted(set(posture) - joint_names)
+    if strangers:
+        raise TaskError(f"{where}: posture: no joint {strangers[0]!r} in {desc.model_path.name}")
+    locked, poses = [], {}  # body id -> its (pos, quat) with the joints locked so far
+    for joint in list(spec.joints):
+        if joint.name in keep:
+            continue
+        body = joint.parent
+        if joint.type == mujoco.mjtJoint.mjJNT_FREE:
+            if body.name != base.name:
+                raise TaskError(f"{where}: robot.model: body {body.name!r} has a free joint; only the base may")
+            continue
+        if body.name == base.name:
+            raise TaskError(f"{where}: robot.base: the base {base.name!r} has a {joint.type.name} joint; it must float")
+        jid = mujoco.mj_name2id(original, mujoco.mjtObj.mjOBJ_JOINT, joint.name)
+        kind = int(original.jnt_type[jid])
+        if kind not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            raise TaskError(f"{where}: robot.model: joint {joint.name!r} is a ball joint, which mjtraj cannot lock")
+        value = posture.get(joint.name, 0.0)
+        bid = int(original.jnt_bodyid[jid])
+        pos, quat = poses.get(bid, (original.body_pos[bid].copy(), original.body_quat[bid].copy()))
+        axis, anchor = original.jnt_axis[jid], original.jnt_pos[jid]
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, quat)
+        R = R.reshape(3, 3)
+        if kind == int(mujoco.mjtJoint.mjJNT_HINGE):
+            turn = np.zeros(4)
+            mujoco.mju_axisAngle2Quat(turn, axis, value)
+            Rj = np.zeros(9)
+            mujoco.mju_quat2Mat(Rj, turn)
+            pos = pos + R @ (anchor - Rj.reshape(3, 3) @ anchor)
+            quat = _quat_mul(quat, turn)
+        else:
+            pos = pos + R @ (axis * value)
+        poses[bid] = (pos, quat)
+        body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+        body.pos, body.quat = pos, quat
+        locked.append(joint.name)
+        spec.delete(joint)
+    return locked
+
+
 @dataclass
 class Generated:
     """What ``simulated_mjcf`` made: the MJCF text, the legs (side → joint names), the locked
@@ -534,47 +583,8 @@ def simulated_mjcf(desc: Description) -> Generated:
     if friction is None:
         friction = float(numerics["friction"][0]) if "friction" in numerics else 0.8
         friction_defaulted = "friction" not in numerics
-    # lock every other joint at its posture: its body fixed where the joint put it
     posture, source = _posture(desc)
-    joint_names = {spec.joints[i].name for i in range(len(spec.joints))}
-    strangers = sorted(set(posture) - joint_names)
-    if strangers:
-        raise TaskError(f"{where}: posture: no joint {strangers[0]!r} in {desc.model_path.name}")
-    locked = []
-    for joint in list(spec.joints):
-        if joint.name in leg_joints or (planar and joint.name in root):
-            continue
-        body = joint.parent
-        if joint.type == mujoco.mjtJoint.mjJNT_FREE:
-            if body.name != base.name:
-                raise TaskError(f"{where}: robot.model: body {body.name!r} has a free joint; only the base may")
-            continue
-        if body.name == base.name:
-            raise TaskError(f"{where}: robot.base: the base {base.name!r} has a {joint.type.name} joint; it must float")
-        jid = mujoco.mj_name2id(original, mujoco.mjtObj.mjOBJ_JOINT, joint.name)
-        kind = int(original.jnt_type[jid])
-        if kind not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-            raise TaskError(f"{where}: robot.model: joint {joint.name!r} is a ball joint, which mjtraj cannot lock")
-        value = posture.get(joint.name, 0.0)
-        bid = original.jnt_bodyid[jid]
-        pos, quat = original.body_pos[bid].copy(), original.body_quat[bid].copy()
-        axis, anchor = original.jnt_axis[jid], original.jnt_pos[jid]
-        R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, quat)
-        R = R.reshape(3, 3)
-        if kind == int(mujoco.mjtJoint.mjJNT_HINGE):
-            turn = np.zeros(4)
-            mujoco.mju_axisAngle2Quat(turn, axis, value)
-            Rj = np.zeros(9)
-            mujoco.mju_quat2Mat(Rj, turn)
-            pos = pos + R @ (anchor - Rj.reshape(3, 3) @ anchor)
-            quat = _quat_mul(quat, turn)
-        else:
-            pos = pos + R @ (axis * value)
-        body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
-        body.pos, body.quat = pos, quat
-        locked.append(joint.name)
-        spec.delete(joint)
+    locked = _lock(spec, original, posture, set(leg_joints) | set(root or ()), base, desc)
     floating = planar or any(j.type == mujoco.mjtJoint.mjJNT_FREE for j in base.joints)
     if not floating:
         base.add_freejoint(name="root")

@@ -421,3 +421,36 @@ def test_the_walks_of_talos_and_g1_converge_and_pass_their_validation(tmp_path, 
     assert o["status"] == "converged" and o["certification"]["certified"]
     assert o["out_of_domain_evaluations"] == 0
     assert report["validation"]["passed"], report["validation"]["failed"]
+
+
+def test_a_body_with_two_locked_joints_is_fixed_where_both_put_it(tmp_path):
+    """Joints of one body compose in order (J_1 then J_2, each about its anchor): an arm with
+    two hinges and a slide, locked at its posture, sits where MuJoCo puts it at those values."""
+    xml = (ROOT / "assets" / "humanoid" / "humanoid.xml").read_text()
+    arm = """<site name="pelvis" pos="0 0 0" size="0.02"/>
+      <body name="arm" pos="0.05 0.2 0.4">
+        <joint name="shoulder_a" type="hinge" axis="0 1 0" pos="0 0 0.05"/>
+        <joint name="shoulder_b" type="hinge" axis="1 0 0.3" pos="0.02 0 0"/>
+        <joint name="reach" type="slide" axis="0 0 1"/>
+        <inertial pos="0 0 -0.2" mass="3" diaginertia="0.02 0.02 0.004"/>
+      </body>"""
+    xml = xml.replace('<site name="pelvis" pos="0 0 0" size="0.02"/>', arm, 1)
+    (tmp_path / "armed.xml").write_text(xml)
+    text = (ROOT / "robots" / "humanoid.toml").read_text().replace("../assets/humanoid/humanoid.xml", "armed.xml")
+    values = {"shoulder_a": 0.7, "shoulder_b": -0.4, "reach": 0.05}
+    text = text.replace(
+        "[feet.left]", "[posture]\nvalues = { shoulder_a = 0.7, shoulder_b = -0.4, reach = 0.05 }\n\n[feet.left]"
+    )
+    (tmp_path / "armed.toml").write_text(text)
+    robot = load_robot(tmp_path / "armed.toml")
+    original = mujoco.MjModel.from_xml_path(str(tmp_path / "armed.xml"))
+    d0, d = mujoco.MjData(original), mujoco.MjData(robot.mj_model)
+    d0.qpos[3] = d.qpos[3] = 1.0
+    for name, value in values.items():
+        d0.qpos[original.jnt_qposadr[original.joint(name).id]] = value
+    mujoco.mj_kinematics(original, d0)
+    mujoco.mj_kinematics(robot.mj_model, d)
+    b0, b = original.body("arm").id, robot.mj_model.body("arm").id
+    np.testing.assert_allclose(d.xpos[b], d0.xpos[b0], atol=1e-6)
+    np.testing.assert_allclose(d.xmat[b], d0.xmat[b0], atol=1e-6)
+    assert robot.generated.locked == ("shoulder_a", "shoulder_b", "reach")
