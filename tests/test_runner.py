@@ -201,7 +201,10 @@ def test_an_interrupted_batch_says_which_run_directories_it_kept(tmp_path):
     """Ctrl-C after one task of a batch finished: the message names the run directory kept (it
     said 'left no run directory'), and the unfinished task left nothing."""
     arm = write_task(tmp_path, "arm2_vertical_line", filename="arm.toml", name="arm")
-    slow = write_task(tmp_path, "planar_double_support", filename="slow.toml", name="slow", max_iterations=5000)
+    # a tolerance it cannot meet: it runs to its iteration limit (minutes), long after the arm is done
+    slow = write_task(
+        tmp_path, "planar_double_support", filename="slow.toml", name="slow", max_iterations=5000, tolerance=1e-15
+    )
     out = tmp_path / "runs"
     proc = start_mjtraj("run", arm, slow, "-o", out, "-j", "2", until="ok: arm")
     time.sleep(0.5)
