@@ -209,7 +209,7 @@ def test_an_interrupted_batch_says_which_run_directories_it_kept(tmp_path):
     proc = start_mjtraj("run", arm, slow, "-o", out, "-j", "2", until="ok: arm")
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=120)  # a loaded CI machine: once over 60 s
     assert proc.returncode == 130, err
     assert (
         f"interrupted; kept 1 run directory finished before it ({out / 'arm'}); the unfinished tasks left none" in err
