@@ -201,15 +201,13 @@ def test_an_interrupted_batch_says_which_run_directories_it_kept(tmp_path):
     """Ctrl-C after one task of a batch finished: the message names the run directory kept (it
     said 'left no run directory'), and the unfinished task left nothing."""
     arm = write_task(tmp_path, "arm2_vertical_line", filename="arm.toml", name="arm")
-    # a tolerance it cannot meet: it runs to its iteration limit (minutes), long after the arm is done
-    slow = write_task(
-        tmp_path, "planar_double_support", filename="slow.toml", name="slow", max_iterations=5000, tolerance=1e-15
-    )
+    # the planar walk: about a minute with its certification, long after the arm is done
+    slow = write_task(tmp_path, "planar_walk", filename="slow.toml", name="slow")
     out = tmp_path / "runs"
     proc = start_mjtraj("run", arm, slow, "-o", out, "-j", "2", until="ok: arm")
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)  # a loaded CI machine: once over 60 s
+    _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert (
         f"interrupted; kept 1 run directory finished before it ({out / 'arm'}); the unfinished tasks left none" in err
