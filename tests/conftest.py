@@ -98,12 +98,20 @@ def _key(lines: list[str], key: str):
 def start_mjtraj(*args: str, until: str = "iteration", timeout: float = 120.0):
     """``python -m mjtraj ARGS`` started, returned once a line of its stderr holds ``until`` (or
     after ``timeout`` s): e.g. the optimizer under way, or a batch's task finished."""
+    import signal
     import subprocess
     import sys
     import time
 
+    def interruptible():  # a suite started in the background (`cmd &`) ignores SIGINT, and so would mjtraj
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mjtraj", *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [sys.executable, "-m", "mjtraj", *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=interruptible,
     )
     deadline = time.time() + timeout
     for line in proc.stderr:
