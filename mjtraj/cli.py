@@ -207,6 +207,19 @@ def cmd_check(args) -> int:
     return 2 if bad else 0
 
 
+def _write_output(path: Path, text: str) -> Path:
+    """``-o FILE``: the text written whole beside it, then renamed over it; one line if it cannot be."""
+    path = _writable(path, "-o")
+    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise MjtrajError(f"-o {path}: cannot be written: {exc.strerror}") from None
+    return path
+
+
 def cmd_robot(args) -> int:
     from mjtraj.description import is_description, summary_lines
     from mjtraj.model import load_robot
@@ -215,14 +228,7 @@ def cmd_robot(args) -> int:
         raise MjtrajError(f"{args.robot}: not a robot description (a .toml file with [robot] and [feet])")
     robot = load_robot(args.robot)
     if args.output:
-        path = _writable(Path(args.output), "-o")
-        tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
-        try:
-            tmp.write_text(robot.generated.xml)
-            os.replace(tmp, path)
-        except OSError as exc:
-            tmp.unlink(missing_ok=True)
-            raise MjtrajError(f"-o {path}: cannot be written: {exc.strerror}") from None
+        _write_output(Path(args.output), robot.generated.xml)
     print("\n".join(summary_lines(robot)))
     return 0
 
@@ -234,14 +240,7 @@ def cmd_schema(args) -> int:
     if not args.output:
         sys.stdout.write(text)
         return 0
-    path = _writable(Path(args.output), "-o")
-    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise MjtrajError(f"-o {path}: cannot be written: {exc.strerror}") from None
+    path = _write_output(Path(args.output), text)
     print(f"wrote the JSON Schema of task files to {path}", file=sys.stderr)
     return 0
 
