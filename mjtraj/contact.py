@@ -38,11 +38,12 @@ import pinocchio as pin
 from scipy.optimize import linprog
 
 from mjtraj.errors import SolverError
-from mjtraj.kinematics import PlanarPoint, SpatialPoint
+from mjtraj.kinematics import PlanarPoint, SpatialPoint, spatial_points
 from mjtraj.model import Robot
 from mjtraj.solver.qp import DenseQP, QPSolution, solve_qp
 
 GRAVITY = 9.81
+RELAX = 1e-7  # widening of (14)'s rows (units w) where the feasible set is a sliver (_energy_qp)
 NO_CAP = 100.0  # a load cap that never binds, in m g (finite: the QP backends take no infinite rows)
 
 
@@ -135,6 +136,8 @@ class ContactDynamics:
 
     def jacobians(self, q: np.ndarray, order: int = 1):
         """Stacked contact positions (S, kP), Jacobians (S, kP, nv) and, for order 2, dJ/dq."""
+        if self.dim == 3:
+            return spatial_points(self.points, q, order)
         parts = [pt.derivatives(q, order) for pt in self.points]
         p = np.concatenate([d[0] for d in parts], axis=1)
         J = np.concatenate([d[1] for d in parts], axis=1)
@@ -305,7 +308,7 @@ class ContactDynamics:
         weight = self.w_force[0]
         lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight)
         t = float(lp.x[-1])
-        qp = self._energy_qp(P, c, G, h, E, e) if t <= 0.0 else None
+        qp = self._energy_qp(P, c, G, h, w, E, e) if t <= 0.0 else None
         solved = qp is not None and qp.found
         if t <= 0.0 and not solved:
             self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
@@ -314,10 +317,14 @@ class ContactDynamics:
             return lp, qp, np.zeros(G.shape[0], dtype=bool)
         return lp, qp, qp.z > 1e-9 * max(1.0, float(np.max(qp.z, initial=0.0)))
 
-    def _energy_qp(self, P, c, G, h, E, e) -> QPSolution:
+    def _energy_qp(self, P, c, G, h, w, E, e) -> QPSolution:
         """QP (14): from the balance rows alone when that solution keeps every inequality (no row
         active: then it is the convex QP's optimum, exactly); else piqp, and on a failure at the
-        tight tolerance piqp again at 1e-8, then 1e-6."""
+        tight tolerance piqp again at 1e-8, then 1e-6, then with every row widened by RELAX (in
+        its unit w: m g for forces). The last one serves where the optimizer has driven t* to 0:
+        the feasible set is then a sliver (t* = -3e-9 at a G1 walk's touchdown) that piqp's
+        interior point does not find, and without it the forces would come from the balance
+        alone, off the cone by tens of newtons."""
         n, ne = P.shape[0], E.shape[0]
         K = np.zeros((n + ne, n + ne))
         K[:n, :n], K[:n, n:], K[n:, :n] = P, E.T, E
@@ -332,6 +339,8 @@ class ContactDynamics:
             if qp.found:
                 break
             qp = solve_qp(P, c, G, h, E, e, backend=self.backend, **settings)
+        if not qp.found:
+            qp = solve_qp(P, c, G, h + RELAX * w, E, e, backend=self.backend, **self.settings)
         return qp
 
     def _dense(self, name: str) -> DenseQP:

@@ -157,6 +157,13 @@ def build_formulation(
     )
 
 
+def _contact_failures(fm) -> int:
+    """Samples where QP (14) was feasible but went unsolved, over a walk's segments too."""
+    phases = [seg.phase for seg in fm.segments] if isinstance(fm, CycleFormulation) else [fm.phase]
+    contacts = {id(c): c for c in (getattr(ph, "contact", None) for ph in phases) if c is not None}
+    return sum(c.failures for c in contacts.values())
+
+
 @dataclass(frozen=True)
 class Optimization:
     """A solved formulation with its dense-grid verification (and certification, mjtraj.certify)."""
@@ -182,7 +189,7 @@ class Optimization:
             "path_violation": v.path_violation,
             "out_of_domain_evaluations": r.out_of_domain,
             # samples where QP (14) was feasible but piqp solved it at no tolerance (0 expected)
-            "contact_qp_failures": getattr(getattr(self.formulation.phase, "contact", None), "failures", 0),
+            "contact_qp_failures": _contact_failures(fm),
             "solver": r.solver,
             "method": self.formulation.method,
             "phases": fm.n_phases,
