@@ -134,65 +134,91 @@ class SpatialPoint:
                 )
         return cls(model.frames[frame_id].name, frame_id, tuple(path), model)
 
-    def _columns(self, data):
-        """Per velocity column on the chain: (v index, kind, world axis, world origin)."""
-        out = []
-        for j in self.chain:
-            joint, M = self.model.joints[j], data.oMi[j]
-            if joint.shortname() == "JointModelFreeFlyer":
-                for k in range(3):
-                    out.append((joint.idx_v + k, "slide", M.rotation[:, k], M.translation))
-                for k in range(3):
-                    out.append((joint.idx_v + 3 + k, "hinge", M.rotation[:, k], M.translation))
-            else:
-                name = joint.shortname()
-                axis = {"X": 0, "Y": 1, "Z": 2}.get(name[-1]) if name[-2] in "RP" else None
-                local = np.eye(3)[axis] if axis is not None else joint.extract().axis
-                kind = "slide" if name.startswith("JointModelP") else "hinge"
-                out.append((joint.idx_v, kind, M.rotation @ local, M.translation))
-        return out
-
     def derivatives(self, q: np.ndarray, order: int = 2) -> list[np.ndarray]:
         """p (S, 3), J (S, 3, nv) and, for order 2, dJ (S, 3, nv, nv) with dJ[..., j, t] = ∂J_j/∂t."""
-        q = np.atleast_2d(q)
-        S, nv = q.shape[0], self.model.nv
-        data = self.model.createData()
-        p = np.zeros((S, 3))
-        A, O = None, None
-        for s in range(S):  # forward kinematics per sample; the algebra below is batched
-            pin.framesForwardKinematics(self.model, data, q[s])
-            p[s] = data.oMf[self.frame_id].translation
-            cols = self._columns(data)
-            if A is None:
-                index = np.array([c[0] for c in cols])
-                slide = np.array([c[1] == "slide" for c in cols])
-                A, O = np.zeros((S, len(cols), 3)), np.zeros((S, len(cols), 3))
-            A[s] = [c[2] for c in cols]
-            O[s] = [c[3] for c in cols]
-        n = len(index)
-        lever = p[:, None] - O  # (S, n, 3)
-        columns = np.where(slide[None, :, None], A, np.cross(A, lever))
-        J = np.zeros((S, 3, nv))
-        J[:, :, index] = np.swapaxes(columns, 1, 2)
+        p, J, dJ = spatial_points([self], q, order)
+        return [p, J] if order < 2 else [p, J, dJ]
+
+
+def _chain_columns(model: pin.Model, chain: tuple[int, ...]):
+    """A chain's velocity columns: v indices, slide mask, the joint each column's axis and origin
+    belong to, and that axis in the joint's frame (a free flyer: its three slides, then its three
+    hinges, along the base's axes)."""
+    index, slide, owner, local = [], [], [], []
+    for j in chain:
+        joint = model.joints[j]
+        name = joint.shortname()
+        if name == "JointModelFreeFlyer":
+            for k in range(6):
+                index.append(joint.idx_v + k)
+                slide.append(k < 3)
+                owner.append(j)
+                local.append(np.eye(3)[k % 3])
+            continue
+        axis = {"X": 0, "Y": 1, "Z": 2}.get(name[-1]) if name[-2] in "RP" else None
+        index.append(joint.idx_v)
+        slide.append(name.startswith("JointModelP"))
+        owner.append(j)
+        local.append(np.eye(3)[axis] if axis is not None else np.asarray(joint.extract().axis, dtype=float))
+    return np.array(index), np.array(slide), np.array(owner), np.array(local)
+
+
+def spatial_points(points, q: np.ndarray, order: int = 2):
+    """Positions (S, 3P), Jacobians (S, 3P, nv) and, for order 2, dJ (S, 3P, nv, nv) of several
+    SpatialPoints of one model (rows 3i..3i+2: point i), with SpatialPoint's formulas: one forward
+    kinematics per sample for all of them, and the columns' algebra batched over the points that
+    share a chain (a sole's corners)."""
+    q = np.atleast_2d(q)
+    model = points[0].model
+    S, nv, P = q.shape[0], model.nv, len(points)
+    joints = sorted({j for pt in points for j in pt.chain} | {model.frames[pt.frame_id].parentJoint for pt in points})
+    slot = {j: i for i, j in enumerate(joints)}
+    R, T = np.zeros((S, len(joints), 3, 3)), np.zeros((S, len(joints), 3))
+    data = model.createData()
+    for s in range(S):  # forward kinematics per sample; the algebra below is batched
+        pin.forwardKinematics(model, data, q[s])
+        for j, i in slot.items():
+            M = data.oMi[j]
+            R[s, i], T[s, i] = M.rotation, M.translation
+    p_all = np.zeros((S, 3 * P))
+    J_all = np.zeros((S, 3 * P, nv))
+    dJ_all = np.zeros((S, 3 * P, nv, nv)) if order >= 2 else None
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for i, pt in enumerate(points):
+        groups.setdefault(pt.chain, []).append(i)
+    for chain, members in groups.items():
+        index, slide, owner, local = _chain_columns(model, chain)
+        cols = [slot[j] for j in owner]
+        A = np.einsum("snij,nj->sni", R[:, cols], local)  # (S, n, 3) world axes
+        O = T[:, cols]  # (S, n, 3) world origins
+        # the points' positions: each frame's offset in its parent joint's frame
+        parents = [slot[model.frames[points[i].frame_id].parentJoint] for i in members]
+        offsets = np.array([model.frames[points[i].frame_id].placement.translation for i in members])
+        p = np.einsum("skij,kj->ski", R[:, parents], offsets) + T[:, parents]  # (S, K, 3)
+        lever = p[:, :, None] - O[:, None]  # (S, K, n, 3)
+        columns = np.where(slide[None, None, :, None], A[:, None], np.cross(A[:, None], lever))  # (S, K, n, 3)
+        rows = np.array([[3 * i + r for r in range(3)] for i in members])  # (K, 3)
+        p_all[:, rows.ravel()] = p.reshape(S, -1)
+        J_all[:, rows.ravel()[:, None], index[None, :]] = np.swapaxes(columns, 2, 3).reshape(S, -1, len(index))
         if order < 2:
-            return [p, J]
+            continue
         # direction t (axis 1) moves column j (axis 2): all of the robot for the base's
         # directions, what lies downstream of t for a joint
-        base = np.arange(n) < self._n_base
+        n = len(index)
+        base = np.arange(n) < (6 if model.joints[chain[0]].shortname() == "JointModelFreeFlyer" else 0)
         turned = base[:, None] | (np.arange(n)[None, :] > np.arange(n)[:, None])  # (t, j)
-        a_t, a_j = A[:, :, None], A[:, None, :]
+        a_t, a_j = A[:, :, None], A[:, None, :]  # (S, n, 1, 3), (S, 1, n, 3)
         o_t, o_j = O[:, :, None], O[:, None, :]
         mask = turned[None, :, :, None]
         slide_t = slide[None, :, None, None]
-        dp = np.where(slide[None, :, None], A, np.cross(A, lever))[:, :, None]  # (S, t, 1, 3)
-        da = np.where(slide_t, 0.0, np.cross(a_t, a_j) * mask)
+        da = np.where(slide_t, 0.0, np.cross(a_t, a_j) * mask)  # (S, t, j, 3), the same for every point
         do = np.where(slide_t, a_t * mask, np.cross(a_t, o_j - o_t) * mask)
-        value = np.where(slide[None, None, :, None], da, np.cross(da, p[:, None, None] - o_j) + np.cross(a_j, dp - do))
-        dJ = np.zeros((S, 3, nv, nv))
-        dJ[:, :, index[:, None], index[None, :]] = np.transpose(value, (0, 3, 2, 1))  # (S, 3, j, t)
-        return [p, J, dJ]
-
-    @property
-    def _n_base(self) -> int:
-        """Columns of the free flyer (6) at the head of the chain, or 0 on a fixed base."""
-        return 6 if self.chain and self.model.joints[self.chain[0]].shortname() == "JointModelFreeFlyer" else 0
+        dp = columns[:, :, :, None]  # (S, K, t, 1, 3): the point moved along t
+        value = np.where(
+            slide[None, None, None, :, None],
+            da[:, None],
+            np.cross(da[:, None], p[:, :, None, None] - o_j[:, None]) + np.cross(a_j[:, None], dp - do[:, None]),
+        )  # (S, K, t, j, 3)
+        block = np.transpose(value, (0, 1, 4, 3, 2)).reshape(S, 3 * len(members), n, n)  # (S, 3K, j, t)
+        dJ_all[:, rows.ravel()[:, None, None], index[None, :, None], index[None, None, :]] = block
+    return p_all, J_all, dJ_all

@@ -164,17 +164,18 @@ def _pelvis_motion(t):
 
 
 def test_fixed_feet_forward_model_and_its_derivative_tensors(fixed_feet):
-    """y = F(θ) holds the feet where they were put, and F1, F2, F3 (nested cross products) equal
-    central differences of y, F1, F2."""
+    """y = F(θ) holds the feet where they were put, and F1, F2, F3 (nested cross products; F3
+    read along each axis) equal central differences of y, F1, F2."""
     theta = fixed_feet.theta(np.array([[0.02, 0.01, 0.64, 0.05, -0.03, 0.04]]))
-    y, F1, F2, F3 = fixed_feet.forward_tensors(theta)
+    y, F1, F2, F3_along = fixed_feet.forward_tensors(theta)
+    F3 = np.stack([F3_along(np.eye(18)[k][None]) for k in range(18)], axis=-1)
     for i, side in enumerate("lr"):
         np.testing.assert_allclose(y[0, 6 + 6 * i : 9 + 6 * i], fixed_feet.ankles[side], atol=1e-12)
     step, fd = 1e-6, [np.zeros((18,) * n) for n in (2, 3, 4)]
     for k in range(18):
         e = np.zeros(18)
         e[k] = step
-        plus, minus = fixed_feet.forward_tensors(theta + e), fixed_feet.forward_tensors(theta - e)
+        plus, minus = fixed_feet.forward_tensors(theta + e)[:3], fixed_feet.forward_tensors(theta - e)[:3]
         for n in range(3):
             fd[n][..., k] = (plus[n][0] - minus[n][0]) / (2 * step)
     for got, want in zip((F1, F2, F3), fd, strict=True):

@@ -214,71 +214,91 @@ class FixedFeet:
         return q
 
     def _chains(self, theta: np.ndarray):
-        """Per sample and foot: the 12 chain elements' kind (slide or hinge), world axis, a point on
-        it, and the θ index they move, and the fixture points' world positions."""
+        """Per sample and foot: the 12 chain elements' world axis and a point on it (the base's
+        three slides and three hinges (yaw, pitch, roll), then the leg's joints), and the fixture
+        points' world positions (S, 2, len(FIXTURE), 3)."""
         model, data = self.robot.pin_model, self.robot.pin_model.createData()
         S = theta.shape[0]
         q = self.to_pinocchio(theta)
         axes, origins = np.zeros((S, 2, 12, 3)), np.zeros((S, 2, 12, 3))
         points = np.zeros((S, 2, len(FIXTURE), 3))
         feet = self.robot.feet
-        sites = {
-            s: [feet[s].origin_site if p == "origin" else feet[s].corner_site(p) for p, _ in FIXTURE] for s in SIDES
-        }
-        frame_ids = {s: [self.robot.frame_id(name) for name in sites[s]] for s in SIDES}
+        frames = [
+            [self.robot.frame_id(feet[s].origin_site if p == "origin" else feet[s].corner_site(p)) for p, _ in FIXTURE]
+            for s in SIDES
+        ]
+        # the base: slides along the world axes, hinges about z, the yawed y, the yawed-pitched x
+        Rz, Ry = rot_z(theta[:, 3]), rot_y(theta[:, 4])
+        base = np.zeros((S, 6, 3))
+        base[:, [0, 1, 2, 3], [0, 1, 2, 2]] = 1.0
+        base[:, 4] = Rz[:, :, 1]
+        base[:, 5] = (Rz @ Ry)[:, :, 0]
+        axes[:, :, :6], origins[:, :, :6] = base[:, None], theta[:, None, None, :3]
+        joint_ids = [self.chains[side].joint_ids for side in SIDES]
+        R, T = np.zeros((S, 2, 6, 3, 3)), np.zeros((S, 2, 6, 3))
         for n in range(S):
-            pin.framesForwardKinematics(model, data, q[n])
-            p = theta[n, :3]
-            yaw, pitch = theta[n, 3], theta[n, 4]
-            Rz = rot_z(np.array([yaw]))[0]
-            base_axes = [np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], np.eye(3)[2], Rz @ np.eye(3)[1]]
-            base_axes.append(Rz @ rot_y(np.array([pitch]))[0] @ np.eye(3)[0])
-            for i, side in enumerate(SIDES):
-                axes[n, i, :6], origins[n, i, :6] = base_axes, p
-                chain = self.chains[side]
-                for k, jid in enumerate(chain.joint_ids):
+            pin.forwardKinematics(model, data, q[n])
+            for i in range(len(SIDES)):
+                for k, jid in enumerate(joint_ids[i]):
                     M = data.oMi[jid]
-                    axes[n, i, 6 + k] = M.rotation @ chain.axes[k]
-                    origins[n, i, 6 + k] = M.translation
-                for f, fid in enumerate(frame_ids[side]):
-                    points[n, i, f] = data.oMf[fid].translation
+                    R[n, i, k], T[n, i, k] = M.rotation, M.translation
+                for f, fid in enumerate(frames[i]):
+                    points[n, i, f] = pin.updateFramePlacement(model, data, fid).translation
+        local = np.array([self.chains[side].axes for side in SIDES])  # (2, 6, 3)
+        axes[:, :, 6:] = np.einsum("sikab,ikb->sika", R, local)
+        origins[:, :, 6:] = T
         return axes, origins, points
 
     def forward_tensors(self, theta: np.ndarray):
-        """y = F(θ) (S, 18) and its derivative tensors F1 (S, 18, 18), F2 (…, 18), F3 (…, 18, 18)."""
+        """y = F(θ) (S, 18), its derivative tensors F1 (S, 18, 18), F2 (…, 18), and F3 as the
+        function w ↦ F3[·, ·, ·, w] (S, 18, 18, 18) of a direction w (S, 18): all that
+        ``joint_motion`` uses of it, 18 times smaller than the tensor."""
         theta = np.atleast_2d(theta)
         S = theta.shape[0]
         axes, origins, points = self._chains(theta)
         slide = np.zeros(12, dtype=bool)
         slide[:3] = True
         y = np.zeros((S, 18))
-        F1, F2, F3 = np.zeros((S, 18, 18)), np.zeros((S, 18, 18, 18)), np.zeros((S, 18, 18, 18, 18))
+        F1, F2 = np.zeros((S, 18, 18)), np.zeros((S, 18, 18, 18))
         y[:, :6] = theta[:, :6]
         F1[:, np.arange(6), np.arange(6)] = 1.0
         # chain order i ≤ j ≤ k: the sorted index of every (i, j) and (i, j, k)
         I2 = np.sort(np.stack(np.meshgrid(np.arange(12), np.arange(12), indexing="ij"), -1), axis=-1)
         I3 = np.sort(np.stack(np.meshgrid(np.arange(12), np.arange(12), np.arange(12), indexing="ij"), -1), axis=-1)
-        row = 6
+        # the fixture's rows of one foot: (point, coordinate) in FIXTURE order
+        pairs = [(f, c) for f, (_, coords) in enumerate(FIXTURE) for c in coords]
+        point_of, coord_of = np.array([f for f, _ in pairs]), np.array([c for _, c in pairs])
+        third = []  # per foot: its columns and its rows' F3 (S, 6, 12, 12, 12)
         for i in range(len(SIDES)):
             cols = np.concatenate([np.arange(6), 6 + 6 * i + np.arange(6)])
-            a, o = axes[:, i], origins[:, i]
-            for f, (_, coords) in enumerate(FIXTURE):
-                p = points[:, i, f]
-                d1 = np.where(slide[None, :, None], a, np.cross(a, p[:, None] - o))  # (S, 12, 3)
-                # unsymmetrized d2[j, k] = a_j × d1[k] (valid for j ≤ k), zero with a slide
-                d2u = np.cross(a[:, :, None], d1[:, None, :])
-                d2u[:, slide] = 0.0
-                d2u[:, :, slide] = 0.0
-                d3u = np.cross(a[:, :, None, None], d2u[:, None])
-                d3u[:, slide] = 0.0
-                d2 = d2u[:, I2[..., 0], I2[..., 1]]
-                d3 = d3u[:, I3[..., 0], I3[..., 1], I3[..., 2]]
-                for c in coords:
-                    y[:, row] = p[:, c]
-                    F1[:, row, cols] = d1[..., c]
-                    F2[:, row][:, cols[:, None], cols[None, :]] = d2[..., c]
-                    F3[:, row][:, cols[:, None, None], cols[None, :, None], cols[None, None, :]] = d3[..., c]
-                    row += 1
+            rows = 6 + 6 * i + np.arange(len(pairs))
+            a, o = axes[:, i], origins[:, i]  # (S, 12, 3)
+            p = points[:, i]  # (S, F, 3)
+            # per fixture point (axis 1): d1[k] = a_k × (p - o_k), a slide's a_k
+            d1 = np.where(slide[None, None, :, None], a[:, None], np.cross(a[:, None], p[:, :, None] - o[:, None]))
+            # unsymmetrized d2[j, k] = a_j × d1[k] (valid for j ≤ k), zero with a slide; d3 likewise
+            d2u = np.cross(a[:, None, :, None], d1[:, :, None, :])  # (S, F, 12, 12, 3)
+            d2u[:, :, slide] = 0.0
+            d2u[:, :, :, slide] = 0.0
+            d3u = np.cross(a[:, None, :, None, None], d2u[:, :, None])  # (S, F, 12, 12, 12, 3)
+            d3u[:, :, slide] = 0.0
+            d2 = d2u[:, :, I2[..., 0], I2[..., 1]]
+            d3 = d3u[:, :, I3[..., 0], I3[..., 1], I3[..., 2]]
+            y[:, rows] = p[:, point_of, coord_of]
+            F1[:, rows[:, None], cols[None, :]] = d1[:, point_of, :, coord_of].transpose(1, 0, 2)
+            F2[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = d2[
+                :, point_of, :, :, coord_of
+            ].transpose(1, 0, 2, 3)
+            third.append((rows, cols, d3[:, point_of, :, :, :, coord_of].transpose(1, 0, 2, 3, 4)))
+
+        def F3(w: np.ndarray) -> np.ndarray:
+            out = np.zeros((S, 18, 18, 18))
+            for rows, cols, d3 in third:
+                out[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = np.einsum(
+                    "srjkl,sl->srjk", d3, w[:, cols]
+                )
+            return out
+
         return y, F1, F2, F3
 
     def pinocchio_motion(self, z, zd, zdd) -> TaskMotion:

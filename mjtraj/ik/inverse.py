@@ -39,34 +39,31 @@ class TaskMotion:
 def joint_motion(q, F1, F2, F3, Y, z, zd, zdd, G2=None, G3=None) -> TaskMotion:
     """Joint motion and its Jacobians from the forward model's derivative tensors at q = h(y).
 
-    F1 (S, n, n), F2 (S, n, n, n), F3 (S, n, n, n, n): derivatives of the forward model;
+    F1 (S, n, n), F2 (S, n, n, n), F3 (S, n, n, n, n): derivatives of the forward model (F3 may
+    be given as a function of w (S, n) returning F3[·, ·, ·, w] (S, n, n, n), which is all that
+    is used of it);
     Y (n, m) or (S, n, m): the task's first derivative G1 with respect to the parameter
     coordinates; G2 (S, n, m, m), G3 (S, n, m, m, m): its higher ones where it is not affine;
     z, zd, zdd (S, m).
     """
     F1inv = np.linalg.inv(F1)
     h1 = F1inv @ Y  # (S, n, m)
-    # contractions two operands at a time (numpy's many-operand einsum is naive and slow); for
-    # large models the big ones through BLAS (optimize: 5x faster on the humanoid's 18^4 tensor,
-    # but its planning costs more than a 2-joint arm's whole contraction)
-    big = F1.shape[1] >= 6
     F2h1 = np.einsum("sjkl,ska->sjal", F2, h1)
     rhs2 = -np.einsum("sjal,slb->sjab", F2h1, h1)
     if G2 is not None:
         rhs2 = rhs2 + G2
     h2 = np.einsum("sij,sjab->siab", F1inv, rhs2)
-    t = np.einsum("sjkl,slbc->sjkbc", F2, h2, optimize=big)
-    t = np.einsum("sjkbc,ska->sjabc", t, h1, optimize=big)
-    rhs = t + t.transpose(0, 1, 3, 4, 2) + t.transpose(0, 1, 4, 2, 3)
-    F3h1 = np.einsum("sjklr,ska->sjalr", F3, h1, optimize=big)
-    F3h1h1 = np.einsum("sjalr,slb->sjabr", F3h1, h1, optimize=big)
-    rhs += np.einsum("sjabr,src->sjabc", F3h1h1, h1, optimize=big)
-    if G3 is not None:
-        rhs = rhs - G3
-    h3 = -np.einsum("sij,sjabc->siabc", F1inv, rhs)
     qd = np.einsum("sia,sa->si", h1, zd)
     h2zd = np.einsum("siab,sb->sia", h2, zd)
     qdd = np.einsum("sia,sa->si", h1, zdd) + np.einsum("sia,sa->si", h2zd, zd)
-    h3zd = np.einsum("siabc,sc->siab", h3, zd)
+    # only h3[ż] is needed: with w = h1 ż = q̇ and h2ż = h2[ż],
+    # h3[a, b, ż] = -F1⁻¹ (F2[h1_a, h2ż_b] + F2[h1_b, h2ż_a] + F2[w, h2_ab] + F3[h1_a, h1_b, w] - G3[a, b, ż])
+    T = np.einsum("sjal,slb->sjab", F2h1, h2zd)
+    rhs = T + T.transpose(0, 1, 3, 2) + np.einsum("sjl,slab->sjab", np.einsum("sjkl,sk->sjl", F2, qd), h2)
+    F3w = F3(qd) if callable(F3) else np.einsum("sjklr,sr->sjkl", F3, qd)
+    rhs += np.einsum("sjal,slb->sjab", np.einsum("sjkl,ska->sjal", F3w, h1), h1)
+    if G3 is not None:
+        rhs = rhs - np.einsum("sjabc,sc->sjab", G3, zd)
+    h3zd = -np.einsum("sij,sjab->siab", F1inv, rhs)
     dqdd_dz = np.einsum("siab,sb->sia", h2, zdd) + np.einsum("siab,sb->sia", h3zd, zd)
     return TaskMotion(q, qd, qdd, h1, h2zd, dqdd_dz, 2.0 * h2zd)
