@@ -73,7 +73,7 @@ class ReducedFormulation(TrajectoryFormulation):
             if self.strict:
                 raise OutOfDomainError("robot function evaluated outside the existence domain (23)")
             z = self.phase.clamp(z)
-        m = self.phase.task_motion(z, zd, zdd)
+        m = self.phase.task_motion(z, zd, zdd, jacobian=jacobian)
         if not jacobian:
             return JointSamples(m.q, m.qd, m.qdd)
         dz, dzd, dzdd = dZ

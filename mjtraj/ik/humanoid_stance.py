@@ -268,7 +268,7 @@ class FixedFeet:
         # the fixture's rows of one foot: (point, coordinate) in FIXTURE order
         pairs = [(f, c) for f, (_, coords) in enumerate(FIXTURE) for c in coords]
         point_of, coord_of = np.array([f for f, _ in pairs]), np.array([c for _, c in pairs])
-        third = []  # per foot: its columns and its rows' F3 (S, 6, 12, 12, 12)
+        third = []  # per foot: its rows and columns, and what its rows of F3 are made of
         for i in range(len(SIDES)):
             cols = np.concatenate([np.arange(6), 6 + 6 * i + np.arange(6)])
             rows = 6 + 6 * i + np.arange(len(pairs))
@@ -280,41 +280,43 @@ class FixedFeet:
             d2u = np.cross(a[:, None, :, None], d1[:, :, None, :])  # (S, F, 12, 12, 3)
             d2u[:, :, slide] = 0.0
             d2u[:, :, :, slide] = 0.0
-            d3u = np.cross(a[:, None, :, None, None], d2u[:, :, None])  # (S, F, 12, 12, 12, 3)
-            d3u[:, :, slide] = 0.0
             d2 = d2u[:, :, I2[..., 0], I2[..., 1]]
-            d3 = d3u[:, :, I3[..., 0], I3[..., 1], I3[..., 2]]
             y[:, rows] = p[:, point_of, coord_of]
             F1[:, rows[:, None], cols[None, :]] = d1[:, point_of, :, coord_of].transpose(1, 0, 2)
             F2[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = d2[
                 :, point_of, :, :, coord_of
             ].transpose(1, 0, 2, 3)
-            third.append((rows, cols, d3[:, point_of, :, :, :, coord_of].transpose(1, 0, 2, 3, 4)))
+            third.append((rows, cols, a, d2u))
 
         def F3(w: np.ndarray) -> np.ndarray:
+            """F3[·, ·, ·, w]: d3[j, k, l] = a_j × d2[k, l] in chain order, formed only when asked."""
             out = np.zeros((S, 18, 18, 18))
-            for rows, cols, d3 in third:
+            for rows, cols, a, d2u in third:
+                d3u = np.cross(a[:, None, :, None, None], d2u[:, :, None])  # (S, F, 12, 12, 12, 3)
+                d3u[:, :, slide] = 0.0
+                d3 = d3u[:, :, I3[..., 0], I3[..., 1], I3[..., 2]][:, point_of, :, :, :, coord_of]  # (6, S, 12³)
                 out[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = np.einsum(
-                    "srjkl,sl->srjk", d3, w[:, cols]
+                    "rsjkl,sl->srjk", d3, w[:, cols]
                 )
             return out
 
         return y, F1, F2, F3
 
-    def pinocchio_motion(self, z, zd, zdd) -> TaskMotion:
+    def pinocchio_motion(self, z, zd, zdd, jacobian: bool = True) -> TaskMotion:
         """pinocchio's (q, v, a) for the pelvis motion and their Jacobians with respect to (z, ż, z̈),
         q's in the tangent space (``base_to_pinocchio`` of ``motion``)."""
-        m = base_to_pinocchio(self.motion(z, zd, zdd), self.leg_v, self.robot.pin_model.nv)
+        m = base_to_pinocchio(self.motion(z, zd, zdd, jacobian), self.leg_v, self.robot.pin_model.nv)
         return TaskMotion(self.to_pinocchio(m.q), m.qd, m.qdd, m.dq_dz, m.dqd_dz, m.dqdd_dz, m.dqdd_dzd)
 
-    def motion(self, z: np.ndarray, zd: np.ndarray, zdd: np.ndarray) -> TaskMotion:
-        """θ, θ̇, θ̈ (S, 18) for the task motion (z, ż, z̈) (S, 6 or 12), and their Jacobians (21)-(22)."""
+    def motion(self, z: np.ndarray, zd: np.ndarray, zdd: np.ndarray, jacobian: bool = True) -> TaskMotion:
+        """θ, θ̇, θ̈ (S, 18) for the task motion (z, ż, z̈) (S, 6 or 12), and their Jacobians (21)-(22)
+        (without ``jacobian``: θ, θ̇, θ̈ alone)."""
         theta = self.theta(z)
         _, F1, F2, F3 = self.forward_tensors(theta)
         Y = np.zeros((18, self.n_z))
         Y[np.arange(6), TASK_TO_BASE] = 1.0
         if self.swing is None:
-            return joint_motion(theta, F1, F2, F3, Y, z, zd, zdd)
+            return joint_motion(theta, F1, F2, F3, Y, z, zd, zdd, jacobian=jacobian)
         # the swing foot's fixture rows: G(pose) with its derivatives
         S, m = z.shape[0], self.n_z
         rows = 6 + 6 * SIDES.index(self.swing) + np.arange(6)
@@ -327,7 +329,7 @@ class FixedFeet:
         G3[:, rows[:, None, None, None], sw[None, :, None, None], sw[None, None, :, None], sw[None, None, None, :]] = (
             G3s
         )
-        return joint_motion(theta, F1, F2, F3, G1, z, zd, zdd, G2, G3)
+        return joint_motion(theta, F1, F2, F3, G1, z, zd, zdd, G2, G3, jacobian=jacobian)
 
 
 def euler_rates(yaw, pitch, roll):
@@ -402,6 +404,8 @@ def base_to_pinocchio(motion: TaskMotion, leg_v: dict, nv: int) -> TaskMotion:
     v, a = np.zeros((S, nv)), np.zeros((S, nv))
     v[:, :3], v[:, 3:6], a[:, :3], a[:, 3:6] = v_lin, omega, a_lin, alpha
     v[:, index[6:]], a[:, index[6:]] = thd[:, 6:], thdd[:, 6:]
+    if motion.dq_dz is None:  # asked for without Jacobians
+        return TaskMotion(th, v, a)
     T = np.zeros((S, nv, 18))
     T[:, :3, :3], T[:, 3:6, 3:6] = Rt, E
     T[:, index[6:], np.arange(6, 18)] = 1.0

@@ -23,20 +23,20 @@ import numpy as np
 class TaskMotion:
     """(q, q̇, q̈) at every sample and their Jacobians with respect to (z, ż, z̈).
 
-    Shapes: q, qd, qdd (S, n); dq_dz etc. (S, n, m). Absent entries are structurally zero:
-    dq/dż = dq/dz̈ = dq̇/dz̈ = 0, dq̇/dż = dq̈/dz̈ = dq/dz.
+    Shapes: q, qd, qdd (S, n); dq_dz etc. (S, n, m), None where the motion was asked for without
+    them. Absent entries are structurally zero: dq/dż = dq/dz̈ = dq̇/dz̈ = 0, dq̇/dż = dq̈/dz̈ = dq/dz.
     """
 
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
-    dq_dz: np.ndarray
-    dqd_dz: np.ndarray
-    dqdd_dz: np.ndarray
-    dqdd_dzd: np.ndarray
+    dq_dz: np.ndarray | None = None
+    dqd_dz: np.ndarray | None = None
+    dqdd_dz: np.ndarray | None = None
+    dqdd_dzd: np.ndarray | None = None
 
 
-def joint_motion(q, F1, F2, F3, Y, z, zd, zdd, G2=None, G3=None) -> TaskMotion:
+def joint_motion(q, F1, F2, F3, Y, z, zd, zdd, G2=None, G3=None, jacobian: bool = True) -> TaskMotion:
     """Joint motion and its Jacobians from the forward model's derivative tensors at q = h(y).
 
     F1 (S, n, n), F2 (S, n, n, n), F3 (S, n, n, n, n): derivatives of the forward model (F3 may
@@ -44,7 +44,7 @@ def joint_motion(q, F1, F2, F3, Y, z, zd, zdd, G2=None, G3=None) -> TaskMotion:
     is used of it);
     Y (n, m) or (S, n, m): the task's first derivative G1 with respect to the parameter
     coordinates; G2 (S, n, m, m), G3 (S, n, m, m, m): its higher ones where it is not affine;
-    z, zd, zdd (S, m).
+    z, zd, zdd (S, m). Without ``jacobian``, (q, q̇, q̈) alone (F3 and G3 unused).
     """
     F1inv = np.linalg.inv(F1)
     h1 = F1inv @ Y  # (S, n, m)
@@ -56,6 +56,8 @@ def joint_motion(q, F1, F2, F3, Y, z, zd, zdd, G2=None, G3=None) -> TaskMotion:
     qd = np.einsum("sia,sa->si", h1, zd)
     h2zd = np.einsum("siab,sb->sia", h2, zd)
     qdd = np.einsum("sia,sa->si", h1, zdd) + np.einsum("sia,sa->si", h2zd, zd)
+    if not jacobian:
+        return TaskMotion(q, qd, qdd)
     # only h3[ż] is needed: with w = h1 ż = q̇ and h2ż = h2[ż],
     # h3[a, b, ż] = -F1⁻¹ (F2[h1_a, h2ż_b] + F2[h1_b, h2ż_a] + F2[w, h2_ab] + F3[h1_a, h1_b, w] - G3[a, b, ż])
     T = np.einsum("sjal,slb->sjab", F2h1, h2zd)

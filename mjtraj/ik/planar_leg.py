@@ -51,16 +51,19 @@ class PlanarLeg:
         r = np.linalg.norm(hip_to_ankle, axis=1)
         return r - (self.thigh + self.shank) + self.epsilon, hip_to_ankle / r[:, None]
 
-    def motion(self, z, zd, zdd, y0, Y, pitch_row, foot_pitch_row=None, foot_pitch=0.0) -> TaskMotion:
+    def motion(
+        self, z, zd, zdd, y0, Y, pitch_row, foot_pitch_row=None, foot_pitch=0.0, jacobian: bool = True
+    ) -> TaskMotion:
         """Leg joint motion and its Jacobians with respect to the task coordinates z (S, m).
 
         p = y0 + Y z is the ankle relative to the hip (Y: 2 x m); the torso pitch is z[:, pitch_row];
         the foot pitch is z[:, foot_pitch_row], or the constant ``foot_pitch`` (a foot on the ground).
+        Without ``jacobian``, (q, q̇, q̈) alone.
         """
         p = y0 + z @ Y.T
         c = self.chain.inverse(p)
-        _, F1, F2, F3 = self.chain.derivatives(c, order=3)
-        m = joint_motion(c, F1, F2, F3, Y, z, zd, zdd)
+        _, F1, F2, F3 = self.chain.derivatives(c, order=3 if jacobian else 2)
+        m = joint_motion(c, F1, F2, F3, Y, z, zd, zdd, jacobian=jacobian)
         L_z = np.zeros((3, z.shape[1]))
         L_z[0, pitch_row] = -1.0
         if foot_pitch_row is not None:
@@ -70,10 +73,13 @@ class PlanarLeg:
         q[:, 2] -= np.pi / 2
         if foot_pitch_row is None:
             q[:, 2] += foot_pitch
+        qd, qdd = m.qd @ L_CHAIN.T + zd @ L_z.T, m.qdd @ L_CHAIN.T + zdd @ L_z.T
+        if not jacobian:
+            return TaskMotion(q, qd, qdd)
         return TaskMotion(
             q=q,
-            qd=m.qd @ L_CHAIN.T + zd @ L_z.T,
-            qdd=m.qdd @ L_CHAIN.T + zdd @ L_z.T,
+            qd=qd,
+            qdd=qdd,
             dq_dz=L_CHAIN @ m.dq_dz + L_z,
             dqd_dz=L_CHAIN @ m.dqd_dz,
             dqdd_dz=L_CHAIN @ m.dqdd_dz,

@@ -36,6 +36,16 @@ def stack_motion(root_z, root_zd, root_zdd, parts, n_z: int, order: np.ndarray) 
     eye[:, :, :3] = np.eye(3)
     zero = np.zeros((S, 3, n_z))
 
+    if parts[0].dq_dz is None:  # asked for without Jacobians
+        stacked = [
+            np.concatenate([r] + [getattr(m, k) for m in parts], axis=1)
+            for r, k in zip((root_z, root_zd, root_zdd), ("q", "qd", "qdd"), strict=True)
+        ]
+        out = [np.empty_like(x) for x in stacked]
+        for o, x in zip(out, stacked, strict=True):
+            o[:, order] = x
+        return TaskMotion(*out)
+
     def cat(root, key):
         stacked = np.concatenate([root] + [getattr(m, key) for m in parts], axis=1)
         out = np.empty_like(stacked)
@@ -113,10 +123,10 @@ class DoubleSupport(PlanarStance):
             grads.append(grad)
         return np.stack(values, axis=1), np.stack(grads, axis=1)
 
-    def task_motion(self, z, zd, zdd) -> TaskMotion:
+    def task_motion(self, z, zd, zdd, jacobian: bool = True) -> TaskMotion:
         """q = (pelvis, left leg, right leg) and its Jacobians with respect to the pelvis (x, z, pitch)."""
         parts = [
-            leg.motion(z, zd, zdd, ankle, HIP_TO_ANKLE, pitch_row=2, foot_pitch=0.0)
+            leg.motion(z, zd, zdd, ankle, HIP_TO_ANKLE, pitch_row=2, foot_pitch=0.0, jacobian=jacobian)
             for leg, ankle in zip(self.legs, self.ankles, strict=True)
         ]
         return stack_motion(z, zd, zdd, parts, 3, self.q_order)

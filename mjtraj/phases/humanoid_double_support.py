@@ -125,9 +125,9 @@ class HumanoidDoubleSupport:
             grads[:, i][:, TASK_TO_BASE] = dtheta
         return values, grads, units
 
-    def task_motion(self, z, zd, zdd) -> TaskMotion:
+    def task_motion(self, z, zd, zdd, jacobian: bool = True) -> TaskMotion:
         """pinocchio's (q, v, a) and their Jacobians with respect to the pelvis (z, ż, z̈)."""
-        return self.feet.pinocchio_motion(z, zd, zdd)
+        return self.feet.pinocchio_motion(z, zd, zdd, jacobian)
 
     def clamp(self, z: np.ndarray) -> np.ndarray:
         raise TaskError("the humanoid phases run with the feasible SQP only (no clamped baseline yet)")

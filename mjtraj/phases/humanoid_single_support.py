@@ -119,9 +119,9 @@ class HumanoidSingleSupport(HumanoidDoubleSupport):
         grads[:, 2:5, 9:12], grads[:, 5:8, 9:12] = np.eye(3), -np.eye(3)
         return values, grads
 
-    def task_motion(self, z, zd, zdd) -> TaskMotion:
+    def task_motion(self, z, zd, zdd, jacobian: bool = True) -> TaskMotion:
         """pinocchio's (q, v, a) and their Jacobians with respect to (z, ż, z̈)."""
-        return self.feet.pinocchio_motion(z, zd, zdd)
+        return self.feet.pinocchio_motion(z, zd, zdd, jacobian)
 
     # --- obstacle (4): the swing foot's clearance ----------------------------------------------
     @cached_property

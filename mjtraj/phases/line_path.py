@@ -83,12 +83,12 @@ class LinePath:
         grad = np.broadcast_to(np.array([[1.0], [-1.0]]), (z.size, 2, 1))
         return values, grad
 
-    def task_motion(self, z, zd, zdd) -> TaskMotion:
+    def task_motion(self, z, zd, zdd, jacobian: bool = True) -> TaskMotion:
         """q_b, q̇_b, q̈_b (19), (22) from z_e and its derivatives, with their Jacobians."""
         points = np.column_stack([np.full(z.shape[0], self.x_path), z[:, 0]])
         q = self.chain.inverse(points)
-        _, F1, F2, F3 = self.chain.derivatives(q, order=3)
-        return joint_motion(q, F1, F2, F3, np.array([[0.0], [1.0]]), z, zd, zdd)
+        _, F1, F2, F3 = self.chain.derivatives(q, order=3 if jacobian else 2)
+        return joint_motion(q, F1, F2, F3, np.array([[0.0], [1.0]]), z, zd, zdd, jacobian=jacobian)
 
     def clamp(self, z: np.ndarray) -> np.ndarray:
         """z pulled back into the domain (for baselines that step outside it; counted)."""

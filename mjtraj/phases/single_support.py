@@ -108,10 +108,10 @@ class SingleSupport(PlanarStance):
         v2, d2 = swing.reach(z @ Y_sw.T)
         return np.stack([v1, v2], axis=1), np.stack([d1 @ Y_st, d2 @ Y_sw], axis=1)
 
-    def task_motion(self, z, zd, zdd) -> TaskMotion:
+    def task_motion(self, z, zd, zdd, jacobian: bool = True) -> TaskMotion:
         stance, Y_st, swing, Y_sw = self._legs
-        m_st = stance.motion(z, zd, zdd, self.stance_ankle, Y_st, pitch_row=2, foot_pitch=0.0)
-        m_sw = swing.motion(z, zd, zdd, np.zeros(2), Y_sw, pitch_row=2, foot_pitch_row=5)
+        m_st = stance.motion(z, zd, zdd, self.stance_ankle, Y_st, pitch_row=2, foot_pitch=0.0, jacobian=jacobian)
+        m_sw = swing.motion(z, zd, zdd, np.zeros(2), Y_sw, pitch_row=2, foot_pitch_row=5, jacobian=jacobian)
         parts = [m_st, m_sw] if self.stance == "l" else [m_sw, m_st]
         return stack_motion(z[:, :3], zd[:, :3], zdd[:, :3], parts, 6, self.q_order)
 
