@@ -43,7 +43,10 @@ from mjtraj.model import Robot
 from mjtraj.solver.qp import DenseQP, QPSolution, solve_qp
 
 GRAVITY = 9.81
-RELAX = 1e-7  # widening of (14)'s rows (units w) where the feasible set is a sliver (_energy_qp)
+LP_SHIFT = 1e-5  # bound on how far the margin LP's quadratic term moves t* (_margin_lp)
+# widenings of (14)'s rows (units w: m g for forces), tried in turn where its feasible set is a
+# sliver that piqp does not find (_energy_qp); the least that piqp solves is kept
+RELAX = (1e-10, 1e-9, 1e-8, 1e-7)
 NO_CAP = 100.0  # a load cap that never binds, in m g (finite: the QP backends take no infinite rows)
 
 
@@ -308,7 +311,9 @@ class ContactDynamics:
         weight = self.w_force[0]
         lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight)
         t = float(lp.x[-1])
-        qp = self._energy_qp(P, c, G, h, w, E, e) if t <= 0.0 else None
+        # (14) is tried wherever the LP cannot tell it infeasible: its quadratic term moves t* by
+        # up to LP_SHIFT, and the optimizer holds t* ≤ 0 only to its tolerance
+        qp = self._energy_qp(P, c, G, h, w, E, e) if t <= LP_SHIFT else None
         solved = qp is not None and qp.found
         if t <= 0.0 and not solved:
             self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
@@ -320,8 +325,8 @@ class ContactDynamics:
     def _energy_qp(self, P, c, G, h, w, E, e) -> QPSolution:
         """QP (14): from the balance rows alone when that solution keeps every inequality (no row
         active: then it is the convex QP's optimum, exactly); else piqp, and on a failure at the
-        tight tolerance piqp again at 1e-8, then 1e-6, then with every row widened by RELAX (in
-        its unit w: m g for forces). The last one serves where the optimizer has driven t* to 0:
+        tight tolerance piqp again at 1e-8, then 1e-6, then with every row widened by each of RELAX
+        in turn (in its unit w: m g for forces). Those serve where the optimizer has driven t* to 0:
         the feasible set is then a sliver (t* = -3e-9 at a G1 walk's touchdown) that piqp's
         interior point does not find, and without it the forces would come from the balance
         alone, off the cone by tens of newtons."""
@@ -339,8 +344,10 @@ class ContactDynamics:
             if qp.found:
                 break
             qp = solve_qp(P, c, G, h, E, e, backend=self.backend, **settings)
-        if not qp.found:
-            qp = solve_qp(P, c, G, h + RELAX * w, E, e, backend=self.backend, **self.settings)
+        for relax in RELAX:
+            if qp.found:
+                break
+            qp = solve_qp(P, c, G, h + relax * w, E, e, backend=self.backend, **self.settings)
         return qp
 
     def _dense(self, name: str) -> DenseQP:
