@@ -62,7 +62,8 @@ class PlanarLeg:
         """
         p = y0 + z @ Y.T
         c = self.chain.inverse(p)
-        _, F1, F2, F3 = self.chain.derivatives(c, order=3 if jacobian else 2)
+        _, F1, F2, *F3 = self.chain.derivatives(c, order=3 if jacobian else 2)
+        F3 = F3[0] if F3 else None
         m = joint_motion(c, F1, F2, F3, Y, z, zd, zdd, jacobian=jacobian)
         L_z = np.zeros((3, z.shape[1]))
         L_z[0, pitch_row] = -1.0

@@ -87,7 +87,8 @@ class LinePath:
         """q_b, q̇_b, q̈_b (19), (22) from z_e and its derivatives, with their Jacobians."""
         points = np.column_stack([np.full(z.shape[0], self.x_path), z[:, 0]])
         q = self.chain.inverse(points)
-        _, F1, F2, F3 = self.chain.derivatives(q, order=3 if jacobian else 2)
+        _, F1, F2, *F3 = self.chain.derivatives(q, order=3 if jacobian else 2)
+        F3 = F3[0] if F3 else None
         return joint_motion(q, F1, F2, F3, np.array([[0.0], [1.0]]), z, zd, zdd, jacobian=jacobian)
 
     def clamp(self, z: np.ndarray) -> np.ndarray:
