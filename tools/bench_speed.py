@@ -1,0 +1,183 @@
+"""How fast mjtraj plans and simulates, per task, in one run, with the speed targets beside.
+
+    python tools/bench_speed.py [--cases NAME,...] [--croco PYTHON] [--out docs/speed.md]
+
+Per case (a shipped task, some at another N or number of steps): status, iterations, evaluations,
+the optimization's wall time and its time per evaluation, a values-only and a with-Jacobians
+evaluation at the initial guess (best of 5), and the energy. Then the QP controller's real-time
+factor on the plans of the planar and humanoid walks, and the scaling ratios (the arm at N = 40
+against N = 10, the planar walk with two steps against one). Where ``--croco`` names a Python with
+Crocoddyl (recipe: tools/peers/README.md), its own Talos-legs walk is timed in the same run and
+the ratio to mjtraj's Talos walk printed. Times are this machine's; read the ratios where it is
+noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mjtraj.optimize import build_formulation, optimize  # noqa: E402
+from mjtraj.run import sim_options, trajectory_arrays  # noqa: E402
+from mjtraj.sim.plan import Plan  # noqa: E402
+from mjtraj.sim.simulation import simulate  # noqa: E402
+from mjtraj.task import load_task  # noqa: E402
+
+# name: (task, N or None, walk steps or None, target seconds or None)
+CASES = {
+    "arm N=10": ("arm2_vertical_line", 10, None, 0.13),
+    "arm N=40": ("arm2_vertical_line", 40, None, None),
+    "planar single support N=10": ("planar_single_support", 10, None, 2.0),
+    "planar walk, 1 step": ("planar_walk", None, 1, None),
+    "planar walk, 2 steps": ("planar_walk", None, 2, None),
+    "humanoid double support N=10": ("humanoid_double_support", 10, None, 5.0),
+    "humanoid single support N=10": ("humanoid_single_support", 10, None, 5.0),
+    "humanoid walk": ("humanoid_walk", None, None, 10.0),
+    "talos walk": ("talos_walk", None, None, 15.0),
+    "g1 walk": ("g1_walk", None, None, 15.0),
+}
+SIMULATED = {"planar walk, 1 step": 50.0, "humanoid walk": 20.0}  # real-time factor targets (QP controller)
+RATIOS = (("arm N=40", "arm N=10", 4.4), ("planar walk, 2 steps", "planar walk, 1 step", 2.2))
+
+
+def _task(name: str, steps: int | None):
+    task = load_task(ROOT / "tasks" / f"{name}.toml")
+    if steps is not None:
+        task = dataclasses.replace(task, walk=dataclasses.replace(task.walk, steps=steps))
+    return task
+
+
+def _best(fn, repeat: int = 5) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def _case(label: str) -> dict:
+    name, n, steps, target = CASES[label]
+    task = _task(name, steps)
+    fm = build_formulation(task, n_phases=n)
+    x0 = fm.initial_guess()
+    values = _best(lambda: fm.evaluate(x0, False))
+    jacobians = _best(lambda: fm.evaluate(x0, True))
+    start = time.perf_counter()
+    run = optimize(task, n_phases=n)
+    seconds = time.perf_counter() - start
+    s = run.summary()
+    out = {
+        "case": label,
+        "params": int(run.result.x.size),
+        "status": s["status"],
+        "iterations": s["iterations"],
+        "evaluations": s["evaluations"],
+        "seconds": seconds,
+        "per_evaluation_ms": 1e3 * seconds / max(s["evaluations"], 1),
+        "values_ms": 1e3 * values,
+        "jacobians_ms": 1e3 * jacobians,
+        "energy": s["energy"],
+        "target": target,
+    }
+    if label in SIMULATED:
+        arrays = trajectory_arrays(run, periods=2 * task.walk.simulated_cycles)
+        options, _ = sim_options(task.validation)
+        sim = simulate(run.formulation.robot, Plan.from_arrays(arrays), options)
+        out["realtime"] = sim.realtime_factor
+        out["realtime_target"] = SIMULATED[label]
+    return out
+
+
+def _croco(python: str) -> dict | None:
+    script = ROOT / "tools" / "peers" / "croco_talos_walk.py"
+    try:
+        done = subprocess.run([python, str(script)], capture_output=True, text=True, timeout=600, check=True)
+    except (OSError, subprocess.SubprocessError) as exc:
+        print(f"crocoddyl: not run ({exc})", file=sys.stderr)
+        return None
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _verdict(value: float, target: float | None) -> str:
+    if target is None:
+        return "–"
+    return "met" if value <= target else f"missed ({value / target:.1f}x)"
+
+
+def table(rows: list[dict], croco: dict | None) -> str:
+    lines = [
+        f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}.",
+        "",
+        "| case | parameters | status | iterations | evaluations | time (s) | ms per evaluation "
+        "| values / with Jacobians (ms) | energy (J) | target (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    by = {r["case"]: r for r in rows}
+    for r in rows:
+        target = "–" if r["target"] is None else f"≤ {r['target']:g}: {_verdict(r['seconds'], r['target'])}"
+        lines.append(
+            f"| {r['case']} | {r['params']} | {r['status']} | {r['iterations']} | {r['evaluations']} "
+            f"| {r['seconds']:.2f} | {r['per_evaluation_ms']:.1f} | {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
+            f"| {r['energy']:.4f} | {target} |"
+        )
+    lines += ["", "| simulated plan (QP controller) | real-time factor | target |", "|---|---|---|"]
+    for r in rows:
+        if "realtime" in r:
+            ok = (
+                "met"
+                if r["realtime"] >= r["realtime_target"]
+                else f"missed ({r['realtime_target'] / r['realtime']:.1f}x)"
+            )
+            lines.append(f"| {r['case']} | {r['realtime']:.1f}x | ≥ {r['realtime_target']:g}x: {ok} |")
+    lines += ["", "| ratio | value | target |", "|---|---|---|"]
+    for a, b, target in RATIOS:
+        if a in by and b in by:
+            ratio = by[a]["seconds"] / by[b]["seconds"]
+            lines.append(f"| time of {a} / {b} | {ratio:.2f} | ≤ {target:g}: {_verdict(ratio, target)} |")
+    if croco is not None and "talos walk" in by:
+        ratio = by["talos walk"]["seconds"] / croco["seconds"]
+        lines += [
+            "",
+            f"Crocoddyl (FDDP, its own Talos-legs walk, {croco.get('nodes', '?')} nodes): {croco['seconds']:.3f} s, "
+            f"{croco.get('iterations', '?')} iterations; mjtraj's Talos walk takes {ratio:.0f}x as long "
+            "(a different problem: no hard friction cone, box torque limits, fixed timing, no energy criterion).",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--cases", default=",".join(CASES), help="comma-separated case names")
+    parser.add_argument("--croco", help="a Python interpreter with crocoddyl (tools/peers/README.md)")
+    parser.add_argument("--out", type=Path, help="also write the table to this Markdown file")
+    args = parser.parse_args()
+    labels = [c.strip() for c in args.cases.split(",") if c.strip()]
+    unknown = [c for c in labels if c not in CASES]
+    if unknown:
+        parser.error(f"unknown case(s) {', '.join(unknown)}; cases: {', '.join(CASES)}")
+    rows = []
+    for label in labels:
+        rows.append(_case(label))
+        r = rows[-1]
+        print(
+            f"{label}: {r['status']}, {r['iterations']} iterations, {r['seconds']:.2f} s", file=sys.stderr, flush=True
+        )
+    croco = _croco(args.croco) if args.croco else None
+    text = table(rows, croco)
+    print(text)
+    if args.out:
+        args.out.write_text(text, encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
