@@ -2,7 +2,7 @@
 
 RUN_DIR holds ``task.toml`` (the task with every default filled in), ``trajectory.npz`` (the
 plan sampled on the 10x verification grid), ``simulation.npz`` (what MuJoCo did with it),
-``report.json`` (DESIGN §7: ``optimization`` and ``validation`` blocks), ``report.md``,
+``report.json`` (docs/validation.md: ``optimization`` and ``validation`` blocks), ``report.md``,
 ``recording.rrd`` (Rerun: mjtraj.recording) and ``solver.log``. The directory is assembled in a
 hidden sibling and renamed into place, so a run that is interrupted leaves no half-written
 directory; an existing one is replaced only when asked, and only if mjtraj made it (mjtraj.rundir).
@@ -113,6 +113,14 @@ def trajectory_arrays(run: Optimization, factor: int = 10, periods: int = 1) -> 
         out["contact_forces"] = forces  # (S, point, (f_x, f_z) or (f_x, f_y, f_z)) in world, N
         out |= _cop(sites, forces, positions)
     return out
+
+
+def plan_arrays(task: Task, run: Optimization) -> dict[str, np.ndarray]:
+    """The plan that is validated: trajectory_arrays over the cycles a periodic walk simulates."""
+    periods = 1
+    if task.walk is not None and task.walk.periodic:
+        periods = task.walk.simulated_cycles * 2 // task.walk.steps
+    return trajectory_arrays(run, periods=periods)
 
 
 def optimizer_arrays(run: Optimization, factor: int = 10) -> dict[str, np.ndarray]:
@@ -394,10 +402,7 @@ def _write(task: Task, run: Optimization, rd: RunDirectory, native: NativeOutput
     robot = run.formulation.robot
     summary = {"task": task.name, "phase": task.phase, "optimization": run.summary()}
     summary["optimization"]["constraint_violation_by_kind"] = run.verification.constraint_violation_by_kind
-    periods = 1
-    if task.walk is not None and task.walk.periodic:
-        periods = task.walk.simulated_cycles * 2 // task.walk.steps
-    arrays = trajectory_arrays(run, periods=periods)
+    arrays = plan_arrays(task, run)
     stage(f"simulating the plan in MuJoCo ({task.validation.controller} controller)")
     summary["validation"], result = validate_plan(robot, arrays, task.validation)
     summary["messages"] = native.counts()  # of the optimization and the simulation: solver.log, MUJOCO_LOG.TXT

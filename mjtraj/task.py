@@ -478,7 +478,12 @@ def _check_size(task: Task, path: Path) -> None:
 def load_task(path: str | Path) -> Task:
     """Read and check a task file; raises TaskError naming the key and the problem."""
     path = Path(path)
-    text = read_text(path, "task file")
+    return task_from_text(read_text(path, "task file"), path)
+
+
+def task_from_text(text: str, path: Path) -> Task:
+    """A task from the TOML text of a task file; ``path`` names it in messages, and relative paths
+    in it are relative to its folder."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
