@@ -29,7 +29,7 @@ ROW_KEYS = (
 def compare(
     task: Task, phases: list[int], methods=("reduced", "full"), solver: str | None = None, progress=None
 ) -> list[dict]:
-    """One row per (N, method) with the keys of DESIGN §7; violations on the 10x denser grid."""
+    """One row per (N, method) with the keys of docs/method.md; violations on the 10x denser grid."""
     robot = load_robot(task.model)
     rows = []
     for n in phases:

@@ -205,7 +205,7 @@ def _mj_joint_name_at(mj_model: mujoco.MjModel, idx_q: int) -> str:
 def split_composite_joints(model: pin.Model, mj_model: mujoco.MjModel) -> pin.Model:
     """The same model with every JointModelComposite replaced by a chain of its sub-joints.
 
-    pinocchio 4.1 computes wrong derivatives for composite joints (DESIGN §8), which
+    pinocchio 4.1 computes wrong derivatives for composite joints (tests/test_model.py), which
     buildModelFromMJCF makes from a body with several joints (a planar root: slide x, slide z,
     hinge y). The chain has massless links between the sub-joints and the body's inertia on
     the last one; q and v keep their order, so they stay MuJoCo's. Frames follow their joints.

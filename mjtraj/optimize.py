@@ -174,7 +174,7 @@ class Optimization:
     certification: Certification | None = None
 
     def summary(self) -> dict:
-        """The ``optimization`` block of report.json (DESIGN §7)."""
+        """The ``optimization`` block of report.json (docs/validation.md)."""
         r, v, fm = self.result, self.verification, self.formulation
         out = {
             "status": r.status,

@@ -63,8 +63,9 @@ def test_conversions_between_the_engines_invert_each_other(path, rng):
 
 @pytest.mark.parametrize("path", ASSETS, ids=lambda p: p.stem)
 def test_rnea_derivatives_are_right_on_every_asset(path, rng):
-    """∂τ/∂q, ∂τ/∂q̇ from pinocchio equal central differences (composite joints split, DESIGN §8);
-    q is displaced on the configuration manifold (pin.integrate), as pinocchio differentiates."""
+    """∂τ/∂q, ∂τ/∂q̇ from pinocchio equal central differences (composite joints split: pinocchio
+    4.1 differentiates them wrongly); q is displaced on the configuration manifold (pin.integrate),
+    as pinocchio differentiates."""
     robot = load_robot(path)
     model, data, nv = robot.pin_model, robot.pin_model.createData(), robot.pin_model.nv
     assert not any("Composite" in j.shortname() for j in model.joints)
@@ -104,7 +105,7 @@ def test_split_root_keeps_kinematics_and_names():
 
 
 def test_arm_numbers_are_those_of_the_design_brief(arm):
-    """Masses, lengths (through the tip site), limits and motor constants of DESIGN §2."""
+    """Masses, lengths (through the tip site), limits and motor constants of assets/arm2/README.md."""
     assert arm.total_mass == pytest.approx(3.5)
     assert [i.mass for i in arm.pin_model.inertias[1:]] == pytest.approx([2.0, 1.5])
     assert [i.inertia[1, 1] for i in arm.pin_model.inertias[1:]] == pytest.approx(

@@ -1,4 +1,4 @@
-"""MuJoCo validation (DESIGN §6): the simulated contact forces are MuJoCo's, a standing robot
+"""MuJoCo validation (docs/validation.md): the simulated contact forces are MuJoCo's, a standing robot
 carries m g, the shipped plans pass their thresholds, and a spoiled plan fails them."""
 
 import dataclasses

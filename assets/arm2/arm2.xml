@@ -1,4 +1,4 @@
-<!-- Two-link planar arm of Miossec, Yokoi, Kheddar, section III, with the numbers of DESIGN.md §2.
+<!-- Two-link planar arm of Miossec, Yokoi, Kheddar, section III, with the numbers of its README.
      Vertical x-z plane, gravity -z. Both hinges turn about -y so that a positive angle moves
      +x towards +z. theta1 is absolute (link 1 against x), theta2 relative (link 2 against link 1). -->
 <mujoco model="arm2">

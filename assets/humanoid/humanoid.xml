@@ -2,7 +2,7 @@
      it, two 6-DoF legs (hip yaw, roll, pitch; knee; ankle pitch, roll), rectangular feet with a
      contact site at each sole corner. x forward, y left, z up. The three hip axes meet at the hip
      point and the two ankle axes at the ankle point, so each leg has a closed-form inverse model.
-     One joint per body (pinocchio's composite joints have wrong derivatives, DESIGN §8). Every
+     One joint per body (pinocchio's composite joints have wrong derivatives in pinocchio 4.1). Every
      number: README.md beside this file. -->
 <mujoco model="humanoid">
   <compiler angle="radian" autolimits="true"/>

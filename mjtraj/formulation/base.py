@@ -48,7 +48,8 @@ class JointSamples:
 
 @dataclass(frozen=True)
 class Verification:
-    """A solution checked on a grid denser than the optimizer's (DESIGN §7)."""
+    """A solution checked on a grid denser than the optimizer's (the report's optimization block,
+    docs/validation.md)."""
 
     energy: float  # exact criterion (28), J
     energy_smoothed: float  # the criterion the optimizer minimized, on its own grid, J

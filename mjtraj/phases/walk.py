@@ -1,4 +1,4 @@
-"""A planar walk: fixed-contact phases chained across contact switches (DESIGN §4, issue 8).
+"""A planar walk: fixed-contact phases chained across contact switches (docs/method.md, Walks).
 
 The feet start with the left ankle at x = 0 (rear) and the right at x = L (front). One step is a
 double support (the weight goes from the rear foot to the front one) and a single support on

@@ -1,4 +1,4 @@
-"""Checking plans in MuJoCo (DESIGN §6): the same MJCF, a torque controller, simulated contact forces."""
+"""Checking plans in MuJoCo (docs/validation.md): the same MJCF, a torque controller, simulated contact forces."""
 
 from mjtraj.sim.simulation import SimResult, simulate
 

@@ -1,4 +1,4 @@
-"""Torque controllers that track a plan in MuJoCo (DESIGN §6).
+"""Torque controllers that track a plan in MuJoCo (docs/validation.md).
 
 Both are called once per step between ``mj_step1`` and ``mj_step2``, so the mass matrix, bias
 forces and Jacobians they read belong to the state they control. Each returns the motor torques

@@ -1,4 +1,4 @@
-"""A plan played in MuJoCo by a torque controller, with what the floor does to the feet (DESIGN §6).
+"""A plan played in MuJoCo by a torque controller, with what the floor does to the feet (docs/validation.md).
 
 The model is a copy of the robot's own MJCF model (same bodies, masses and floor). Contact is set
 to approximate the planner's rigid, Coulomb contacts:

@@ -1,4 +1,4 @@
-"""Planned vs simulated: the metrics of DESIGN §6, each against its threshold from the task file.
+"""Planned vs simulated: the metrics of docs/validation.md, each against its threshold from the task file.
 
 Metrics (``validation`` block of report.json), over the plan's span [0, t_f] (a ``hold`` after it
 only shows whether the robot stays put, and counts for tracking, slip and contacts):
