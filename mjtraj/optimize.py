@@ -12,6 +12,7 @@ from mjtraj.model import Robot, load_robot
 from mjtraj.phases import LinePath
 from mjtraj.phases.double_support import DoubleSupport
 from mjtraj.phases.humanoid_walk import HumanoidWalk
+from mjtraj.phases.protocol import FullPhase
 from mjtraj.phases.single_support import SingleSupport
 from mjtraj.phases.walk import PlanarWalk
 from mjtraj.solver import SolverResult, SQPOptions, solve
@@ -144,7 +145,7 @@ def build_formulation(
         )
     if method not in FORMULATIONS:
         raise TaskError(f"formulation {method!r} is unknown; formulations: {', '.join(FORMULATIONS)}")
-    if method == "full" and not hasattr(phase, "equalities"):
+    if method == "full" and not isinstance(phase, FullPhase):
         raise TaskError(f"the full formulation of a {task.phase} phase is not implemented yet; use reduced")
     disc = task.discretization
     return FORMULATIONS[method](
@@ -160,7 +161,7 @@ def build_formulation(
 def _contact_failures(fm) -> int:
     """Samples where QP (14) was feasible but went unsolved, over a walk's segments too."""
     phases = [seg.phase for seg in fm.segments] if isinstance(fm, CycleFormulation) else [fm.phase]
-    contacts = {id(c): c for c in (getattr(ph, "contact", None) for ph in phases) if c is not None}
+    contacts = {id(ph.contact): ph.contact for ph in phases if ph.contact is not None}
     return sum(c.failures for c in contacts.values())
 
 

@@ -102,7 +102,7 @@ def trajectory_arrays(run: Optimization, factor: int = 10, periods: int = 1) -> 
         "joint_names": np.array(fm.robot.pin_model.names[1:]),
         "actuated_joints": np.array(fm.robot.actuated_joints),
     }
-    sites = getattr(fm.phase, "sites", ())
+    sites = fm.phase.sites
     if dyn.forces is not None and sites:
         k = fm.phase.contact.dim  # 2: (f_x, f_z); 3: (f_x, f_y, f_z)
         forces = dyn.forces.reshape(len(grid.s), len(sites), k)

@@ -13,6 +13,7 @@ from mjtraj.model import load_robot
 from mjtraj.phases.double_support import DoubleSupport
 from mjtraj.phases.single_support import SingleSupport
 from mjtraj.solver import SQPOptions, solve
+from mjtraj.task import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
 BIPED = ROOT / "robots" / "planar_biped.toml"
@@ -180,3 +181,23 @@ def test_reduced_and_full_energies_are_close_on_the_biped():
     assert full.verification.path_violation > 4e-4
     # the full formulation keeps (23) through the knees, as the reduced one does through its domain
     assert full.verification.constraint_violation_by_kind["ik_existence"] < 1e-3
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (ROOT / "tasks").glob("*.toml")))
+def test_every_shipped_phase_declares_the_phase_protocol(name):
+    """What the formulations use of a phase is declared (mjtraj.phases.protocol), not probed: every
+    shipped task's phase, and every segment of a walk, is a Phase; those the full formulation takes
+    are FullPhases."""
+    from mjtraj.optimize import build_phase, task_robot
+    from mjtraj.phases.protocol import FullPhase, Phase
+    from mjtraj.phases.walk import PlanarWalk
+
+    task = load_task(ROOT / "tasks" / f"{name}.toml")
+    phase = build_phase(task, task_robot(task))
+    phases = [s.phase for s in phase.segments] if isinstance(phase, PlanarWalk) else [phase]
+    for ph in phases:
+        assert isinstance(ph, Phase), type(ph).__name__
+    if task.phase in ("line_path", "double_support", "single_support"):
+        assert isinstance(phase, FullPhase)
+    if isinstance(phase, PlanarWalk):
+        assert any(s.phase.timed for s in phase.segments)  # a walk's double support moves the load

@@ -19,6 +19,7 @@ import numpy as np
 from mjtraj import constraints, criteria
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import OutOfDomainError
+from mjtraj.phases.protocol import Phase
 from mjtraj.spline import Grid, KnotLayout, SplineTrajectory, quintic_knots
 
 
@@ -74,7 +75,7 @@ class Counters:
 class TrajectoryFormulation(ABC):
     """Common part of the full (II-C) and reduced (II-D) formulations."""
 
-    phase: object
+    phase: Phase
     n_phases: int
     per_phase: int = 8
     t_f0: float = 1.0  # initial final time of the quintic initial guess, s
@@ -156,7 +157,7 @@ class TrajectoryFormulation(ABC):
     def _constraint_kinds(self, grid: Grid) -> list[tuple[str, slice]]:
         nu, size = self.robot.actuated_v_index.size, grid.size
         kinds = [("joint_limits", 2 * nu * size), ("envelope", 4 * nu * size)]
-        kinds += [(name, k * size) for name, k in getattr(self.phase, "extra_rows", {}).items()]
+        kinds += [(name, k * size) for name, k in self.phase.extra_rows.items()]
         out, start = [], 0
         for name, count in kinds:
             out.append((name, slice(start, start + count)))
@@ -202,10 +203,8 @@ class TrajectoryFormulation(ABC):
         """The phase's torques and contact forces at the samples; a phase whose contact model
         changes along it (``timed``: a walk's double support) also gets each sample's fraction of
         the phase, t / t_f."""
-        if getattr(self.phase, "timed", False):
-            fraction = (grid.phase + grid.s) / grid.n_phases
-            return self.phase.dynamics(s.q, s.v, s.a, jacobian, fraction=fraction)
-        return self.phase.dynamics(s.q, s.v, s.a, jacobian)
+        fraction = (grid.phase + grid.s) / grid.n_phases if self.phase.timed else None
+        return self.phase.dynamics(s.q, s.v, s.a, jacobian, fraction=fraction)
 
     def _chain(self, d_qva: np.ndarray, s: JointSamples) -> np.ndarray:
         """d/dp of a per-sample quantity from its derivatives with respect to (q, q̇, q̈) stacked."""

@@ -37,7 +37,7 @@ class FullFormulation(TrajectoryFormulation):
         """The base rows, and for the legged phases (23) from the joints (``phase.leg_existence``):
         the same constraint the reduced formulation keeps through its domain."""
         f, df, c, dc = super()._criterion_and_inequalities(p, s, grid, delta, jacobian)
-        if not hasattr(self.phase, "leg_existence"):
+        if self.phase.leg_existence is None:
             return f, df, c, dc
         values, jac = self.phase.leg_existence(s.q)
         c = np.concatenate([c, values.ravel()])
@@ -47,7 +47,7 @@ class FullFormulation(TrajectoryFormulation):
 
     def _constraint_kinds(self, grid: Grid) -> list[tuple[str, slice]]:
         kinds = super()._constraint_kinds(grid)
-        if hasattr(self.phase, "leg_existence"):
+        if self.phase.leg_existence is not None:
             end = kinds[-1][1].stop
             kinds.append(("ik_existence", slice(end, end + 2 * grid.size)))
         return kinds

@@ -38,7 +38,7 @@ class ReducedFormulation(TrajectoryFormulation):
         the way, so the first iterate starts above it (a swing foot on the floor left the
         humanoid's single support at N = 5 in a local minimum of the constraints' maximum)."""
         p = super().initial_guess()
-        lift = getattr(self.phase, "initial_lift", None)
+        lift = self.phase.initial_lift
         if lift is None:
             return p
         coordinate, height = lift
@@ -48,7 +48,7 @@ class ReducedFormulation(TrajectoryFormulation):
 
     @property
     def typical(self):
-        return getattr(self.phase, "z_typical", None)
+        return self.phase.z_typical
 
     def _z_samples(self, p, grid, jacobian):
         return self.spline(grid).evaluate(p, jacobian)

@@ -24,13 +24,14 @@ from mjtraj.ik.humanoid_stance import TASK_TO_BASE, FixedFeet, rotation_derivati
 from mjtraj.ik.inverse import TaskMotion
 from mjtraj.ik.leg_chain import leg_chains
 from mjtraj.model import Robot
+from mjtraj.phases.protocol import PhaseDefaults
 from mjtraj.phases.transfer import capped_feet, phase_caps
 
 UNREACHED = 0.01  # m, the (23) value of a leg whose inverse model found no angles
 
 
 @dataclass(frozen=True)
-class HumanoidDoubleSupport:
+class HumanoidDoubleSupport(PhaseDefaults):
     """Feet flat with their ankles at ``ankles`` (side → (x, y), on the floor, yaw 0); the pelvis
     from ``start`` to ``end`` (x, y, z, roll, pitch, yaw), at rest at both ends."""
 

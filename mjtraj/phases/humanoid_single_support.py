@@ -171,7 +171,7 @@ class HumanoidSingleSupport(HumanoidDoubleSupport):
             return np.stack(values, axis=1), None
         return np.stack(values, axis=1), np.stack(grads, axis=1)
 
-    def dynamics(self, q, v, a, derivatives: bool = True) -> PhaseDynamics:
+    def dynamics(self, q, v, a, derivatives: bool = True, fraction: np.ndarray | None = None) -> PhaseDynamics:
         dyn = super().dynamics(q, v, a, derivatives)
         for name, rows_of in (("clearance", self.clearance_rows), ("foot_separation", self.separation_rows)):
             rows, drows = rows_of(q, derivatives)

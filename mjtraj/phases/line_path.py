@@ -19,6 +19,7 @@ from mjtraj.dynamics import PhaseDynamics, fully_actuated
 from mjtraj.errors import ModelError, TaskError
 from mjtraj.ik import PlanarTwoLink, TaskMotion, joint_motion
 from mjtraj.model import Robot
+from mjtraj.phases.protocol import PhaseDefaults
 
 _AXIS_MINUS_Y = np.array([0.0, -1.0, 0.0])
 
@@ -43,7 +44,7 @@ def planar_chain(robot: Robot, site: str, elbow: int) -> PlanarTwoLink:
 
 
 @dataclass(frozen=True)
-class LinePath:
+class LinePath(PhaseDefaults):
     """The end point held on x = x_path, moving from z_start to z_end, at rest at both ends (27)."""
 
     robot: Robot
@@ -128,7 +129,7 @@ class LinePath:
         jac[:, 2, n : 2 * n], jac[:, 2, 2 * n :] = 2.0 * G2v, G
         return values, jac
 
-    def dynamics(self, q, v, a, derivatives: bool = True) -> PhaseDynamics:
+    def dynamics(self, q, v, a, derivatives: bool = True, fraction: np.ndarray | None = None) -> PhaseDynamics:
         """Fully actuated: u = RNEA (1) with no contact force."""
         return fully_actuated(self.robot.pin_model, self._data, q, v, a, derivatives)
 

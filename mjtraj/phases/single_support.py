@@ -158,7 +158,7 @@ class SingleSupport(PlanarStance):
             return np.stack(values, axis=1), None
         return np.stack(values, axis=1), np.stack(grads, axis=1)
 
-    def dynamics(self, q, v, a, derivatives: bool = True) -> PhaseDynamics:
+    def dynamics(self, q, v, a, derivatives: bool = True, fraction: np.ndarray | None = None) -> PhaseDynamics:
         dyn = self.contact_dynamics(q, v, a, derivatives)
         rows, drows = self.clearance_rows(q, derivatives)
         dyn.extra["clearance"] = rows

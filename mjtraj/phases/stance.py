@@ -20,6 +20,7 @@ from mjtraj.errors import ModelError
 from mjtraj.ik.planar_leg import PlanarLeg
 from mjtraj.kinematics import PlanarPoint
 from mjtraj.model import Robot
+from mjtraj.phases.protocol import PhaseDefaults
 
 SIDES = ("l", "r")
 
@@ -45,15 +46,13 @@ def planar_leg(robot: Robot, side: str, epsilon: float) -> tuple[PlanarLeg, floa
 
 
 @dataclass(frozen=True)
-class PlanarStance:
+class PlanarStance(PhaseDefaults):
     """Base of the planar phases: the robot, friction μ, f_min (N), ε of (23) (m)."""
 
     robot: Robot
     mu: float
     f_min: float
     epsilon: float
-
-    sites = ()  # contact sites: a class attribute or property of each phase
 
     @cached_property
     def legs(self) -> tuple[PlanarLeg, PlanarLeg]:
