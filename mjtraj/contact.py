@@ -37,7 +37,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import linprog
 
-from mjtraj.errors import SolverError
+from mjtraj.errors import ArgumentError, SolverError
 from mjtraj.kinematics import PlanarPoint, SpatialPoint, spatial_points
 from mjtraj.model import Robot
 from mjtraj.solver.qp import DenseQP, QPSolution, solve_qp
@@ -84,7 +84,7 @@ class ContactDynamics:
     def __post_init__(self):
         model = self.robot.pin_model
         if self.dim not in (2, 3):
-            raise ValueError(f"contact dimension {self.dim}: 2 (planar) or 3")
+            raise ArgumentError(f"contact dimension {self.dim}: 2 (planar) or 3")
         kind = PlanarPoint if self.dim == 2 else SpatialPoint
         self.points = [kind.from_model(model, self.robot.frame_id(s)) for s in self.sites]
         self._data = model.createData()

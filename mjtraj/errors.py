@@ -24,3 +24,8 @@ class OutOfDomainError(MjtrajError):
 class RunDirectoryError(MjtrajError):
     """A run directory cannot be written or replaced: it is not mjtraj's, it is in use, or its folder
     is missing or read-only."""
+
+
+class ArgumentError(MjtrajError, ValueError):
+    """A library function was called with arguments it cannot take (a grid without samples, a
+    contact dimension other than 2 or 3): a mistake of the calling code, still a ValueError."""

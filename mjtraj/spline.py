@@ -17,6 +17,8 @@ from functools import cached_property
 
 import numpy as np
 
+from mjtraj.errors import ArgumentError
+
 # Coefficients (ascending powers of s) of the six Hermite basis quintics: B_0, B_1, B_2 weigh the
 # start knot's (x, h ẋ, h² ẍ), E_0, E_1, E_2 the end knot's. Solved once from the 6x6 system.
 _POW = np.arange(6)
@@ -63,9 +65,9 @@ class Grid:
 
     def __post_init__(self):
         if self.n_phases < 1 or self.per_phase < 1:
-            raise ValueError("a grid needs at least one phase and one sample per phase")
+            raise ArgumentError("a grid needs at least one phase and one sample per phase")
         if any(not 0.0 <= tau <= self.n_phases for tau in self.extra):
-            raise ValueError(f"extra instants must lie in [0, {self.n_phases}]")
+            raise ArgumentError(f"extra instants must lie in [0, {self.n_phases}]")
 
     @cached_property
     def phase(self) -> np.ndarray:
@@ -242,7 +244,7 @@ class SplineTrajectory:
     @cached_property
     def sampler(self) -> HermiteSampler:
         if self.grid.n_phases != self.layout.n_phases:
-            raise ValueError("grid and knot layout disagree on the number of phases")
+            raise ArgumentError("grid and knot layout disagree on the number of phases")
         return HermiteSampler(self.grid)
 
     def evaluate(self, p: np.ndarray, jacobian: bool = True):

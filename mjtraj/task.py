@@ -211,7 +211,7 @@ class Criterion:
 
 
 @checked(frozen=True, config=_CONFIG)
-class Optimization:
+class OptimizationSpec:
     formulation: Literal[FORMULATIONS] = "reduced"
     solver: Literal[SOLVERS] = "sqp"
     max_iterations: _count(100_000) = 300
@@ -274,7 +274,7 @@ class Task:
     phase: str
     discretization: Discretization
     criterion: Criterion
-    optimization: Optimization
+    optimization: OptimizationSpec
     validation: ValidationSpec = ValidationSpec()
     recording: RecordingSpec = RecordingSpec()
     description: str = ""  # one line, shown by mjtraj list
@@ -313,7 +313,7 @@ PHASE_SECTIONS = {
 COMMON_SECTIONS = {
     "discretization": Discretization,
     "criterion": Criterion,
-    "optimization": Optimization,
+    "optimization": OptimizationSpec,
     "validation": ValidationSpec,
     "recording": RecordingSpec,
 }
