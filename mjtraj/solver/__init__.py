@@ -1,11 +1,12 @@
-"""Solvers chosen by name: ``"sqp"`` (ours, feasible three-step or infeasible-start) or ``"slsqp"``."""
+"""Solvers chosen by name: ``"sqp"`` (ours: mjtraj.solver.feasible or .infeasible, picked by
+solve_sqp) or ``"slsqp"``."""
 
 from __future__ import annotations
 
 from mjtraj.errors import SolverError
 from mjtraj.solver.result import STATUSES, Iteration, SolverResult
 from mjtraj.solver.slsqp import solve_slsqp
-from mjtraj.solver.sqp import SQP, SQPOptions
+from mjtraj.solver.sqp import SQPOptions, solve_sqp
 
 SOLVERS = ("sqp", "slsqp")
 
@@ -13,10 +14,10 @@ SOLVERS = ("sqp", "slsqp")
 def solve(problem, solver: str = "sqp", options: SQPOptions | None = None, **kwargs) -> SolverResult:
     """Solve a formulation with the named solver (``slsqp`` takes ``gradients="fd"|"analytic"``)."""
     if solver == "sqp":
-        return SQP(problem, options or SQPOptions()).solve(kwargs.get("x0"))
+        return solve_sqp(problem, options or SQPOptions(), kwargs.get("x0"))
     if solver == "slsqp":
         return solve_slsqp(problem, **kwargs)
     raise SolverError(f'solver "{solver}" is unknown; solvers: {", ".join(SOLVERS)}')
 
 
-__all__ = ["SOLVERS", "SQP", "STATUSES", "Iteration", "SQPOptions", "SolverResult", "solve"]
+__all__ = ["SOLVERS", "STATUSES", "Iteration", "SQPOptions", "SolverResult", "solve", "solve_sqp"]
