@@ -27,6 +27,10 @@ with rows w in units of m g for forces and 1 for (25), and t ≥ -1 (a margin of
 of the whole envelope, says nothing more): t* ≤ 0 iff (14) is feasible, and its
 gradient is the envelope theorem's zᵀ ∂((G f - h)/w) + yᵀ ∂(J_rootᵀ f - τ_root). The optimizer
 keeps t* ≤ 0 at every sample; where it fails (step 2), u comes from (14) without inequalities.
+
+``ContactModel`` holds what a motion does not change (the points, the constant rows);
+``ContactDynamics`` solves (14) and the LP per sample and differentiates them, keeping the last
+two calls' solutions in a ``SampleCache``.
 """
 
 from __future__ import annotations
@@ -63,6 +67,113 @@ class ContactSolution:
     dmargin: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class ContactModel:
+    """The data of QP (14) that a motion does not change: the contact points (``jacobians``), the
+    actuated and root velocity indices, R/K², and the constant rows on f: unilateral -f_z ≤ -f_min,
+    friction (the exact cone in 2D, the inscribed pyramid in 3D), a load cap per group, each row
+    with its scale w (m g). ``rows`` adds the envelope's rows at a state."""
+
+    robot: Robot
+    dim: int
+    points: tuple
+    root: np.ndarray
+    act: np.ndarray
+    W: np.ndarray  # R / K² per motor, W/(N m)²
+    G_force: np.ndarray
+    h_force: np.ndarray
+    w_force: np.ndarray
+    cap_rows: np.ndarray  # the load caps' rows (their h is set per sample)
+    signs: np.ndarray  # (s1, s2) of the envelope's four rows per motor
+
+    @classmethod
+    def build(cls, robot: Robot, sites, mu: float, f_min: float, dim: int, load_groups) -> ContactModel:
+        model = robot.pin_model
+        if dim not in (2, 3):
+            raise ArgumentError(f"contact dimension {dim}: 2 (planar) or 3")
+        kind = PlanarPoint if dim == 2 else SpatialPoint
+        points = tuple(kind.from_model(model, robot.frame_id(s)) for s in sites)
+        act = robot.actuated_v_index
+        m = robot.motors
+        P, k = len(sites), dim
+        weight = robot.total_mass * GRAVITY
+        if k == 2:  # the exact 2D cone
+            per_point = [(0.0, -1.0), (1.0, -mu), (-1.0, -mu)]
+        else:  # the pyramid inscribed in the cone: four facets of slope μ/√2
+            m_in = mu / np.sqrt(2.0)
+            per_point = [(0.0, 0.0, -1.0), (1.0, 0.0, -m_in), (-1.0, 0.0, -m_in), (0.0, 1.0, -m_in), (0.0, -1.0, -m_in)]
+        rows = []
+        for i in range(P):
+            for coef in per_point:
+                r = np.zeros(k * P)
+                r[k * i : k * i + k] = coef
+                rows.append(r)
+        h = list(np.tile([-f_min] + [0.0] * (len(per_point) - 1), P))
+        for group in load_groups:  # Σ f_z ≤ cap: the cap is set per sample (solve's ``caps``)
+            r = np.zeros(k * P)
+            r[[k * i + k - 1 for i in group]] = 1.0
+            rows.append(r)
+            h.append(NO_CAP * weight)
+        return cls(
+            robot,
+            dim,
+            points,
+            np.setdiff1d(np.arange(model.nv), act),
+            act,
+            m.resistance / m.kem**2,
+            np.array(rows),
+            np.array(h),
+            np.full(len(rows), weight),
+            np.arange(len(rows) - len(load_groups), len(rows)),
+            np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float),
+        )
+
+    @property
+    def n_forces(self) -> int:
+        return self.dim * len(self.points)
+
+    def jacobians(self, q: np.ndarray, order: int = 1):
+        """Stacked contact positions (S, kP), Jacobians (S, kP, nv) and, for order 2, dJ/dq."""
+        if self.dim == 3:
+            return spatial_points(self.points, q, order)
+        parts = [pt.derivatives(q, order) for pt in self.points]
+        p = np.concatenate([d[0] for d in parts], axis=1)
+        J = np.concatenate([d[1] for d in parts], axis=1)
+        if order < 2:
+            return p, J, None
+        return p, J, np.concatenate([d[2] for d in parts], axis=1)
+
+    def rows(self, tau_a, J_a, v_a, h_force):
+        """All inequality rows G f ≤ h at a state, with their scales w (forces, then the envelope)."""
+        m = self.robot.motors
+        s1, s2 = self.signs[:, :1], self.signs[:, 1:]
+        G_env = (-(s1 / m.torque_max)[:, :, None] * J_a.T[None]).reshape(-1, self.n_forces)  # (4·nu, kP)
+        h_env = (1.0 - s2 * v_a / m.speed_max - s1 * tau_a / m.torque_max).ravel()
+        G = np.vstack([self.G_force, G_env])
+        h = np.concatenate([h_force, h_env])
+        w = np.concatenate([self.w_force, np.ones(h_env.size)])
+        return G, h, w
+
+
+class SampleCache:
+    """QP (14)'s per-sample solutions of the last two ``solve`` calls, by state (q, q̇, q̈, caps):
+    a line search evaluates a trial point without Jacobians, and the Jacobians at the point it
+    accepts then reuse the QPs solved there. ``next_call`` forgets the older call's."""
+
+    def __init__(self):
+        self._previous: dict[bytes, tuple] = {}
+        self._current: dict[bytes, tuple] = {}
+
+    def get(self, key: bytes):
+        return self._previous.get(key)
+
+    def put(self, key: bytes, value: tuple) -> None:
+        self._current[key] = value
+
+    def next_call(self) -> None:
+        self._previous, self._current = self._current, {}
+
+
 @dataclass
 class ContactDynamics:
     """Planar point contacts at ``sites``, friction μ, unilateral f_min (N), QP (14) per sample."""
@@ -82,49 +193,10 @@ class ContactDynamics:
     failures: int = field(init=False, default=0)  # samples where (14) was feasible but not solved
 
     def __post_init__(self):
-        model = self.robot.pin_model
-        if self.dim not in (2, 3):
-            raise ArgumentError(f"contact dimension {self.dim}: 2 (planar) or 3")
-        kind = PlanarPoint if self.dim == 2 else SpatialPoint
-        self.points = [kind.from_model(model, self.robot.frame_id(s)) for s in self.sites]
-        self._data = model.createData()
+        self.spec = ContactModel.build(self.robot, self.sites, self.mu, self.f_min, self.dim, self.load_groups)
+        self._data = self.robot.pin_model.createData()
         self._solvers: dict[str, DenseQP] = {}
-        # per-sample solutions of the last two calls by state: the Jacobians at an accepted trial
-        # point then reuse the QPs its values-only evaluation solved
-        self._previous: dict[bytes, tuple] = {}
-        self._current: dict[bytes, tuple] = {}
-        nv = model.nv
-        act = self.robot.actuated_v_index
-        self.root = np.setdiff1d(np.arange(nv), act)
-        self.act = act
-        m = self.robot.motors
-        self.W = m.resistance / m.kem**2
-        P = len(self.sites)
-        weight = self.robot.total_mass * GRAVITY
-        # constant rows on f: unilateral -f_z ≤ -f_min, friction ±f_x - μ f_z ≤ 0 (per point)
-        k = self.dim
-        if k == 2:  # the exact 2D cone
-            per_point = [(0.0, -1.0), (1.0, -self.mu), (-1.0, -self.mu)]
-        else:  # the pyramid inscribed in the cone: four facets of slope μ/√2
-            m_in = self.mu / np.sqrt(2.0)
-            per_point = [(0.0, 0.0, -1.0), (1.0, 0.0, -m_in), (-1.0, 0.0, -m_in), (0.0, 1.0, -m_in), (0.0, -1.0, -m_in)]
-        rows = []
-        for i in range(P):
-            for coef in per_point:
-                r = np.zeros(k * P)
-                r[k * i : k * i + k] = coef
-                rows.append(r)
-        h = list(np.tile([-self.f_min] + [0.0] * (len(per_point) - 1), P))
-        for group in self.load_groups:  # Σ f_z ≤ cap: the cap is set per sample (solve's ``caps``)
-            r = np.zeros(k * P)
-            r[[k * i + k - 1 for i in group]] = 1.0
-            rows.append(r)
-            h.append(NO_CAP * weight)
-        self.G_force = np.array(rows)
-        self.h_force = np.array(h)
-        self.w_force = np.full(len(rows), weight)
-        self._cap_rows = np.arange(len(rows) - len(self.load_groups), len(rows))
-        self.signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
+        self.cache = SampleCache()
 
     def at_rest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """QP (14) for configuration q held still: forces (P, k) and motor torques (nu,), e.g. the
@@ -135,18 +207,11 @@ class ContactDynamics:
 
     @property
     def n_forces(self) -> int:
-        return self.dim * len(self.sites)
+        return self.spec.n_forces
 
     def jacobians(self, q: np.ndarray, order: int = 1):
         """Stacked contact positions (S, kP), Jacobians (S, kP, nv) and, for order 2, dJ/dq."""
-        if self.dim == 3:
-            return spatial_points(self.points, q, order)
-        parts = [pt.derivatives(q, order) for pt in self.points]
-        p = np.concatenate([d[0] for d in parts], axis=1)
-        J = np.concatenate([d[1] for d in parts], axis=1)
-        if order < 2:
-            return p, J, None
-        return p, J, np.concatenate([d[2] for d in parts], axis=1)
+        return self.spec.jacobians(q, order)
 
     def solve(self, q, v, a, derivatives: bool = True, caps: np.ndarray | None = None) -> ContactSolution:
         """QP (14) and the margin LP at every sample, with their derivatives if asked; ``caps``
@@ -157,7 +222,7 @@ class ContactDynamics:
         S, nv = q.shape[0], model.nv  # q has nq columns (nq > nv with a free flyer)
         _, J, dJ = self.jacobians(q, order=2 if derivatives else 1)
         f_all = np.zeros((S, self.n_forces))
-        u_all = np.zeros((S, self.act.size))
+        u_all = np.zeros((S, self.spec.act.size))
         t_all = np.zeros(S)
         tau_all = np.zeros((S, nv))
         dtau_all = np.zeros((S, nv, 3 * nv)) if derivatives else None
@@ -170,48 +235,38 @@ class ContactDynamics:
                 dtau_all[i, :, 2 * nv :] = np.triu(M) + np.triu(M, 1).T
             else:
                 tau_all[i] = pin.rnea(model, data, q[i], v[i], a[i])
-            h_force = self.h_force
+            h_force = self.spec.h_force
             if caps is not None:
                 h_force = h_force.copy()
-                h_force[self._cap_rows] = caps[i]
+                h_force[self.spec.cap_rows] = caps[i]
             key = q[i].tobytes() + v[i].tobytes() + a[i].tobytes() + h_force.tobytes()
-            lp, qp, active, G = self._sample(tau_all[i], J[i], v[i, self.act], key, h_force)
+            lp, qp, active, G = self._sample(tau_all[i], J[i], v[i, self.spec.act], key, h_force)
             if derivatives and active.any():
-                active = _independent(J[i][:, self.root].T, G, qp.z, active)
+                active = _independent(J[i][:, self.spec.root].T, G, qp.z, active)
             solutions.append((lp, qp, active, G))
             f_all[i] = qp.x
-            u_all[i] = tau_all[i, self.act] - J[i][:, self.act].T @ qp.x
+            u_all[i] = tau_all[i, self.spec.act] - J[i][:, self.spec.act].T @ qp.x
             t_all[i] = float(lp.x[-1])
-        self._previous, self._current = self._current, {}
+        self.cache.next_call()
         if not derivatives:
             return ContactSolution(f_all, u_all, t_all)
-        df, du, dt = self._derivatives(J, dJ, tau_all, dtau_all, v[:, self.act], solutions)
+        df, du, dt = self._derivatives(J, dJ, tau_all, dtau_all, v[:, self.spec.act], solutions)
         return ContactSolution(f_all, u_all, t_all, df, du, dt)
 
     # --- one sample --------------------------------------------------------------------------
-    def _rows(self, tau_a, J_a, v_a, h_force):
-        """All inequality rows G f ≤ h with their scales w (forces, then the envelope)."""
-        m = self.robot.motors
-        s1, s2 = self.signs[:, :1], self.signs[:, 1:]
-        G_env = (-(s1 / m.torque_max)[:, :, None] * J_a.T[None]).reshape(-1, self.n_forces)  # (4·nu, kP)
-        h_env = (1.0 - s2 * v_a / m.speed_max - s1 * tau_a / m.torque_max).ravel()
-        G = np.vstack([self.G_force, G_env])
-        h = np.concatenate([h_force, h_env])
-        w = np.concatenate([self.w_force, np.ones(h_env.size)])
-        return G, h, w
-
     def _sample(self, tau, J, v_a, key: bytes, h_force):
         """The margin LP, QP (14) and its active rows at one sample, and its rows G."""
-        J_r, J_a = J[:, self.root], J[:, self.act]
-        tau_r, tau_a = tau[self.root], tau[self.act]
-        G, h, w = self._rows(tau_a, J_a, v_a, h_force)
-        if key in self._previous:  # solved at this very state by the last call (a line-search trial)
-            lp, qp, active = self._previous[key]
+        J_r, J_a = J[:, self.spec.root], J[:, self.spec.act]
+        tau_r, tau_a = tau[self.spec.root], tau[self.spec.act]
+        G, h, w = self.spec.rows(tau_a, J_a, v_a, h_force)
+        cached = self.cache.get(key)  # solved at this very state by the last call (a line-search trial)
+        if cached is not None:
+            lp, qp, active = cached
         else:
-            P = 2.0 * (J_a * self.W) @ J_a.T + 2.0 * self.regularization * np.eye(self.n_forces)
-            c = -2.0 * (J_a * self.W) @ tau_a - J_a @ v_a
+            P = 2.0 * (J_a * self.spec.W) @ J_a.T + 2.0 * self.regularization * np.eye(self.n_forces)
+            c = -2.0 * (J_a * self.spec.W) @ tau_a - J_a @ v_a
             lp, qp, active = self._solve_sample(P, c, G, h, w, J_r.T, tau_r)
-        self._current[key] = (lp, qp, active)
+        self.cache.put(key, (lp, qp, active))
         return lp, qp, active, G
 
     # --- derivatives, all samples at once ----------------------------------------------------
@@ -224,14 +279,14 @@ class ContactDynamics:
         only rows of G and h that move: row (s, j) has dG = -(s1 / u_max,j) dJ_a[:, j] and
         dh = -(s1 / u_max,j) dτ_a,j - (s2 / q̇_max,j) e_{q̇_j}."""
         S, nf, nv = J.shape[0], self.n_forces, J.shape[2]
-        root, act, nu = self.root, self.act, self.act.size
+        root, act, nu = self.spec.root, self.spec.act, self.spec.act.size
         m = self.robot.motors
-        s1, s2 = self.signs[:, 0], self.signs[:, 1]
+        s1, s2 = self.spec.signs[:, 0], self.spec.signs[:, 1]
         g1 = s1[:, None] / m.torque_max * np.ones(nu)  # (4, nu): dG and dh of envelope row (s, j)
         g2 = s2[:, None] / m.speed_max * np.ones(nu)
         v_cols = nv + act
-        weight = self.w_force[0]
-        n_force_rows = self.G_force.shape[0]
+        weight = self.spec.w_force[0]
+        n_force_rows = self.spec.G_force.shape[0]
         f = np.array([sol[1].x for sol in solutions])
         y = np.array([sol[1].y for sol in solutions])
         f_lp = np.array([sol[0].x[:nf] * weight for sol in solutions])
@@ -244,7 +299,7 @@ class ContactDynamics:
                 z[i, on] = qp.z[on]
         J_a, dJ_a, dJ_r = J[:, :, act], dJ[:, :, act], dJ[:, :, root]
         tau_a, dtau_a, dtau_r = tau[:, act], dtau[:, act], dtau[:, root]
-        JW = J_a * self.W
+        JW = J_a * self.spec.W
         P = 2.0 * JW @ J_a.transpose(0, 2, 1) + 2.0 * self.regularization * np.eye(nf)
         # Σ_f f_f dJ_f, and the torques' derivative at fixed f: du = du_f - J_aᵀ df
         dJa_f = np.einsum("sf,sfjd->sjd", f, dJ_a)
@@ -255,7 +310,7 @@ class ContactDynamics:
         # r1 = dP f + dc + dEᵀ y + dG_actᵀ z: the terms through dJ contract it with one vector per sample
         z_env = z[:, n_force_rows:].reshape(S, 4, nu)
         vec = np.zeros((S, nv))
-        vec[:, act] = 2.0 * self.W * (np.einsum("sfj,sf->sj", J_a, f) - tau_a) - v_a
+        vec[:, act] = 2.0 * self.spec.W * (np.einsum("sfj,sf->sj", J_a, f) - tau_a) - v_a
         vec[:, act] -= np.einsum("skj,kj->sj", z_env, g1)
         vec[:, root] = y
         r1 = -2.0 * JW @ dtau_a
@@ -308,7 +363,7 @@ class ContactDynamics:
 
     def _solve_sample(self, P, c, G, h, w, E, e):
         """The margin LP (in units of m g: x = (f / m g, t)) and QP (14), and (14)'s active rows."""
-        weight = self.w_force[0]
+        weight = self.spec.w_force[0]
         lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight)
         t = float(lp.x[-1])
         # (14) is tried wherever the LP cannot tell it infeasible: its quadratic term moves t* by
