@@ -2,8 +2,9 @@
 
     python tools/bench_speed.py [--cases NAME,...] [--croco PYTHON] [--out docs/speed.md]
 
-Per case (a shipped task, some at another N or number of steps): status, iterations, evaluations,
-the optimization's wall time and its time per evaluation, a values-only and a with-Jacobians
+Per case (a shipped task, some at another N or number of steps), optimized as `mjtraj run` does:
+status, iterations and evaluations (certification included), the solve's wall time and the
+certification's apart, the time per evaluation, a values-only and a with-Jacobians
 evaluation at the initial guess (best of 5), and the energy. Then the QP controller's real-time
 factor on the plans of the planar and humanoid walks, and the scaling ratios (the arm at N = 40
 against N = 10, the planar walk with two steps against one). Where ``--croco`` names a Python with
@@ -37,16 +38,16 @@ CASES = {
     "arm N=10": ("arm2_vertical_line", 10, None, 0.13),
     "arm N=40": ("arm2_vertical_line", 40, None, None),
     "planar single support N=10": ("planar_single_support", 10, None, 2.0),
-    "planar walk, 1 step": ("planar_walk", None, 1, None),
-    "planar walk, 2 steps": ("planar_walk", None, 2, None),
+    "planar walk 1 step": ("planar_walk", None, 1, None),
+    "planar walk 2 steps": ("planar_walk", None, 2, None),
     "humanoid double support N=10": ("humanoid_double_support", 10, None, 5.0),
     "humanoid single support N=10": ("humanoid_single_support", 10, None, 5.0),
     "humanoid walk": ("humanoid_walk", None, None, 10.0),
     "talos walk": ("talos_walk", None, None, 15.0),
     "g1 walk": ("g1_walk", None, None, 15.0),
 }
-SIMULATED = {"planar walk, 1 step": 50.0, "humanoid walk": 20.0}  # real-time factor targets (QP controller)
-RATIOS = (("arm N=40", "arm N=10", 4.4), ("planar walk, 2 steps", "planar walk, 1 step", 2.2))
+SIMULATED = {"planar walk 1 step": 50.0, "humanoid walk": 20.0}  # real-time factor targets (QP controller)
+RATIOS = (("arm N=40", "arm N=10", 4.4), ("planar walk 2 steps", "planar walk 1 step", 2.2))
 
 
 def _task(name: str, steps: int | None):
@@ -76,13 +77,16 @@ def _case(label: str) -> dict:
     run = optimize(task, n_phases=n)
     seconds = time.perf_counter() - start
     s = run.summary()
+    certification = s.get("certification", {}).get("seconds", 0.0)
     out = {
         "case": label,
         "params": int(run.result.x.size),
         "status": s["status"],
         "iterations": s["iterations"],
         "evaluations": s["evaluations"],
-        "seconds": seconds,
+        "seconds": seconds - certification,  # the solve; the certification's re-solves apart
+        "certification_seconds": certification,
+        "certified": s.get("certification", {}).get("certified"),
         "per_evaluation_ms": 1e3 * seconds / max(s["evaluations"], 1),
         "values_ms": 1e3 * values,
         "jacobians_ms": 1e3 * jacobians,
@@ -108,6 +112,12 @@ def _croco(python: str) -> dict | None:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def _certification(r: dict) -> str:
+    if r["certified"] is None:
+        return "–"
+    return f"{r['certification_seconds']:.2f}, " + ("certified" if r["certified"] else "not certified")
+
+
 def _verdict(value: float, target: float | None) -> str:
     if target is None:
         return "–"
@@ -118,16 +128,17 @@ def table(rows: list[dict], croco: dict | None) -> str:
     lines = [
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}.",
         "",
-        "| case | parameters | status | iterations | evaluations | time (s) | ms per evaluation "
-        "| values / with Jacobians (ms) | energy (J) | target (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| case | parameters | status | iterations | evaluations | solve (s) | certification (s) "
+        "| ms per evaluation | values / with Jacobians (ms) | energy (J) | target (solve, s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     by = {r["case"]: r for r in rows}
     for r in rows:
         target = "–" if r["target"] is None else f"≤ {r['target']:g}: {_verdict(r['seconds'], r['target'])}"
         lines.append(
             f"| {r['case']} | {r['params']} | {r['status']} | {r['iterations']} | {r['evaluations']} "
-            f"| {r['seconds']:.2f} | {r['per_evaluation_ms']:.1f} | {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
+            f"| {r['seconds']:.2f} | {_certification(r)} | {r['per_evaluation_ms']:.1f} "
+            f"| {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
             f"| {r['energy']:.4f} | {target} |"
         )
     lines += ["", "| simulated plan (QP controller) | real-time factor | target |", "|---|---|---|"]
