@@ -404,8 +404,9 @@ def test_a_planar_biped_of_its_own_walks_from_a_description_alone(tmp_path):
             "g1_walk",
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="converges and certifies, but MuJoCo's tracking of it spends 11 % more energy than "
-                "planned in single support and the first double support's CoP error is 14.5 cm",
+                reason="converges and certifies, energy within 2 % in MuJoCo, but the double supports' CoP "
+                "error is 3.5-5.5 cm (bound 3 cm), the swing foot touches 20.5 ms (bound 20 ms), and the "
+                "planned friction usage is 1 + 6e-7 at a lightly loaded corner",
             ),
         ),
     ],
