@@ -3,8 +3,9 @@
     python tools/bench_speed.py [--cases NAME,...] [--croco PYTHON] [--out docs/speed.md]
 
 Per case (a shipped task, some at another N or number of steps), optimized as `mjtraj run` does:
-status, iterations and evaluations (certification included), the solve's wall time and the
-certification's apart, the time per evaluation, a values-only and a with-Jacobians
+status, iterations and evaluations (certification included), the solver's time without the
+certification's re-solves, the certification's, all of it (with the 10x-grid verification), the
+solver's time per evaluation, a values-only and a with-Jacobians
 evaluation at the initial guess (best of 5), and the energy. Then the QP controller's real-time
 factor on the plans of the planar and humanoid walks, and the scaling ratios (the arm at N = 40
 against N = 10, the planar walk with two steps against one). Where ``--croco`` names a Python with
@@ -75,7 +76,7 @@ def _case(label: str) -> dict:
     jacobians = _best(lambda: fm.evaluate(x0, True))
     start = time.perf_counter()
     run = optimize(task, n_phases=n)
-    seconds = time.perf_counter() - start
+    wall = time.perf_counter() - start  # with the certification and the 10x-grid verification
     s = run.summary()
     certification = s.get("certification", {}).get("seconds", 0.0)
     out = {
@@ -84,10 +85,11 @@ def _case(label: str) -> dict:
         "status": s["status"],
         "iterations": s["iterations"],
         "evaluations": s["evaluations"],
-        "seconds": seconds - certification,  # the solve; the certification's re-solves apart
+        "seconds": s["seconds"] - certification,  # the solver alone, the certification's re-solves apart
         "certification_seconds": certification,
+        "wall": wall,
         "certified": s.get("certification", {}).get("certified"),
-        "per_evaluation_ms": 1e3 * seconds / max(s["evaluations"], 1),
+        "per_evaluation_ms": 1e3 * s["seconds"] / max(s["evaluations"], 1),
         "values_ms": 1e3 * values,
         "jacobians_ms": 1e3 * jacobians,
         "energy": s["energy"],
@@ -128,16 +130,16 @@ def table(rows: list[dict], croco: dict | None) -> str:
     lines = [
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}.",
         "",
-        "| case | parameters | status | iterations | evaluations | solve (s) | certification (s) "
+        "| case | parameters | status | iterations | evaluations | solve (s) | certification (s) | all (s) "
         "| ms per evaluation | values / with Jacobians (ms) | energy (J) | target (solve, s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     by = {r["case"]: r for r in rows}
     for r in rows:
         target = "–" if r["target"] is None else f"≤ {r['target']:g}: {_verdict(r['seconds'], r['target'])}"
         lines.append(
             f"| {r['case']} | {r['params']} | {r['status']} | {r['iterations']} | {r['evaluations']} "
-            f"| {r['seconds']:.2f} | {_certification(r)} | {r['per_evaluation_ms']:.1f} "
+            f"| {r['seconds']:.2f} | {_certification(r)} | {r['wall']:.2f} | {r['per_evaluation_ms']:.1f} "
             f"| {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
             f"| {r['energy']:.4f} | {target} |"
         )
