@@ -41,12 +41,17 @@ import mujoco
 import numpy as np
 
 from mjtraj import criteria
+from mjtraj.certify import TOLERANCE as CERTIFIED
 from mjtraj.contact import GRAVITY
 from mjtraj.model import Robot
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import SimOptions, SimResult, simulate
 
-TOLERANCE = 1e-9  # relative slack of a verdict: a contact sliding on its cone has usage 1 ± rounding
+# relative slack of a verdict: the certification's tolerance (mjtraj.certify), so that a plan whose
+# constraints are certified to 1e-6 of their scale is not failed for that residue (a G1 walk's
+# lightly loaded corner has planned friction usage 1 + 6e-7), and a contact sliding on its cone
+# (usage 1 ± rounding) passes
+TOLERANCE = CERTIFIED
 
 
 @dataclass(frozen=True)
