@@ -322,13 +322,16 @@ class FixedFeet:
         rows = 6 + 6 * SIDES.index(self.swing) + np.arange(6)
         _, G1s, G2s, G3s = self.swing_fixture(z[:, 6:12])
         G1 = np.broadcast_to(Y, (S, 18, m)).copy()
-        G2, G3 = np.zeros((S, 18, m, m)), np.zeros((S, 18, m, m, m))
+        G2 = np.zeros((S, 18, m, m))
         sw = 6 + np.arange(6)
         G1[:, rows[:, None], sw[None, :]] = G1s
         G2[:, rows[:, None, None], sw[None, :, None], sw[None, None, :]] = G2s
-        G3[:, rows[:, None, None, None], sw[None, :, None, None], sw[None, None, :, None], sw[None, None, None, :]] = (
-            G3s
-        )
+        G3 = None  # only the Jacobians use it
+        if jacobian:
+            G3 = np.zeros((S, 18, m, m, m))
+            G3[
+                :, rows[:, None, None, None], sw[None, :, None, None], sw[None, None, :, None], sw[None, None, None, :]
+            ] = G3s
         return joint_motion(theta, F1, F2, F3, G1, z, zd, zdd, G2, G3, jacobian=jacobian)
 
 

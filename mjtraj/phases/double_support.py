@@ -31,20 +31,6 @@ HIP_TO_ANKLE = np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 def stack_motion(root_z, root_zd, root_zdd, parts, n_z: int, order: np.ndarray) -> TaskMotion:
     """q = (pelvis, left leg, right leg), the pelvis being the first three task coordinates, put
     at the model's addresses ``order`` (``PlanarStance.q_order``)."""
-    S = root_z.shape[0]
-    eye = np.zeros((S, 3, n_z))
-    eye[:, :, :3] = np.eye(3)
-    zero = np.zeros((S, 3, n_z))
-
-    if parts[0].dq_dz is None:  # asked for without Jacobians
-        stacked = [
-            np.concatenate([r] + [getattr(m, k) for m in parts], axis=1)
-            for r, k in zip((root_z, root_zd, root_zdd), ("q", "qd", "qdd"), strict=True)
-        ]
-        out = [np.empty_like(x) for x in stacked]
-        for o, x in zip(out, stacked, strict=True):
-            o[:, order] = x
-        return TaskMotion(*out)
 
     def cat(root, key):
         stacked = np.concatenate([root] + [getattr(m, key) for m in parts], axis=1)
@@ -52,10 +38,17 @@ def stack_motion(root_z, root_zd, root_zdd, parts, n_z: int, order: np.ndarray) 
         out[:, order] = stacked
         return out
 
+    q, qd, qdd = cat(root_z, "q"), cat(root_zd, "qd"), cat(root_zdd, "qdd")
+    if parts[0].dq_dz is None:  # asked for without Jacobians
+        return TaskMotion(q, qd, qdd)
+    S = root_z.shape[0]
+    eye = np.zeros((S, 3, n_z))
+    eye[:, :, :3] = np.eye(3)
+    zero = np.zeros((S, 3, n_z))
     return TaskMotion(
-        q=cat(root_z, "q"),
-        qd=cat(root_zd, "qd"),
-        qdd=cat(root_zdd, "qdd"),
+        q=q,
+        qd=qd,
+        qdd=qdd,
         dq_dz=cat(eye, "dq_dz"),
         dqd_dz=cat(zero, "dqd_dz"),
         dqdd_dz=cat(zero, "dqdd_dz"),

@@ -314,15 +314,9 @@ class SQPCore:
             self.radius = max(0.5 * self.radius, 2.0 * alpha * step_norm, 1e-6)
 
     # --- driver -----------------------------------------------------------------------------
-    def solve(
-        self, x0: np.ndarray | None = None, start: _Point | None = None, started: float | None = None
-    ) -> SolverResult:
-        """Solve from x0 (the problem's initial guess by default) or from a point already probed."""
-        started = time.perf_counter() if started is None else started
+    def solve(self, start: _Point, started: float) -> SolverResult:
+        """Solve from the start point ``solve_sqp`` probed (at perf_counter time ``started``)."""
         p = self.problem
-        if start is None:
-            x0 = p.initial_guess() if x0 is None else np.asarray(x0, dtype=float)
-            start = self._domain(x0 / self.scale)
         self._last_y = start.y
         status, message, pt = self._run(start)
         c = p.counters
