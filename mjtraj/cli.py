@@ -1,5 +1,5 @@
 """Command line: ``mjtraj run TASK.toml... [-o DIR] [-j JOBS] [--force]``, ``mjtraj check TASK.toml...``,
-``mjtraj list``, ``mjtraj validate RUN_DIR``, ``mjtraj view RUN_DIR``, ``mjtraj compare TASK.toml``.
+``mjtraj list``, ``mjtraj validate RUN_DIR | PLAN --robot R``, ``mjtraj view RUN_DIR``, ``mjtraj compare TASK.toml``.
 
 A user's mistake (bad task file, unknown name, bad option) prints one line and exits with 2.
 """
@@ -276,12 +276,26 @@ def _validation_line(v: dict) -> str:
 
 
 def cmd_validate(args) -> int:
-    from mjtraj.run import validate_run
+    from mjtraj.run import validate_plan_file, validate_run
 
-    run_dir = Path(args.run_dir)
+    target = Path(args.target)
+    overrides = dict(controller=args.controller, timestep=args.timestep, mu=args.mu, hold=args.hold)
+    if target.is_file():  # a plan file
+        if args.robot is None:
+            raise MjtrajError(f"{target} is a plan file: name its robot description with --robot robots/NAME.toml")
+        if not Path(args.robot).is_file():
+            raise MjtrajError(f"--robot {args.robot}: no such file")
+        out = Path(args.output) if args.output else Path("runs") / target.stem
+        report = validate_plan_file(target, Path(args.robot), out, args.force, **overrides)
+        print(f"{target} -> {out}: plan of {report['plan']['samples']} samples, {report['plan']['contacts']}")
+        print(_validation_line(report["validation"]))
+        return 0 if report["validation"]["passed"] else 1
+    if args.robot is not None or args.output is not None:
+        raise MjtrajError(f"--robot and -o are for a plan file; {target} is not a file")
+    run_dir = target
     if not run_dir.is_dir():
-        raise MjtrajError(f"run directory {run_dir} does not exist")
-    report = validate_run(run_dir, controller=args.controller, timestep=args.timestep, mu=args.mu, hold=args.hold)
+        raise MjtrajError(f"run directory or plan file {run_dir} does not exist")
+    report = validate_run(run_dir, **overrides)
     print(f"{run_dir}:")
     print(_validation_line(report["validation"]))
     return 0 if report["validation"]["passed"] else 1
@@ -397,12 +411,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_list)
     p = sub.add_parser(
         "validate",
-        help="simulate the plan of a run directory again and replace its validation",
-        description="Track RUN_DIR's plan in MuJoCo again (by default as its task.toml says) and "
-        "replace the validation block of report.json, report.md and simulation.npz. Exit code 0 "
-        "if the validation passed, 1 if not.",
+        help="simulate a run's plan again, or validate a plan file from any planner",
+        description="RUN_DIR: track its plan in MuJoCo again (by default as its task.toml says) and "
+        "replace the validation block of report.json, report.md and simulation.npz. PLAN (a plan "
+        "file, .npz: docs/validation.md) with --robot: track it and write a run directory (-o, "
+        "default runs/PLAN_NAME) with the same report and recording as mjtraj run. Exit code 0 "
+        "if the validation passed, 1 if not, 2 for a malformed plan or other bad input.",
     )
-    p.add_argument("run_dir", type=_path, help="run directory written by mjtraj run")
+    p.add_argument("target", type=_path, metavar="RUN_DIR|PLAN", help="run directory or plan file")
+    p.add_argument("--robot", type=_path, help="the plan file's robot description (robots/NAME.toml) or model")
+    p.add_argument("-o", "--output", type=_path, help="run directory for a plan file (default: runs/PLAN_NAME)")
+    p.add_argument("--force", action="store_true", help="replace an existing run directory (a plan file's)")
     p.add_argument("--controller", choices=CONTROLLERS, help="qp: whole-body QP; pd: planned torques + joint PD")
     p.add_argument("--timestep", type=_timestep, help="simulation step, s (default 0.001)")
     p.add_argument("--mu", type=_mu, help="floor friction (default: the planner's)")

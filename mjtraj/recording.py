@@ -1,8 +1,9 @@
 """The Rerun recording of a run: RUN_DIR/recording.rrd, written headless from the run's files.
 
-It is built from what the run directory holds (task.toml for the model, trajectory.npz,
-simulation.npz, report.json, report.md), so ``mjtraj validate`` can write it again. Time is on
-the ``time`` timeline in seconds; the optimizer's iterations on the ``iteration`` timeline.
+It is built from what the run directory holds (the model from task.toml, or from the robot
+description that the report of a plan file's validation names; trajectory.npz, simulation.npz,
+report.json, report.md), so ``mjtraj validate`` can write it again. Time is on the ``time``
+timeline in seconds; the optimizer's iterations on the ``iteration`` timeline.
 
     world/floor, world/planned/<geom> (ghost), world/simulated/<geom> (solid)
     world/forces/planned/<point>, world/forces/simulated/<point>   arrows, 1 mm per N
@@ -21,6 +22,7 @@ the ``time`` timeline in seconds; the optimizer's iterations on the ``iteration`
 
 from __future__ import annotations
 
+import json
 import os
 import uuid
 from pathlib import Path
@@ -33,7 +35,7 @@ import rerun.blueprint as rrb
 from mjtraj import criteria
 from mjtraj.contact import GRAVITY
 from mjtraj.errors import MjtrajError
-from mjtraj.model import Robot
+from mjtraj.model import Robot, load_robot
 from mjtraj.optimize import task_robot
 from mjtraj.task import load_task
 
@@ -196,16 +198,28 @@ def blueprint(
     )
 
 
+def _named_robot(run_dir: Path):
+    """The run's name and robot: from its task.toml, or, for the validation of a plan file
+    (mjtraj.run.validate_plan_file), from the robot description its report names."""
+    if (run_dir / "task.toml").is_file():
+        task = load_task(run_dir / "task.toml")
+        return task.name, task_robot(task)
+    try:
+        plan = json.loads((run_dir / "report.json").read_text(encoding="utf-8"))["plan"]
+        return plan["name"], load_robot(plan["robot"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise MjtrajError(f"{run_dir} is not a run directory: task.toml is missing ({exc})") from None
+
+
 def write_recording(run_dir: Path, path: Path | None = None, stride: int = 1) -> Path:
     """Write the recording of a run directory (to RUN_DIR/recording.rrd unless ``path``), with
     every ``stride``-th simulated step."""
     run_dir = Path(run_dir)
     path = Path(path) if path is not None else run_dir / "recording.rrd"
-    for name in ("task.toml", "trajectory.npz", "report.json"):
+    for name in ("trajectory.npz", "report.json"):
         if not (run_dir / name).is_file():
             raise MjtrajError(f"{run_dir} is not a run directory: {name} is missing")
-    task = load_task(run_dir / "task.toml")
-    robot = task_robot(task)
+    name, robot = _named_robot(run_dir)
     m = robot.mj_model
     plan = _load(run_dir / "trajectory.npz")
     # planned in pinocchio's coordinates, drawn with MuJoCo's kinematics (free joints differ)
@@ -226,7 +240,7 @@ def write_recording(run_dir: Path, path: Path | None = None, stride: int = 1) ->
 
     tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
     # a new id per recording: two runs of one task opened together stay apart in the viewer
-    rec = rr.RecordingStream("mjtraj", recording_id=f"{task.name}-{uuid.uuid4().hex[:8]}")
+    rec = rr.RecordingStream("mjtraj", recording_id=f"{name}-{uuid.uuid4().hex[:8]}")
     try:
         layout = blueprint(
             joints, motors, bodies, sites + _others(sim, sites), steps, "contact_active" in plan, eye(m, plan["q"])

@@ -21,11 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
+from mjtraj.contact import GRAVITY
 from mjtraj.errors import MjtrajError
 from mjtraj.formulation.cycle import CycleFormulation
-from mjtraj.model import Robot
+from mjtraj.model import Robot, load_robot
 from mjtraj.native_output import NativeOutput
 from mjtraj.optimize import Optimization, build_phase, optimize, task_robot
+from mjtraj.plan_file import read_plan_file
 from mjtraj.recording import write_recording
 from mjtraj.rundir import MARKER, RunDirectory, RunLock, is_run_directory
 from mjtraj.sim.plan import Plan
@@ -428,10 +430,79 @@ def _write(task: Task, run: Optimization, rd: RunDirectory, native: NativeOutput
 _PLAN_KEYS = ("t", "q", "qd", "qdd", "u")
 
 
+def plan_markdown(name: str, summary: dict) -> str:
+    """report.md of a plan file's validation."""
+    p = summary["plan"]
+    lines = [
+        f"# {name}",
+        "",
+        f"Plan file `{p['file']}` for robot `{p['robot']}`: {p['samples']} samples over {p['duration']:.4g} s, "
+        f"contacts {p['contacts']}"
+        + ("" if p["accelerations"] else ", accelerations by central differences of the velocities")
+        + ".",
+        "",
+        f"Largest residual of the equations of motion (1) with the planned torques and contact forces: "
+        f"{p['dynamics_residual_max']:.3g} N or N·m ({p['dynamics_residual_relative']:.3g} of m g).",
+        "",
+    ]
+    return "\n".join(lines + validation_markdown(summary["validation"]))
+
+
+def validate_plan_file(plan_path: Path, robot_path: Path, out_dir: Path, force: bool = False, **overrides) -> dict:
+    """Track a plan file (mjtraj.plan_file) for a robot description in MuJoCo and write a run
+    directory as ``mjtraj run`` does (trajectory.npz, simulation.npz, report.json with a ``plan``
+    block in place of ``optimization``, report.md, the recording, model.xml); returns the report."""
+    plan_path, robot_path = Path(plan_path).resolve(), Path(robot_path).resolve()
+    robot = load_robot(robot_path)
+    plan = read_plan_file(plan_path, robot)  # a wrong field is its one-line error, before anything is written
+    name = plan_path.stem
+    spec = ValidationSpec()
+    with RunDirectory(out_dir, force, about=f"mjtraj validate of {plan_path}") as rd:
+        with NativeOutput(rd.path / NATIVE_OUTPUT) as native:
+            arrays = dict(plan.arrays)
+            weight = robot.total_mass * GRAVITY
+            summary = {
+                "plan": {
+                    "name": name,
+                    "file": str(plan_path),
+                    "robot": str(robot_path),
+                    **plan.source,
+                    "dynamics_residual_max": plan.dynamics_residual_max,
+                    "dynamics_residual_relative": plan.dynamics_residual_max / weight if robot.feet else None,
+                }
+            }
+            summary["validation"], result = validate_plan(robot, arrays, spec, **overrides)
+            summary["messages"] = native.counts()
+            tmp = rd.path
+            if robot.generated is not None:
+                (tmp / "model.xml").write_text(robot.generated.xml)
+            np.savez(tmp / "trajectory.npz", **arrays)
+            if result is not None:
+                np.savez(tmp / "simulation.npz", **simulation_arrays(result))
+            (tmp / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
+            (tmp / "report.md").write_text(plan_markdown(name, summary))
+            write_recording(tmp)
+            library = _library_messages(native, tmp, "the validation")
+            (tmp / "solver.log").write_text("\n".join(library) + "\n")
+            (tmp / NATIVE_OUTPUT).unlink()
+            rd.commit(name)
+    return summary
+
+
 def _read_run(run_dir: Path) -> tuple[Task, dict, dict[str, np.ndarray]]:
     """A run directory's task, report and plan, each checked: one line naming the file if not."""
     if not is_run_directory(run_dir):
         raise MjtrajError(f"{run_dir} is not a run directory made by mjtraj run (it has no {MARKER} marker)")
+    if not (run_dir / "task.toml").is_file() and (run_dir / "report.json").is_file():
+        try:
+            source = json.loads((run_dir / "report.json").read_text(encoding="utf-8"))["plan"]["file"]
+        except (KeyError, TypeError, ValueError, OSError):
+            source = None
+        if source is not None:
+            raise MjtrajError(
+                f"{run_dir} holds the validation of the plan file {source}: validate that file again "
+                "(mjtraj validate PLAN --robot ROBOT -o DIR --force)"
+            )
     for name in ("task.toml", "trajectory.npz", "report.json"):
         if not (run_dir / name).is_file():
             raise MjtrajError(f"{run_dir} is not a complete run directory: {name} is missing")

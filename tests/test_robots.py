@@ -405,8 +405,8 @@ def test_a_planar_biped_of_its_own_walks_from_a_description_alone(tmp_path):
             marks=pytest.mark.xfail(
                 strict=True,
                 reason="converges and certifies, energy within 2 % in MuJoCo, but the double supports' CoP "
-                "error is 3.5-5.5 cm at a barely loaded foot (bound 3 cm) and the swing foot touches for "
-                "20.5 ms (bound 20 ms)",
+                "error is 3.6-5.5 cm (bound 3 cm) where a foot's load changes fast: the QP controller holds "
+                "the stance feet rigidly, so the simulated load split lags the plan's (docs/robots.md)",
             ),
         ),
     ],
