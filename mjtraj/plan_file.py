@@ -6,7 +6,8 @@ A plan file is a NumPy ``.npz`` archive (docs/validation.md, "Plan files"). Its 
   then its quaternion x y z w); ``qd`` (S, nv), a free joint's linear velocity in the base frame;
   ``qdd`` (S, nv), optional (central differences of ``qd`` where it is missing); ``u`` (S, nu)
   joint torques, N·m;
-- ``joint_names`` (J,): the joints q covers, in its order, which must be the robot's;
+- ``joint_names`` (J,): the joints q covers, in its order, which must be the robot's (a floating
+  base's joint may have another name: each tool names it its own way);
   ``actuated_joints`` (nu,): the joint of each column of ``u``, the robot's actuated joints in
   any order;
 - the contacts, either per foot: ``feet`` (F,) the feet's frames (the description's
@@ -121,6 +122,13 @@ def check_plan(raw: dict, robot: Robot, where: str = "plan") -> PlanFile:
         raise PlanFileError(f"{where}: t is not increasing (t[{i}] = {t[i]:.6g}, t[{i + 1}] = {t[i + 1]:.6g})")
     joints = _names(_field(raw, "joint_names", where, (None,), "str"))
     expected = list(model.names[1:])
+    if (
+        robot.free_joints
+        and robot.free_joints[0] == (0, 0)
+        and joints[:1] != expected[:1]
+        and len(joints) == len(expected)
+    ):
+        joints = expected[:1] + joints[1:]  # a floating base's joint has a name of each tool's choosing
     if joints != expected:
         extra = [j for j in joints if j not in expected]
         missing = [j for j in expected if j not in joints]

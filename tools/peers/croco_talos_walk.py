@@ -9,46 +9,18 @@ Joule-like sum(tau^2) dt of the plan, so it can be set beside mjtraj's humanoid 
 import json
 import sys
 import time
+from pathlib import Path
 
 import crocoddyl
 import numpy as np
-
-try:
-    import example_robot_data
-except Exception:  # noqa: BLE001
-    example_robot_data = None
-import pinocchio
 from crocoddyl.utils.biped import SimpleBipedGaitProblem
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from croco_talos_walk_model import talos_legs  # noqa: E402
 
 args = [float(a) for a in sys.argv[1:]]
 step, height, dt, knots, support, steps = (args + [0.2, 0.04, 0.03, 25, 5, 2][len(args) :])[:6]
 knots, support, steps = int(knots), int(support), int(steps)
-
-
-def talos_legs():
-    """example-robot-data's talos_legs; built from its files where the loaders do not import."""
-    try:
-        return example_robot_data.load("talos_legs").model
-    except Exception:  # noqa: BLE001
-        import glob
-        import os
-        import sys as _sys
-
-        found = glob.glob(f"{_sys.prefix}/lib/python3*/site-packages/cmeel.prefix/share/example-robot-data/robots")
-        root = os.environ.get("ERD_ROBOTS") or found[0]  # .../share/example-robot-data/robots
-        full = pinocchio.buildModelFromUrdf(
-            f"{root}/talos_data/robots/talos_reduced.urdf", pinocchio.JointModelFreeFlyer()
-        )
-        pinocchio.loadReferenceConfigurations(full, f"{root}/talos_data/srdf/talos.srdf", False)
-        keep = {f"leg_{s}_{i}_joint" for s in ("left", "right") for i in range(1, 7)}
-        lock = [j for j in range(2, full.njoints) if full.names[j] not in keep]
-        q = full.referenceConfigurations["half_sitting"]
-        m = pinocchio.buildReducedModel(full, lock, q)
-        m.referenceConfigurations["half_sitting"] = pinocchio.neutral(m)
-        ids = [full.idx_qs[full.getJointId(n)] for n in sorted(keep, key=full.getJointId)]
-        m.referenceConfigurations["half_sitting"][:7] = q[:7]
-        m.referenceConfigurations["half_sitting"][7:] = q[ids]
-        return m
 
 
 model = talos_legs()
