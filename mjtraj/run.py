@@ -278,14 +278,16 @@ def validation_markdown(v: dict) -> list[str]:
             "Per phase, planned vs simulated:",
             "",
             "| phase | from | to | energy planned / simulated | force RMS error (m g) "
-            "| friction usage planned / simulated | CoP error | slip | tracking RMS |",
+            "| friction usage planned / simulated: per point, per foot | CoP error | slip | tracking RMS |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for s in v["segments"]:
             lines.append(
                 f"| {s['kind']} | {s['start']:.3f} s | {s['end']:.3f} s | {_format(s['energy_planned'])} / "
                 f"{_format(s['energy_simulated'])} J | {_format(s['contact_force_rms_error'])} | "
-                f"{_format(s['friction_usage_max_planned'])} / {_format(s['friction_usage_max_simulated'])} | "
+                f"{_format(s['friction_usage_max_planned'])} / {_format(s['friction_usage_max_simulated'])}, "
+                f"{_format(s['foot_friction_usage_max_planned'])} / "
+                f"{_format(s['foot_friction_usage_max_simulated'])} | "
                 f"{_format(s['cop_error_max'])} m | {_format(s['slip_max'])} m | {_format(s['tracking_rms'])} rad |"
             )
         lines.append("")

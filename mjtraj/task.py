@@ -231,6 +231,8 @@ class ValidationSpec:
     contact_force_rms_error: Bound = 0.05  # of m g
     friction_usage_max_planned: Bound = 1.0
     friction_usage_max_simulated: Bound = 1.0
+    foot_friction_usage_max_planned: Bound = 1.0  # on each foot's net force
+    foot_friction_usage_max_simulated: Bound = 1.0
     cop_error_max: Bound = 0.03  # m
     slip_max: Bound = 0.002  # m
     unplanned_liftoff_time: Bound = 0.01  # s

@@ -207,3 +207,29 @@ def test_plan_file_arguments(tmp_path, humanoid, capsys):
     (tmp_path / "junk.npz").write_text("not an archive")
     assert main(["validate", str(tmp_path / "junk.npz"), "--robot", str(ROBOT), "-o", str(tmp_path / "r")]) == 2
     assert "not a NumPy .npz archive" in capsys.readouterr().err
+
+
+def test_friction_usage_per_foot_beside_per_point(tmp_path, humanoid):
+    """A lightly loaded corner on its friction cone reads 1.0 per point, while its foot, whose net
+    force is nearly vertical, reads what it is far from sliding."""
+    path = tmp_path / "squat.npz"
+    np.savez(path, **squat_plan(humanoid, seconds=1.0, samples=101))
+    assert main(["validate", str(path), "--robot", str(ROBOT), "-o", str(tmp_path / "a")]) == 0
+    with np.load(tmp_path / "a" / "trajectory.npz") as data:
+        plan = {k: data[k] for k in data.files}
+    forces = plan["contact_forces"].copy()
+    mu = float(plan["mu"])
+    # the first corner pushes sideways at μ f_n, the next one of its foot takes it back: the foot's
+    # net force is unchanged
+    side = mu * forces[:, 0, 2]
+    forces[:, 0, 1] += side
+    forces[:, 1, 1] -= side
+    plan["contact_forces"] = forces
+    spoiled = tmp_path / "corner.npz"
+    np.savez(spoiled, **plan)
+    main(["validate", str(spoiled), "--robot", str(ROBOT), "-o", str(tmp_path / "b")])
+    before = json.loads((tmp_path / "a" / "report.json").read_text())["validation"]
+    v = json.loads((tmp_path / "b" / "report.json").read_text())["validation"]
+    assert before["friction_usage_max_planned"] < 0.2 and v["friction_usage_max_planned"] > 0.99
+    assert v["foot_friction_usage_max_planned"] == pytest.approx(before["foot_friction_usage_max_planned"], rel=1e-9)
+    assert v["foot_friction_usage_max_planned"] < 0.1 and v["foot_friction_usage_max_simulated"] < 0.1

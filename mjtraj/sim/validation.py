@@ -8,6 +8,9 @@ only shows whether the robot stays put, and counts for tracking, slip and contac
 - ``friction_usage_max_planned`` / ``_simulated``: max ‖f_t‖ / (μ f_n) at the contact points
   (heel, toe) that carry more than 1 % of m g; μ is the planner's in both, so a simulation that
   leans on more friction than the plan allowed shows usage above 1;
+- ``foot_friction_usage_max_planned`` / ``_simulated``: the same on each stance foot's net force,
+  where it carries more than 1 % of m g: how near the foot as a whole is to sliding (a lightly
+  loaded corner may sit on its cone, usage 1, while the foot is far from it);
 - ``cop_error_max`` (m): centre of pressure of each planned stance foot (in the plan's contact
   state at the step, the one the controller follows), simulated vs planned, where both carry
   more than 1 % of m g;
@@ -155,6 +158,8 @@ def metrics(robot: Robot, plan: Plan, sim: SimResult) -> dict:
         "contact_force_rms_error",
         "friction_usage_max_planned",
         "friction_usage_max_simulated",
+        "foot_friction_usage_max_planned",
+        "foot_friction_usage_max_simulated",
         "cop_error_max",
         "slip_max",
         "unplanned_liftoff_time",
@@ -196,6 +201,26 @@ def metrics(robot: Robot, plan: Plan, sim: SimResult) -> dict:
     planned_on = np.zeros((len(t), len(body_ids)), dtype=bool)
     for i, sb in enumerate(site_body):
         planned_on[:, body_ids.index(sb)] |= on[:, i]
+
+    # per stance foot, on its net force: how a flat foot slides (a corner that carries little may
+    # sit on its cone while the foot as a whole is far from sliding); a swing foot that brushes the
+    # floor is unplanned contact, not a stance foot's friction
+    def foot_usage(force: np.ndarray, on: np.ndarray):
+        fz, ft = force[..., 2], np.linalg.norm(force[..., :2], axis=-1)
+        foot_loaded = on & (fz > loaded)
+        return float(np.max(ft[foot_loaded] / (mu * fz[foot_loaded]))) if foot_loaded.any() else None
+
+    stance_cols = [j for j, b in enumerate(body_ids) if b in stance]
+    planned_on_samples = np.zeros((len(plan.t), len(body_ids)), dtype=bool)
+    on_samples = plan.active if plan.active is not None else np.ones((len(plan.t), len(plan.sites)), dtype=bool)
+    for i, sb in enumerate(site_body):
+        planned_on_samples[:, body_ids.index(sb)] |= on_samples[:, i]
+    out["foot_friction_usage_max_planned"] = foot_usage(
+        per_body_plan[:, stance_cols], planned_on_samples[:, stance_cols]
+    )
+    out["foot_friction_usage_max_simulated"] = (
+        foot_usage(sim.force[:, stance_cols], (planned_on & span[:, None])[:, stance_cols]) or 0.0
+    )
     # moment and force interpolated apart: a foot loaded at a switch has no CoP before it
     cop_plan_t = plan.at(t, moment_plan) / np.maximum(f_plan_t[:, :, 2], 1e-12)
     cop_errors = [
@@ -234,6 +259,8 @@ SEGMENT_KEYS = (
     "contact_force_rms_error",
     "friction_usage_max_planned",
     "friction_usage_max_simulated",
+    "foot_friction_usage_max_planned",
+    "foot_friction_usage_max_simulated",
     "cop_error_max",
     "slip_max",
     "tracking_rms",
