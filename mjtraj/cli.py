@@ -275,11 +275,22 @@ def _validation_line(v: dict) -> str:
     return f"  validation ({v['controller']}, {v['realtime_factor']:.0f}x real time): {verdict}; " + ", ".join(parts)
 
 
+def _robustness_line(r: dict) -> str:
+    failed = ", ".join(f"{k} {n}" for k, n in r["failures_by_metric"].items())
+    return (
+        f"  Monte Carlo: {r['passed']} of {r['trials']} trials passed ({r['pass_rate']:.0%}, seed {r['seed']})"
+        + (f"; failed bounds: {failed}" if failed else "")
+        + f"; worst trial {r['worst_trial']}"
+    )
+
+
 def cmd_validate(args) -> int:
-    from mjtraj.run import validate_plan_file, validate_run
+    from mjtraj.run import validate_plan_file, validate_robustness, validate_run
 
     target = Path(args.target)
     overrides = dict(controller=args.controller, timestep=args.timestep, mu=args.mu, hold=args.hold)
+    if args.seed is not None and not args.trials:
+        raise MjtrajError("--seed is for Monte Carlo validation: give --trials N too")
     if target.is_file():  # a plan file
         if args.robot is None:
             raise MjtrajError(f"{target} is a plan file: name its robot description with --robot robots/NAME.toml")
@@ -289,15 +300,25 @@ def cmd_validate(args) -> int:
         report = validate_plan_file(target, Path(args.robot), out, args.force, **overrides)
         print(f"{target} -> {out}: plan of {report['plan']['samples']} samples, {report['plan']['contacts']}")
         print(_validation_line(report["validation"]))
-        return 0 if report["validation"]["passed"] else 1
-    if args.robot is not None or args.output is not None:
-        raise MjtrajError(f"--robot and -o are for a plan file; {target} is not a file")
-    run_dir = target
-    if not run_dir.is_dir():
-        raise MjtrajError(f"run directory or plan file {run_dir} does not exist")
-    report = validate_run(run_dir, **overrides)
-    print(f"{run_dir}:")
-    print(_validation_line(report["validation"]))
+        run_dir = out
+    else:
+        if args.robot is not None or args.output is not None:
+            raise MjtrajError(f"--robot and -o are for a plan file; {target} is not a file")
+        run_dir = target
+        if not run_dir.is_dir():
+            raise MjtrajError(f"run directory or plan file {run_dir} does not exist")
+        if args.trials:
+            report = None
+        else:
+            report = validate_run(run_dir, **overrides)
+            print(f"{run_dir}:")
+            print(_validation_line(report["validation"]))
+    if args.trials:
+        report = validate_robustness(run_dir, args.trials, args.seed or 0, args.jobs, **overrides)
+        if not target.is_file():
+            print(f"{run_dir}:")
+        print(_robustness_line(report["robustness"]))
+        return 0 if report["robustness"]["pass_rate"] >= report["robustness"]["required_pass_rate"] else 1
     return 0 if report["validation"]["passed"] else 1
 
 
@@ -333,6 +354,8 @@ _jobs = _number(int, 1, False, 256)
 _timestep = _number(float, 0, True, 0.1)
 _mu = _number(float, 0, True, 10.0)
 _hold = _number(float, 0, False, 3600.0)
+_count = _number(int, 1, False, 100000)
+_seed = _number(int, 0, False, 2**63 - 1)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -422,6 +445,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", type=_path, help="the plan file's robot description (robots/NAME.toml) or model")
     p.add_argument("-o", "--output", type=_path, help="run directory for a plan file (default: runs/PLAN_NAME)")
     p.add_argument("--force", action="store_true", help="replace an existing run directory (a plan file's)")
+    p.add_argument(
+        "--trials",
+        type=_count,
+        help="Monte Carlo validation: N trials in perturbed worlds (the task's [robustness]); exit 0 if the "
+        "pass rate reaches its required_pass_rate",
+    )
+    p.add_argument("--seed", type=_seed, help="the trials' seed (default 0): the same seed, the same trials")
+    p.add_argument("-j", "--jobs", type=_jobs, default=1, help="trials run at once, one process each")
     p.add_argument("--controller", choices=CONTROLLERS, help="qp: whole-body QP; pd: planned torques + joint PD")
     p.add_argument("--timestep", type=_timestep, help="simulation step, s (default 0.001)")
     p.add_argument("--mu", type=_mu, help="floor friction (default: the planner's)")

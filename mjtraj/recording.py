@@ -211,9 +211,12 @@ def _named_robot(run_dir: Path):
         raise MjtrajError(f"{run_dir} is not a run directory: task.toml is missing ({exc})") from None
 
 
-def write_recording(run_dir: Path, path: Path | None = None, stride: int = 1) -> Path:
+def write_recording(
+    run_dir: Path, path: Path | None = None, stride: int = 1, simulation: str = "simulation.npz"
+) -> Path:
     """Write the recording of a run directory (to RUN_DIR/recording.rrd unless ``path``), with
-    every ``stride``-th simulated step."""
+    every ``stride``-th simulated step of ``simulation`` (the worst Monte Carlo trial's:
+    robustness_worst.npz)."""
     run_dir = Path(run_dir)
     path = Path(path) if path is not None else run_dir / "recording.rrd"
     for name in ("trajectory.npz", "report.json"):
@@ -226,7 +229,7 @@ def write_recording(run_dir: Path, path: Path | None = None, stride: int = 1) ->
     plan["q"], plan["qd"] = robot.to_mujoco(plan["q"], plan["qd"])
     if "step_end_q" in plan:
         plan["step_end_q"] = robot.to_mujoco(plan["step_end_q"])
-    sim = _load(run_dir / "simulation.npz") if (run_dir / "simulation.npz").is_file() else None
+    sim = _load(run_dir / simulation) if (run_dir / simulation).is_file() else None
     report_md = (run_dir / "report.md").read_text() if (run_dir / "report.md").is_file() else ""
     mu = float(plan["mu"]) if "mu" in plan else None
     weight = robot.total_mass * GRAVITY

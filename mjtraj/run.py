@@ -31,7 +31,7 @@ from mjtraj.plan_file import read_plan_file
 from mjtraj.recording import write_recording
 from mjtraj.rundir import MARKER, RunDirectory, RunLock, is_run_directory
 from mjtraj.sim.plan import Plan
-from mjtraj.sim.simulation import SimOptions
+from mjtraj.sim.simulation import SimOptions, SimResult
 from mjtraj.sim.validation import Validation, segment_metrics, validate, walk_metrics
 from mjtraj.task import Task, ValidationSpec, load_task
 
@@ -64,7 +64,7 @@ def resolved_toml(task: Task) -> str:
             items = dataclasses.asdict(value).items()
             if field.name == "discretization" and task.walk is not None:  # a walk's come from [walk]
                 items = [(k, v) for k, v in items if k == "samples_per_phase"]
-            lines += [f"{k} = {_toml_value(v)}" for k, v in items]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in items if v is not None]  # None: not given
     return "\n".join(lines) + "\n"
 
 
@@ -187,6 +187,8 @@ def report_markdown(task: Task, summary: dict) -> str:
         lines += walk_markdown(o["walk"])
     if "validation" in summary:
         lines += validation_markdown(summary["validation"])
+    if "robustness" in summary:
+        lines += robustness_markdown(summary["robustness"])
     return "\n".join(lines)
 
 
@@ -329,10 +331,9 @@ def validate_plan(robot: Robot, arrays: dict, spec: ValidationSpec, **overrides)
     return block, result
 
 
-def simulation_arrays(result: Validation) -> dict[str, np.ndarray]:
+def simulation_arrays(sim: SimResult) -> dict[str, np.ndarray]:
     """What MuJoCo did, per step: t, q, qd, u (applied), clipped, per body and per contact point
     the world force on the robot, each body's centre of pressure, the planned sites' positions."""
-    sim = result.sim
     return {
         "t": sim.t,
         "q": sim.q,
@@ -417,7 +418,7 @@ def _write(task: Task, run: Optimization, rd: RunDirectory, native: NativeOutput
         (tmp / "model.xml").write_text(robot.generated.xml)
     np.savez(tmp / "trajectory.npz", **arrays)
     if result is not None:
-        np.savez(tmp / "simulation.npz", **simulation_arrays(result))
+        np.savez(tmp / "simulation.npz", **simulation_arrays(result.sim))
     (tmp / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
     (tmp / "report.md").write_text(report_markdown(task, summary))
     if task.recording.enabled:
@@ -447,7 +448,10 @@ def plan_markdown(name: str, summary: dict) -> str:
         f"{p['dynamics_residual_max']:.3g} N or N·m ({p['dynamics_residual_relative']:.3g} of m g).",
         "",
     ]
-    return "\n".join(lines + validation_markdown(summary["validation"]))
+    lines += validation_markdown(summary["validation"])
+    if "robustness" in summary:
+        lines += robustness_markdown(summary["robustness"])
+    return "\n".join(lines)
 
 
 def validate_plan_file(plan_path: Path, robot_path: Path, out_dir: Path, force: bool = False, **overrides) -> dict:
@@ -480,7 +484,7 @@ def validate_plan_file(plan_path: Path, robot_path: Path, out_dir: Path, force: 
                 (tmp / "model.xml").write_text(robot.generated.xml)
             np.savez(tmp / "trajectory.npz", **arrays)
             if result is not None:
-                np.savez(tmp / "simulation.npz", **simulation_arrays(result))
+                np.savez(tmp / "simulation.npz", **simulation_arrays(result.sim))
             (tmp / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
             (tmp / "report.md").write_text(plan_markdown(name, summary))
             write_recording(tmp)
@@ -489,6 +493,108 @@ def validate_plan_file(plan_path: Path, robot_path: Path, out_dir: Path, force: 
             (tmp / NATIVE_OUTPUT).unlink()
             rd.commit(name)
     return summary
+
+
+def robustness_markdown(r: dict) -> list[str]:
+    """report.md's Monte Carlo section."""
+    lines = [
+        "## Monte Carlo validation",
+        "",
+        f"{r['trials']} trials (seed {r['seed']}): **{r['passed']} passed ({r['pass_rate']:.0%})**. Each draws "
+        + ", ".join(f"{k} {v:g}" for k, v in r["ranges"].items())
+        + " ([robustness] of docs/validation.md); a trial passes within "
+        + ", ".join(f"{k} {v:g}" for k, v in r["thresholds"].items())
+        + ".",
+        "",
+    ]
+    if r["failures_by_metric"]:
+        lines += ["Failed trials per bound: " + ", ".join(f"{k} {n}" for k, n in r["failures_by_metric"].items()), ""]
+    lines += ["| metric | median | 95th percentile | worst |", "|---|---|---|---|"]
+    for key, stats in r["metrics"].items():
+        lines.append(f"| {key} | {stats['median']:.3g} | {stats['p95']:.3g} | {stats['worst']:.3g} |")
+    lines += [
+        "",
+        f"The worst trial, {r['worst_trial']}"
+        + (f" (failed: {', '.join(r['worst_failed'])})" if r["worst_failed"] else "")
+        + ", is in robustness_worst.npz and robustness_worst.rrd.",
+        "",
+    ]
+    return lines
+
+
+def validate_robustness(run_dir: Path, trials: int, seed: int = 0, jobs: int = 1, **overrides) -> dict:
+    """Monte Carlo validation of a run directory's plan (mjtraj.sim.robustness): ``trials`` trials
+    of ``seed`` in worlds drawn from its task's [robustness] section (a plan file's: the defaults),
+    on the simulation its [validation] section and ``overrides`` set. Adds the ``robustness`` block
+    to report.json and report.md, and writes robustness.json (every trial: what it drew, its
+    metrics, the bounds it failed), robustness_worst.npz and robustness_worst.rrd (the worst
+    trial's simulation and recording), each beside its target before it replaces it."""
+    from mjtraj.sim.robustness import monte_carlo
+
+    run_dir = Path(run_dir)
+    robot, summary, arrays, validation, robustness, stride, markdown = _run_parts(run_dir)
+    options, _ = sim_options(validation, **overrides)
+    plan = Plan.from_arrays(arrays)
+    with RunLock(run_dir):
+        capture = run_dir / f"{NATIVE_OUTPUT}.partial-{os.getpid()}"
+        written = []
+        try:
+            with NativeOutput(capture):
+                block, results, worst = monte_carlo(robot, plan, options, robustness, trials, seed, jobs)
+            summary["robustness"] = block
+            files = {
+                "report.json": json.dumps(summary, indent=2) + "\n",
+                "report.md": markdown(summary),
+                "robustness.json": json.dumps(
+                    {"robustness": block, "trials": [dataclasses.asdict(r) for r in results]}, indent=1
+                )
+                + "\n",
+            }
+            if worst is not None:
+                path = run_dir / f".robustness_worst.npz.partial-{os.getpid()}.npz"
+                np.savez(path, **simulation_arrays(worst))
+                written.append((path, run_dir / "robustness_worst.npz"))
+            for name, text in files.items():
+                path = run_dir / f".{name}.partial-{os.getpid()}"
+                path.write_text(text)
+                written.append((path, run_dir / name))
+        except BaseException:
+            for path, _ in written:
+                path.unlink(missing_ok=True)
+            raise
+        finally:
+            capture.unlink(missing_ok=True)
+        for path, target in written:
+            os.replace(path, target)
+        if worst is not None:
+            write_recording(run_dir, run_dir / "robustness_worst.rrd", stride=stride, simulation="robustness_worst.npz")
+    return summary
+
+
+def _run_parts(run_dir: Path):
+    """What Monte Carlo validation needs of a run directory, a task's or a plan file's: robot,
+    report, plan arrays, validation and robustness sections, recording stride, and how its
+    report.md is written without the Monte Carlo section."""
+    from mjtraj.task import RobustnessSpec
+
+    if is_run_directory(run_dir) and not (run_dir / "task.toml").is_file():  # a plan file's validation
+        summary = json.loads((run_dir / "report.json").read_text(encoding="utf-8"))
+        robot = load_robot(summary["plan"]["robot"])
+        with np.load(run_dir / "trajectory.npz", allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        name = summary["plan"]["name"]
+        return robot, summary, arrays, ValidationSpec(), RobustnessSpec(), 1, lambda s: plan_markdown(name, s)
+    task, summary, arrays = _read_run(run_dir)
+    robot = task_robot(task)
+    return (
+        robot,
+        summary,
+        arrays,
+        task.validation,
+        task.robustness,
+        task.recording.stride,
+        lambda s: report_markdown(task, s),
+    )
 
 
 def _read_run(run_dir: Path) -> tuple[Task, dict, dict[str, np.ndarray]]:
@@ -557,7 +663,7 @@ def validate_run(run_dir: Path, **overrides) -> dict:
             }
             if result is not None:
                 path = run_dir / f".simulation.npz.partial-{os.getpid()}.npz"
-                np.savez(path, **simulation_arrays(result))
+                np.savez(path, **simulation_arrays(result.sim))
                 written.append((path, run_dir / "simulation.npz"))
             for name, text in files.items():
                 path = run_dir / f".{name}.partial-{os.getpid()}"

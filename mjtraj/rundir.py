@@ -42,6 +42,9 @@ RUN_FILES = frozenset(
         "solver.log",
         "MUJOCO_LOG.TXT",
         "model.xml",
+        "robustness.json",
+        "robustness_worst.npz",
+        "robustness_worst.rrd",
     }
 )
 NAME_PATTERN = r"[^\W_][\w.+-]*"  # a letter or digit, then letters, digits, _ . + -

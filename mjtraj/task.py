@@ -250,6 +250,57 @@ class ValidationSpec:
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in options}
 
 
+ROBUSTNESS_BOUNDS = (
+    "slip_max",
+    "unplanned_liftoff_time",
+    "unplanned_contact_time",
+    "base_position_error_max",
+    "base_orientation_error_max",
+    "torque_saturation_fraction",
+)
+
+
+@checked(frozen=True, config=_CONFIG)
+class RobustnessSpec:
+    """Monte Carlo validation (``mjtraj validate RUN --trials N``, mjtraj.sim.robustness): what each
+    trial draws, and the bounds a trial must meet to pass. The nominal validation's other metrics
+    (force, CoP and energy agreement) are reported per trial, not judged: a heavier robot on
+    another floor is not expected to load its feet as planned, only to walk the plan without
+    slipping, falling or losing a foot."""
+
+    mass: _number(0, 0.5, doc="each body's mass and inertia scaled by 1 + U(-mass, mass)") = 0.05
+    mu: _number(0, 0.9, doc="the floor's μ: the planner's × (1 + U(-mu, mu))") = 0.1
+    floor_height: _number(0, 0.05, unit=" m", doc="the floor raised by U(-floor_height, floor_height), m") = 0.005
+    delay: _number(0, 0.05, unit=" s", doc="the motors act U(0, delay) s late (whole steps)") = 0.002
+    torque_noise: _number(0, 0.5, doc="Gaussian torque noise per step, std as a fraction of u_max") = 0.01
+    encoder_noise: _number(0, 0.1, unit=" rad", doc="Gaussian noise on the joint angles the controller reads, std") = (
+        5e-4
+    )
+    velocity_noise: _number(0, 10.0, unit=" rad/s", doc="Gaussian noise on the joint speeds it reads, std") = 0.02
+    push: _number(0, 2.0, doc="a horizontal push on the base in single support, of m g, random direction") = 0.05
+    push_duration: _number(0, 1.0, unit=" s", doc="s, from the middle of the first single support") = 0.1
+    required_pass_rate: _number(0, 1.0, doc="share of trials that must pass (the exit code of mjtraj validate)") = 0.95
+    slip_max: Bound = 0.005  # m
+    unplanned_liftoff_time: Bound = 0.02  # s
+    # a swing foot that lands a few ms early on a floor raised by some mm is what an open-loop
+    # timing does, not a failure: reported, judged only if a bound is given
+    unplanned_contact_time: Bound | None = None  # s
+    base_position_error_max: Bound = 0.05  # m
+    base_orientation_error_max: Bound = 0.1  # rad
+    torque_saturation_fraction: Bound = 0.05
+
+    @property
+    def thresholds(self) -> dict[str, float]:
+        """Metric name → the bound a trial must meet (the bounds given)."""
+        return {name: getattr(self, name) for name in ROBUSTNESS_BOUNDS if getattr(self, name) is not None}
+
+    @property
+    def ranges(self) -> dict[str, float]:
+        """What the trials draw: key → range (docstring of each field)."""
+        skip = (*ROBUSTNESS_BOUNDS, "required_pass_rate")
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
+
+
 @checked(frozen=True, config=_CONFIG)
 class RecordingSpec:
     """The Rerun recording of a run (recording.rrd)."""
@@ -279,6 +330,7 @@ class Task:
     optimization: OptimizationSpec
     validation: ValidationSpec = ValidationSpec()
     recording: RecordingSpec = RecordingSpec()
+    robustness: RobustnessSpec = RobustnessSpec()
     description: str = ""  # one line, shown by mjtraj list
     path: LinePathSpec | None = None
     contacts: ContactSpec | None = None
@@ -318,6 +370,7 @@ COMMON_SECTIONS = {
     "optimization": OptimizationSpec,
     "validation": ValidationSpec,
     "recording": RecordingSpec,
+    "robustness": RobustnessSpec,
 }
 # what a list of choices is called in an error message
 _CHOICES = {"formulation": "formulations", "solver": "solvers", "controller": "controllers", "kind": "criteria"}
@@ -549,6 +602,7 @@ def task_from_text(text: str, path: Path) -> Task:
         common["optimization"],
         val,
         common["recording"],
+        common["robustness"],
         head.description,
         **specs,
     )

@@ -64,6 +64,29 @@ class SimOptions:
 
 
 @dataclass(frozen=True)
+class Perturbation:
+    """What differs from the plan's world in one Monte Carlo trial (mjtraj.sim.robustness): each
+    body's mass and inertia scaled by ``mass_scale`` (nbody,), the floor ``floor_height`` m higher,
+    its Coulomb μ ``floor_mu``, the motors acting ``delay_steps`` steps late with Gaussian torque
+    noise of std ``torque_noise`` (nu,) N·m, the controller reading the joints with Gaussian noise
+    of std ``encoder_noise`` rad and their speeds with ``velocity_noise`` rad/s (the floating base
+    as it is: its estimate is not modelled), and a horizontal ``push`` force (N, world) on the base
+    body from ``push_start`` for ``push_duration`` s. ``seed`` draws the noise."""
+
+    mass_scale: np.ndarray
+    floor_height: float
+    floor_mu: float
+    delay_steps: int
+    torque_noise: np.ndarray
+    encoder_noise: float
+    velocity_noise: float
+    push: np.ndarray
+    push_start: float
+    push_duration: float
+    seed: int
+
+
+@dataclass(frozen=True)
 class SimResult:
     """Simulated samples at every step k (time t_k, before the step).
 
@@ -210,6 +233,49 @@ def preload(m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, iterations: int = 3
     return float(np.max(np.abs(d.qpos - start)))
 
 
+def _perturb_model(m: mujoco.MjModel, p: Perturbation) -> None:
+    """Masses and inertias scaled, the floor (the world's colliding geoms) raised."""
+    m.body_mass[:] *= p.mass_scale
+    m.body_inertia[:] *= p.mass_scale[:, None]
+    floor = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0 and (m.geom_contype[g] or m.geom_conaffinity[g])]
+    m.geom_pos[floor, 2] += p.floor_height
+
+
+class _Disturbance:
+    """A trial's disturbances in the loop: the controller reads noisy joints, its torques act late
+    and noisy, and the base is pushed."""
+
+    def __init__(self, m: mujoco.MjModel, p: Perturbation, times: np.ndarray):
+        rng = np.random.default_rng(p.seed)
+        joints = m.actuator_trnid[:, 0]  # the motors' joints: what the encoders read
+        self._qa, self._va = m.jnt_qposadr[joints], m.jnt_dofadr[joints]
+        T = len(times)
+        noisy = p.encoder_noise or p.velocity_noise
+        self._q_noise = rng.normal(0.0, p.encoder_noise, (T, len(joints))) if noisy else None
+        self._v_noise = rng.normal(0.0, p.velocity_noise, (T, len(joints))) if noisy else None
+        self._u_noise = rng.normal(0.0, 1.0, (T, m.nu)) * p.torque_noise
+        self._delay = p.delay_steps
+        self._sent = []  # the commands not yet applied
+        pushing = (times >= p.push_start) & (times < p.push_start + p.push_duration)
+        self._push = pushing
+        self._force = np.asarray(p.push, dtype=float)
+        self._base = int(m.jnt_bodyid[0]) if m.njnt else 0  # the root joint's body
+
+    def step(self, m: mujoco.MjModel, d: mujoco.MjData, k: int, controller) -> np.ndarray:
+        if self._q_noise is not None:
+            q, v = d.qpos.copy(), d.qvel.copy()
+            d.qpos[self._qa] += self._q_noise[k]
+            d.qvel[self._va] += self._v_noise[k]
+            command = np.array(controller(m, d, k))
+            d.qpos[:], d.qvel[:] = q, v
+        else:
+            command = np.array(controller(m, d, k))
+        self._sent.append(command)
+        applied = self._sent.pop(0) if len(self._sent) > self._delay else self._sent[0]
+        d.xfrc_applied[self._base, :3] = self._force if self._push[k] else 0.0
+        return applied + self._u_noise[k]
+
+
 def read_contacts(d: mujoco.MjData):
     """Geoms (n, 2), positions (n, 3), frames (n, 9) and forces in the contact frame (n, 3: normal,
     t1, t2) of the current contacts, as copies (the contact arrays are views that the next step
@@ -258,10 +324,17 @@ def _gather(records, T: int, body_ids: list[int], points: list[tuple[int, int]],
     return force, point_force, cop_x
 
 
-def simulate(robot: Robot, plan: Plan, options: SimOptions = SimOptions()) -> SimResult:
-    """Track ``plan`` with the controller ``options.controller``."""
+def simulate(
+    robot: Robot, plan: Plan, options: SimOptions = SimOptions(), perturbation: Perturbation | None = None
+) -> SimResult:
+    """Track ``plan`` with the controller ``options.controller``, in the plan's world or in the one
+    ``perturbation`` makes."""
     floor_mu = options.mu if options.mu is not None else plan.mu if plan.mu is not None else 1.0
+    if perturbation is not None:
+        floor_mu = perturbation.floor_mu
     m = contact_model(robot, floor_mu, options)
+    if perturbation is not None:
+        _perturb_model(m, perturbation)
     d = mujoco.MjData(m)
     if plan.q.shape[1] != m.nq or plan.v.shape[1] != m.nv:
         raise ModelError(f"the plan has {plan.q.shape[1]} coordinates, the model {robot.name} has {m.nq}")
@@ -288,13 +361,17 @@ def simulate(robot: Robot, plan: Plan, options: SimOptions = SimOptions()) -> Si
     jdot = np.zeros((16, 3, m.nv))  # add_velocity_product's work array
     records = []  # per step with contacts: (k, geoms, positions, frames, forces in the contact frame)
     # the loop does only what must happen per step; everything else is vectorized after it
+    disturb = None if perturbation is None else _Disturbance(m, perturbation, times)
     start = time.perf_counter()
     for k in range(T):
         mujoco.mj_step1(m, d)
         if options.velocity_product and d.ncon:
             jdot = add_velocity_product(m, d, jdot)
         out_q[k], out_v[k], out_sites[k] = d.qpos, d.qvel, d.site_xpos
-        d.ctrl[:] = out_u[k] = controller(m, d, k)  # MuJoCo clips it to ±u_max (contact_model)
+        if disturb is None:
+            d.ctrl[:] = out_u[k] = controller(m, d, k)  # MuJoCo clips it to ±u_max (contact_model)
+        else:
+            d.ctrl[:] = out_u[k] = disturb.step(m, d, k, controller)
         mujoco.mj_step2(m, d)
         if d.ncon:  # the contacts of the state at t_k, with the forces the step just solved for
             records.append((k, *read_contacts(d)))

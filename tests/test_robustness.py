@@ -1,0 +1,64 @@
+"""Monte Carlo validation: the same seed gives the same trials (in one process or two), and a plan
+spoiled on purpose fails more trials than the one it was made from."""
+
+import json
+
+import numpy as np
+
+from mjtraj.cli import main
+from tests.conftest import ROOT
+from tests.test_plan_file import ROBOT, humanoid, squat_plan  # noqa: F401 (the fixture)
+
+
+def _validated_squat(tmp_path, robot, name="squat") -> tuple:
+    path = tmp_path / f"{name}.npz"
+    np.savez(path, **squat_plan(robot, seconds=1.0, samples=101))
+    out = tmp_path / name
+    assert main(["validate", str(path), "--robot", str(ROBOT), "-o", str(out)]) == 0
+    return path, out
+
+
+def _trials(run_dir) -> list:
+    return json.loads((run_dir / "robustness.json").read_text())["trials"]
+
+
+def test_the_same_seed_gives_the_same_trials(tmp_path, humanoid):  # noqa: F811
+    _, run = _validated_squat(tmp_path, humanoid)
+    assert main(["validate", str(run), "--trials", "4", "--seed", "7"]) in (0, 1)
+    first = _trials(run)
+    assert main(["validate", str(run), "--trials", "4", "--seed", "7", "-j", "2"]) in (0, 1)
+    second = _trials(run)
+    assert [t["drawn"] for t in first] == [t["drawn"] for t in second]
+    assert [t["metrics"] for t in first] == [t["metrics"] for t in second]
+    assert main(["validate", str(run), "--trials", "4", "--seed", "8"]) in (0, 1)
+    assert [t["drawn"] for t in _trials(run)] != [t["drawn"] for t in first]
+    report = json.loads((run / "report.json").read_text())
+    r = report["robustness"]
+    assert r["trials"] == 4 and r["seed"] == 8 and 0 <= r["pass_rate"] <= 1
+    assert set(r["metrics"]["slip_max"]) == {"median", "p95", "worst"}
+    assert (run / "robustness_worst.npz").is_file() and (run / "robustness_worst.rrd").is_file()
+    assert "## Monte Carlo validation" in (run / "report.md").read_text()
+    # the trials differ from each other, and each one from the nominal world
+    masses = {t["drawn"]["total_mass_scale"] for t in first}
+    assert len(masses) == 4 and 1.0 not in masses
+
+
+def test_a_spoiled_plan_fails_more_trials(tmp_path, humanoid):  # noqa: F811
+    """Tracked by planned torques and joint PD (controller pd), the squat with its torques × 0.8
+    fails more of the same eight trials than the squat itself."""
+    plan = squat_plan(humanoid, seconds=1.0, samples=101)
+    good_path, bad_path = tmp_path / "squat.npz", tmp_path / "weak.npz"
+    np.savez(good_path, **plan)
+    np.savez(bad_path, **(plan | {"u": 0.8 * plan["u"]}))
+    for path in (good_path, bad_path):
+        out = tmp_path / path.stem
+        args = ["validate", str(path), "--robot", str(ROBOT), "-o", str(out), "--controller", "pd"]
+        main([*args, "--trials", "8", "--seed", "0", "-j", "2"])
+    good, bad = (json.loads((tmp_path / n / "report.json").read_text())["robustness"] for n in ("squat", "weak"))
+    assert good["passed"] == 8
+    assert bad["passed"] < good["passed"]
+
+
+def test_monte_carlo_arguments(tmp_path, capsys):
+    assert main(["validate", str(ROOT / "tasks"), "--seed", "3"]) == 2
+    assert "give --trials N too" in capsys.readouterr().err
