@@ -114,7 +114,7 @@ def validate(task: Task, result: Result, **overrides) -> dict:
     """Track the plan in MuJoCo and judge it: the ``validation`` block of report.json (``passed``,
     every metric of docs/validation.md, ``failed``). ``overrides``: controller ("qp" | "pd"),
     timestep (s), mu (the floor's μ), hold (s)."""
-    block, _ = validate_plan(result.optimization.formulation.robot, result.plan(), task.validation, **overrides)
+    block, _ = validate_plan(result.optimization.formulation.robot.nominal, result.plan(), task.validation, **overrides)
     return block
 
 

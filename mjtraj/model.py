@@ -70,6 +70,22 @@ class Robot:
     feet: dict | None = None
     legs: dict | None = None
     generated: object | None = None
+    full_motors: Motors | None = None  # the motors' own constants where ``motors`` are derated (derated)
+
+    def derated(self, margin: float) -> Robot:
+        """The robot as a planner with a torque margin sees it: u_max (1 - margin) in (25); the
+        simulation uses ``nominal``."""
+        if margin == 0.0:
+            return self
+        motors = dataclasses.replace(self.motors, torque_max=self.motors.torque_max * (1.0 - margin))
+        return dataclasses.replace(self, motors=motors, full_motors=self.nominal.motors)
+
+    @property
+    def nominal(self) -> Robot:
+        """The robot with its motors' own constants."""
+        return (
+            self if self.full_motors is None else dataclasses.replace(self, motors=self.full_motors, full_motors=None)
+        )
 
     @property
     def q_lower(self) -> np.ndarray:

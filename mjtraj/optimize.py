@@ -27,8 +27,8 @@ def build_phase(task: Task, robot: Robot):
         raise TaskError(f"{task.file}: {exc}") from None
 
 
-def _friction(task: Task, robot: Robot) -> float:
-    """The task's μ, or the model's numeric "friction" where the task gives none."""
+def floor_friction(task: Task, robot: Robot) -> float:
+    """The floor's μ: the task's, or the model's numeric "friction" where the task gives none."""
     if task.contacts.mu != -1.0:
         return task.contacts.mu
     try:
@@ -55,6 +55,7 @@ def _build_phase(task: Task, robot: Robot):
         elbow = 1 if spec.elbow == "positive" else -1
         return LinePath(robot, spec.site, spec.x, spec.z_start, spec.z_end, elbow=elbow, epsilon=spec.epsilon)
     c = task.contacts
+    robot = robot.derated(c.torque_margin)  # the planner's motors; validation uses robot.nominal
     if task.phase.startswith("humanoid_"):
         from mjtraj.phases.humanoid_double_support import HumanoidDoubleSupport
         from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport
@@ -64,7 +65,7 @@ def _build_phase(task: Task, robot: Robot):
                 f"task.model: a {task.phase} phase needs a robot description (robots/NAME.toml: base, feet, "
                 f"motors), not the model file {task.model.name}"
             )
-        mu = _friction(task, robot)
+        mu = floor_friction(task, robot) * (1.0 - c.friction_margin)
         if task.phase == "humanoid_walk":
             return _walk(task, robot, mu, HumanoidWalk)
         if task.phase == "humanoid_single_support":
@@ -95,7 +96,7 @@ def _build_phase(task: Task, robot: Robot):
             f"task.model: a {task.phase} phase needs the description of a planar robot (robots/NAME.toml: base "
             f"on a planar root, feet, motors), not {task.model.name}"
         )
-    mu = _friction(task, robot)
+    mu = floor_friction(task, robot) * (1.0 - c.friction_margin)
     if task.phase == "walk":
         return _walk(task, robot, mu, PlanarWalk)
     common = dict(robot=robot, mu=mu, f_min=c.f_min, epsilon=c.epsilon, start=task.pelvis.start, end=task.pelvis.end)

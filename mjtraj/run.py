@@ -26,7 +26,7 @@ from mjtraj.errors import MjtrajError
 from mjtraj.formulation.cycle import CycleFormulation
 from mjtraj.model import Robot, load_robot
 from mjtraj.native_output import NativeOutput
-from mjtraj.optimize import Optimization, build_phase, optimize, task_robot
+from mjtraj.optimize import Optimization, build_phase, floor_friction, optimize, task_robot
 from mjtraj.plan_file import read_plan_file
 from mjtraj.recording import write_recording
 from mjtraj.rundir import MARKER, RunDirectory, RunLock, is_run_directory
@@ -122,7 +122,10 @@ def plan_arrays(task: Task, run: Optimization) -> dict[str, np.ndarray]:
     periods = 1
     if task.walk is not None and task.walk.periodic:
         periods = task.walk.simulated_cycles * 2 // task.walk.steps
-    return trajectory_arrays(run, periods=periods)
+    arrays = trajectory_arrays(run, periods=periods)
+    if "mu" in arrays and task.contacts is not None:  # the floor's μ, not the planner's μ (1 - margin)
+        arrays["mu"] = np.array(floor_friction(task, run.formulation.robot))
+    return arrays
 
 
 def optimizer_arrays(run: Optimization, factor: int = 10) -> dict[str, np.ndarray]:
@@ -288,8 +291,8 @@ def validation_markdown(v: dict) -> list[str]:
                 f"| {s['kind']} | {s['start']:.3f} s | {s['end']:.3f} s | {_format(s['energy_planned'])} / "
                 f"{_format(s['energy_simulated'])} J | {_format(s['contact_force_rms_error'])} | "
                 f"{_format(s['friction_usage_max_planned'])} / {_format(s['friction_usage_max_simulated'])}, "
-                f"{_format(s['foot_friction_usage_max_planned'])} / "
-                f"{_format(s['foot_friction_usage_max_simulated'])} | "
+                f"{_format(s.get('foot_friction_usage_max_planned'))} / "
+                f"{_format(s.get('foot_friction_usage_max_simulated'))} | "
                 f"{_format(s['cop_error_max'])} m | {_format(s['slip_max'])} m | {_format(s['tracking_rms'])} rad |"
             )
         lines.append("")
@@ -304,13 +307,17 @@ def sim_options(spec: ValidationSpec, **overrides) -> tuple[SimOptions, Validati
     ), spec
 
 
-def validate_plan(robot: Robot, arrays: dict, spec: ValidationSpec, **overrides) -> tuple[dict, Validation | None]:
-    """The ``validation`` block for a plan (trajectory arrays), and the Validation behind it."""
+def validate_plan(
+    robot: Robot, arrays: dict, spec: ValidationSpec, unjudged: tuple[str, ...] = (), **overrides
+) -> tuple[dict, Validation | None]:
+    """The ``validation`` block for a plan (trajectory arrays), and the Validation behind it;
+    the metrics ``unjudged`` are reported without their bounds."""
     if not all(np.all(np.isfinite(arrays[k])) for k in ("q", "qd", "qdd", "u")):
         return {"passed": False, "error": "the plan is not finite (it leaves the inverse model's domain)"}, None
     options, spec = sim_options(spec, **overrides)
     plan = Plan.from_arrays(arrays)
-    result = validate(robot, plan, options, spec.thresholds)
+    thresholds = {k: v for k, v in spec.thresholds.items() if k not in unjudged}
+    result = validate(robot, plan, options, thresholds)
     floor_mu = options.mu if options.mu is not None else plan.mu
     block = result.summary()
     block = {
@@ -404,7 +411,7 @@ def _library_messages(native: NativeOutput, folder: Path, when: str) -> list[str
 def _write(task: Task, run: Optimization, rd: RunDirectory, native: NativeOutput, stage=None) -> dict:
     stage = stage or (lambda text: None)
     tmp = rd.path
-    robot = run.formulation.robot
+    robot = run.formulation.robot.nominal  # the motors' own limits (a torque margin derates the planner's)
     summary = {"task": task.name, "phase": task.phase, "optimization": run.summary()}
     summary["optimization"]["constraint_violation_by_kind"] = run.verification.constraint_violation_by_kind
     arrays = plan_arrays(task, run)
@@ -477,7 +484,10 @@ def validate_plan_file(plan_path: Path, robot_path: Path, out_dir: Path, force: 
                     "dynamics_residual_relative": plan.dynamics_residual_max / weight if robot.feet else None,
                 }
             }
-            summary["validation"], result = validate_plan(robot, arrays, spec, **overrides)
+            # a foot's wrench split among its corners by mjtraj (least norm) is not the planner's:
+            # its per-point friction usage is reported, the per-foot one judged
+            unjudged = ("friction_usage_max_planned",) if plan.source["contacts"].startswith("per foot") else ()
+            summary["validation"], result = validate_plan(robot, arrays, spec, unjudged, **overrides)
             summary["messages"] = native.counts()
             tmp = rd.path
             if robot.generated is not None:

@@ -127,6 +127,10 @@ class ContactSpec:
     mu: _number(-1.0, 10.0, doc="Coulomb μ; -1: the model's numeric friction") = -1.0
     f_min: _number(0, 1e5, unit=" N", doc="least normal force at a sole point in contact, N") = 10.0
     epsilon: Epsilon = 1e-3  # m
+    # robustness margins of the planner: a plan that passes only at nominal values will not survive
+    # a slipperier floor or a heavier payload (Monte Carlo validation shows it)
+    friction_margin: _number(0, 0.9, doc="plan within μ (1 - friction_margin); the floor keeps μ") = 0.0
+    torque_margin: _number(0, 0.9, doc="plan within the envelope (25) of u_max (1 - torque_margin)") = 0.0
 
 
 @checked(frozen=True, config=_CONFIG)

@@ -4,6 +4,7 @@ spoiled on purpose fails more trials than the one it was made from."""
 import json
 
 import numpy as np
+import pytest
 
 from mjtraj.cli import main
 from tests.conftest import ROOT
@@ -62,3 +63,32 @@ def test_a_spoiled_plan_fails_more_trials(tmp_path, humanoid):  # noqa: F811
 def test_monte_carlo_arguments(tmp_path, capsys):
     assert main(["validate", str(ROOT / "tasks"), "--seed", "3"]) == 2
     assert "give --trials N too" in capsys.readouterr().err
+
+
+def test_margins_keep_the_plan_inside_the_derated_limits():
+    """friction_margin m: the planar double support, which uses its whole cone (usage 1.0), plans
+    within μ (1 - m) of the floor's μ, which the validation keeps; torque_margin: the envelope (25)
+    of u_max (1 - m), while the simulation's motors keep their own u_max."""
+    import tomllib
+
+    from mjtraj.api import solve, task_from_dict, validate
+
+    path = ROOT / "tasks" / "planar_double_support.toml"
+    data = tomllib.loads(path.read_text())
+    data["contacts"] = data.get("contacts", {}) | {"friction_margin": 0.2, "torque_margin": 0.3}
+    task = task_from_dict(data, path.parent)
+    result = solve(task)
+    assert result.status == "converged"
+    plan = result.plan()
+    robot = result.optimization.formulation.robot
+    nominal = robot.nominal
+    assert np.allclose(robot.motors.torque_max, 0.7 * nominal.motors.torque_max)
+    f = plan["contact_forces"]
+    loaded = f[:, :, -1] > 1.0
+    usage = np.abs(f[:, :, 0])[loaded] / (float(plan["mu"]) * f[:, :, -1][loaded])
+    assert float(plan["mu"]) == 0.8 and usage.max() <= 0.8 * (1 + 1e-6) and usage.max() > 0.79
+    u, v = plan["u"], plan["qd"][:, robot.actuated_v_index]
+    reach = np.abs(u) / robot.motors.torque_max + np.abs(v) / robot.motors.speed_max
+    assert reach.max() <= 1 + 1e-6  # (25) with the derated u_max
+    check = validate(task, result)
+    assert check["friction_usage_max_planned"] == pytest.approx(usage.max(), rel=1e-6)

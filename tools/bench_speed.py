@@ -98,7 +98,7 @@ def _case(label: str) -> dict:
     if label in SIMULATED:
         arrays = trajectory_arrays(run, periods=2 * task.walk.simulated_cycles)
         options, _ = sim_options(task.validation)
-        sim = simulate(run.formulation.robot, Plan.from_arrays(arrays), options)
+        sim = simulate(run.formulation.robot.nominal, Plan.from_arrays(arrays), options)
         out["realtime"] = sim.realtime_factor
         out["realtime_target"] = SIMULATED[label]
     return out
