@@ -41,7 +41,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import linprog
 
-from mjtraj.errors import ArgumentError, SolverError
+from mjtraj.errors import ArgumentError, SolverError, TaskError
 from mjtraj.kinematics import PlanarPoint, SpatialPoint, spatial_points
 from mjtraj.model import Robot
 from mjtraj.solver.qp import DenseQP, QPSolution, solve_qp
@@ -52,6 +52,34 @@ LP_SHIFT = 1e-5  # bound on how far the margin LP's quadratic term moves t* (_ma
 # sliver that piqp does not find (_energy_qp); the least that piqp solves is kept
 RELAX = (1e-10, 1e-9, 1e-8, 1e-7)
 NO_CAP = 100.0  # a load cap that never binds, in m g (finite: the QP backends take no infinite rows)
+
+
+FOOT = 0.1  # m, the length that makes a CoP row (N m) the size of a force row in the margin LP's units
+
+
+def _cop_rows(robot: Robot, sites, k: int) -> np.ndarray:
+    """With a CoP margin d (Robot.cop_margin): per foot and side of its sole, Σ_i f_z,i (x_i - x_edge)
+    ≤ 0 with x_edge that side moved d inward (x_i the foot's points in its frame, which stays flat
+    and unturned on the floor): the foot's centre of pressure at least d inside its sole."""
+    d = robot.cop_margin
+    if d == 0.0 or robot.feet is None:
+        return np.zeros((0, k * len(sites)))
+    out = []
+    for foot in robot.feet.values():
+        placed = foot.sites()
+        mine = [(i, placed[s]) for i, s in enumerate(sites) if s in placed]
+        if not mine:
+            continue
+        for axis in [0] if foot.planar else [0, 1]:
+            low, high = foot.sole_x if axis == 0 else foot.sole_y
+            if high - low <= 2 * d:
+                raise TaskError(f"contacts.cop_margin = {d} m: foot {foot.body}'s sole is {high - low:.3g} m across")
+            for edge, sign in ((high - d, 1.0), (low + d, -1.0)):
+                r = np.zeros(k * len(sites))
+                for i, p in mine:
+                    r[k * i + k - 1] = sign * (p[axis] - edge)
+                out.append(r)
+    return np.array(out).reshape(-1, k * len(sites))
 
 
 @dataclass(frozen=True)
@@ -109,6 +137,9 @@ class ContactModel:
                 r[k * i : k * i + k] = coef
                 rows.append(r)
         h = list(np.tile([-f_min] + [0.0] * (len(per_point) - 1), P))
+        cop_rows = _cop_rows(robot, sites, k)
+        rows += list(cop_rows)
+        h += [0.0] * len(cop_rows)
         for group in load_groups:  # Σ f_z ≤ cap: the cap is set per sample (solve's ``caps``)
             r = np.zeros(k * P)
             r[[k * i + k - 1 for i in group]] = 1.0
@@ -123,7 +154,11 @@ class ContactModel:
             m.resistance / m.kem**2,
             np.array(rows),
             np.array(h),
-            np.full(len(rows), weight),
+            # units of the margin LP: m g for forces, m g FOOT for a CoP row (N m)
+            np.concatenate(
+                [np.full(len(rows) - len(load_groups) - len(cop_rows), weight), np.full(len(cop_rows), weight * FOOT)]
+                + [np.full(len(load_groups), weight)]
+            ),
             np.arange(len(rows) - len(load_groups), len(rows)),
             np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float),
         )

@@ -71,21 +71,24 @@ class Robot:
     legs: dict | None = None
     generated: object | None = None
     full_motors: Motors | None = None  # the motors' own constants where ``motors`` are derated (derated)
+    cop_margin: float = 0.0  # m: the planner keeps each foot's CoP this far inside its sole (derated)
 
-    def derated(self, margin: float) -> Robot:
-        """The robot as a planner with a torque margin sees it: u_max (1 - margin) in (25); the
-        simulation uses ``nominal``."""
-        if margin == 0.0:
+    def derated(self, torque_margin: float = 0.0, cop_margin: float = 0.0) -> Robot:
+        """The robot as a planner with margins sees it: u_max (1 - torque_margin) in (25), and
+        each foot's centre of pressure ``cop_margin`` inside its sole (QP (14)'s rows,
+        mjtraj.contact); the simulation uses ``nominal``."""
+        if torque_margin == 0.0 and cop_margin == 0.0:
             return self
-        motors = dataclasses.replace(self.motors, torque_max=self.motors.torque_max * (1.0 - margin))
-        return dataclasses.replace(self, motors=motors, full_motors=self.nominal.motors)
+        nominal = self.nominal
+        motors = dataclasses.replace(nominal.motors, torque_max=nominal.motors.torque_max * (1.0 - torque_margin))
+        return dataclasses.replace(self, motors=motors, full_motors=nominal.motors, cop_margin=cop_margin)
 
     @property
     def nominal(self) -> Robot:
-        """The robot with its motors' own constants."""
-        return (
-            self if self.full_motors is None else dataclasses.replace(self, motors=self.full_motors, full_motors=None)
-        )
+        """The robot with its motors' own constants and its whole soles."""
+        if self.full_motors is None and self.cop_margin == 0.0:
+            return self
+        return dataclasses.replace(self, motors=self.full_motors or self.motors, full_motors=None, cop_margin=0.0)
 
     @property
     def q_lower(self) -> np.ndarray:

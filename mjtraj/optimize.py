@@ -55,7 +55,7 @@ def _build_phase(task: Task, robot: Robot):
         elbow = 1 if spec.elbow == "positive" else -1
         return LinePath(robot, spec.site, spec.x, spec.z_start, spec.z_end, elbow=elbow, epsilon=spec.epsilon)
     c = task.contacts
-    robot = robot.derated(c.torque_margin)  # the planner's motors; validation uses robot.nominal
+    robot = robot.derated(c.torque_margin, c.cop_margin)  # the planner's; validation uses robot.nominal
     if task.phase.startswith("humanoid_"):
         from mjtraj.phases.humanoid_double_support import HumanoidDoubleSupport
         from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport

@@ -12,6 +12,7 @@ the validation part of the directory, file by file, each written whole before it
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -532,6 +533,38 @@ def robustness_markdown(r: dict) -> list[str]:
     return lines
 
 
+@contextlib.contextmanager
+def _replacing(run_dir: Path):
+    """Files that replace some of a run directory's (the caller holds its lock): yields the path
+    that captures what the libraries print and the list ``_write_beside`` fills; at the end every
+    file is renamed into place, or, if the block fails, removed, and the run directory is as it was."""
+    capture = run_dir / f"{NATIVE_OUTPUT}.partial-{os.getpid()}"
+    written: list = []
+    try:
+        yield capture, written
+    except BaseException:
+        for path, _ in written:
+            path.unlink(missing_ok=True)
+        raise
+    finally:
+        capture.unlink(missing_ok=True)
+    for path, target in written:
+        os.replace(path, target)
+
+
+def _write_beside(run_dir: Path, texts: dict, arrays: dict, written: list) -> None:
+    """Each file written whole beside its target (a hidden partial name), appended to ``written``
+    as (partial, target) for the caller to rename into place, or remove if something fails."""
+    for name, values in arrays.items():
+        path = run_dir / f".{name}.partial-{os.getpid()}.npz"
+        np.savez(path, **values)
+        written.append((path, run_dir / name))
+    for name, text in texts.items():
+        path = run_dir / f".{name}.partial-{os.getpid()}"
+        path.write_text(text)
+        written.append((path, run_dir / name))
+
+
 def validate_robustness(run_dir: Path, trials: int, seed: int = 0, jobs: int = 1, **overrides) -> dict:
     """Monte Carlo validation of a run directory's plan (mjtraj.sim.robustness): ``trials`` trials
     of ``seed`` in worlds drawn from its task's [robustness] section (a plan file's: the defaults),
@@ -546,9 +579,7 @@ def validate_robustness(run_dir: Path, trials: int, seed: int = 0, jobs: int = 1
     options, _ = sim_options(validation, **overrides)
     plan = Plan.from_arrays(arrays)
     with RunLock(run_dir):
-        capture = run_dir / f"{NATIVE_OUTPUT}.partial-{os.getpid()}"
-        written = []
-        try:
+        with _replacing(run_dir) as (capture, written):
             with NativeOutput(capture):
                 block, results, worst = monte_carlo(robot, plan, options, robustness, trials, seed, jobs)
             summary["robustness"] = block
@@ -560,22 +591,7 @@ def validate_robustness(run_dir: Path, trials: int, seed: int = 0, jobs: int = 1
                 )
                 + "\n",
             }
-            if worst is not None:
-                path = run_dir / f".robustness_worst.npz.partial-{os.getpid()}.npz"
-                np.savez(path, **simulation_arrays(worst))
-                written.append((path, run_dir / "robustness_worst.npz"))
-            for name, text in files.items():
-                path = run_dir / f".{name}.partial-{os.getpid()}"
-                path.write_text(text)
-                written.append((path, run_dir / name))
-        except BaseException:
-            for path, _ in written:
-                path.unlink(missing_ok=True)
-            raise
-        finally:
-            capture.unlink(missing_ok=True)
-        for path, target in written:
-            os.replace(path, target)
+            _write_beside(run_dir, files, {"robustness_worst.npz": simulation_arrays(worst)} if worst else {}, written)
         if worst is not None:
             write_recording(run_dir, run_dir / "robustness_worst.rrd", stride=stride, simulation="robustness_worst.npz")
     return summary
@@ -658,9 +674,7 @@ def validate_run(run_dir: Path, **overrides) -> dict:
     run_dir = Path(run_dir)
     task, summary, arrays = _read_run(run_dir)
     with RunLock(run_dir):
-        capture = run_dir / f"{NATIVE_OUTPUT}.partial-{os.getpid()}"
-        written = []
-        try:
+        with _replacing(run_dir) as (capture, written):
             with NativeOutput(capture) as native:
                 summary["validation"], result = validate_plan(task_robot(task), arrays, task.validation, **overrides)
                 summary["messages"] = native.counts()
@@ -671,22 +685,8 @@ def validate_run(run_dir: Path, **overrides) -> dict:
                 "report.md": report_markdown(task, summary),
                 "solver.log": log + "\n".join(library) + ("\n" if library else ""),
             }
-            if result is not None:
-                path = run_dir / f".simulation.npz.partial-{os.getpid()}.npz"
-                np.savez(path, **simulation_arrays(result.sim))
-                written.append((path, run_dir / "simulation.npz"))
-            for name, text in files.items():
-                path = run_dir / f".{name}.partial-{os.getpid()}"
-                path.write_text(text)
-                written.append((path, run_dir / name))
-        except BaseException:
-            for path, _ in written:
-                path.unlink(missing_ok=True)
-            raise
-        finally:
-            capture.unlink(missing_ok=True)
-        for path, target in written:
-            os.replace(path, target)
+            arrays_out = {"simulation.npz": simulation_arrays(result.sim)} if result is not None else {}
+            _write_beside(run_dir, files, arrays_out, written)
         if task.recording.enabled:
             write_recording(run_dir, stride=task.recording.stride)
     return summary

@@ -131,6 +131,7 @@ class ContactSpec:
     # a slipperier floor or a heavier payload (Monte Carlo validation shows it)
     friction_margin: _number(0, 0.9, doc="plan within μ (1 - friction_margin); the floor keeps μ") = 0.0
     torque_margin: _number(0, 0.9, doc="plan within the envelope (25) of u_max (1 - torque_margin)") = 0.0
+    cop_margin: _number(0, 0.1, unit=" m", doc="plan each foot's centre of pressure this far inside its sole, m") = 0.0
 
 
 @checked(frozen=True, config=_CONFIG)

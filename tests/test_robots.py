@@ -400,15 +400,7 @@ def test_a_planar_biped_of_its_own_walks_from_a_description_alone(tmp_path):
     "name",
     [
         "talos_walk",
-        pytest.param(
-            "g1_walk",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="converges and certifies, energy within 2 % in MuJoCo, but the double supports' CoP "
-                "error is 3.6-5.5 cm (bound 3 cm) where a foot's load changes fast: the QP controller holds "
-                "the stance feet rigidly, so the simulated load split lags the plan's (docs/robots.md)",
-            ),
-        ),
+        "g1_walk",
     ],
 )
 def test_the_walks_of_talos_and_g1_converge_and_pass_their_validation(tmp_path, name):

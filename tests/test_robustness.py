@@ -68,14 +68,15 @@ def test_monte_carlo_arguments(tmp_path, capsys):
 def test_margins_keep_the_plan_inside_the_derated_limits():
     """friction_margin m: the planar double support, which uses its whole cone (usage 1.0), plans
     within μ (1 - m) of the floor's μ, which the validation keeps; torque_margin: the envelope (25)
-    of u_max (1 - m), while the simulation's motors keep their own u_max."""
+    of u_max (1 - m), while the simulation's motors keep their own u_max; cop_margin d: the feet's
+    centres of pressure d inside their soles (0.014 m from an edge without it)."""
     import tomllib
 
     from mjtraj.api import solve, task_from_dict, validate
 
     path = ROOT / "tasks" / "planar_double_support.toml"
     data = tomllib.loads(path.read_text())
-    data["contacts"] = data.get("contacts", {}) | {"friction_margin": 0.2, "torque_margin": 0.3}
+    data["contacts"] = data.get("contacts", {}) | {"friction_margin": 0.2, "torque_margin": 0.3, "cop_margin": 0.02}
     task = task_from_dict(data, path.parent)
     result = solve(task)
     assert result.status == "converged"
@@ -90,5 +91,15 @@ def test_margins_keep_the_plan_inside_the_derated_limits():
     u, v = plan["u"], plan["qd"][:, robot.actuated_v_index]
     reach = np.abs(u) / robot.motors.torque_max + np.abs(v) / robot.motors.speed_max
     assert reach.max() <= 1 + 1e-6  # (25) with the derated u_max
+    # cop_margin d: each foot's centre of pressure at least d from its heel and its toe
+    sites = [str(s) for s in plan["contact_sites"]]
+    closest = np.inf
+    for foot in robot.feet.values():
+        idx = [i for i, s in enumerate(sites) if s in foot.sites()]
+        x = np.array([foot.sites()[sites[i]][0] for i in idx])
+        fz = f[:, idx, -1]
+        cop = fz @ x / fz.sum(axis=1)
+        closest = min(closest, (cop - foot.sole_x[0]).min(), (foot.sole_x[1] - cop).min())
+    assert closest >= 0.02 - 1e-6
     check = validate(task, result)
     assert check["friction_usage_max_planned"] == pytest.approx(usage.max(), rel=1e-6)

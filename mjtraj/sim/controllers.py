@@ -12,17 +12,24 @@ it asks for, in actuator order; the simulation clips them to u_max and counts ev
       min  ½ ‖a - a_des‖² + ½ w_f ‖f - f_plan‖²,
            a_des = q̈_plan + K_p (q_plan ⊖ q) + K_d (q̇_plan - q̇)   (every dof, the floating base too)
       s.t. M_root a + h_root = J_rootᵀ f                    (the unactuated rows of (1))
-           J_foot a + J̇_foot q̇ = -K_foot J_foot q̇          (stance feet do not accelerate; damped)
+           J_foot a + J̇_foot q̇ = -K_foot J_foot q̇          (stance feet do not slide or turn: rows
+                                                             x, y, yaw of J_foot; damped)
            f_z ≥ f_min, |f_t| ≤ μ f_z                         (2D: the exact cone; 3D: inscribed pyramid)
            u_lo ≤ M_act a + h_act - J_actᵀ f ≤ u_hi          (the envelope (25) at the current speed)
 
-  and applies u = M_act a + h_act - J_actᵀ f. In a walk (``Scheduled``, one QP per contact
-  state), a foot off the floor is tracked in the world: its leg's rows of a_des are q̈_plan
-  plus a PD (``swing_kp``, ``swing_kd``) on the foot's world pose mapped through the leg's
-  Jacobian, in place of the joint PD, so the foot lands where and as flat as planned where the
-  base is a fraction of a mm off (with the joint PD it met the floor 10 ms early, bounced, and
-  tipped onto its toe). μ and f_min are the planner's, not the floor's: a
-  floor more slippery than the plan assumed shows up as slip. The usual step has no inequality
+  and applies u = M_act a + h_act - J_actᵀ f. The floor holds a stance foot along its normal
+  (z, roll, pitch); the QP does not: held there too, the foot kept the compression of its
+  contacts, and where the plan moved load from one foot to the other the simulated split lagged
+  until the tracking errors grew (a G1 foot that had just landed stayed at 40 N for 12 ms while
+  the plan loaded it to 110 N: 5.5 cm of CoP error). Left to the torques, the floor's compression
+  follows the planned forces within a few ms (force errors halved on every shipped walk).
+
+  In a walk (``Scheduled``, one QP per contact state), a foot off the floor is tracked in the
+  world: its leg's rows of a_des are q̈_plan plus a PD (``swing_kp``, ``swing_kd``) on the foot's
+  world pose mapped through the leg's Jacobian, in place of the joint PD, so the foot lands where
+  and as flat as planned where the base is a fraction of a mm off (with the joint PD it met the
+  floor 10 ms early, bounced, and tipped onto its toe). μ and f_min are the planner's, not the
+  floor's: a floor more slippery than the plan assumed shows up as slip. The usual step has no inequality
   active and is solved by the equalities' KKT system alone (3x faster than piqp); piqp solves
   the others. Where the QP is not solved, the step falls
   back to controller (a) and the failure is counted.
@@ -133,7 +140,11 @@ class WholeBodyQP:
         self._torque_max = robot.motors.torque_max
         self._speed_max = robot.motors.speed_max
         n_f, n_root, n_act = len(self._sites) * k, len(self._root), len(self._va)
-        self._foot_dim = 3 if k == 2 else 6
+        # a stance foot's rows of J_foot q̈ = ...: those the floor does not hold (x, y, yaw; planar:
+        # x). Held along the floor's normal too (z, roll, pitch), the foot keeps the compression it
+        # has and its load follows the plan only as tracking errors grow (module docstring)
+        self._stance_rows = np.array([0]) if k == 2 else np.array([0, 1, 5])
+        self._foot_dim = len(self._stance_rows)
         n_foot = len(self._feet) * self._foot_dim
         self._n = n = nv + n_f
         self._M = np.zeros((nv, nv))
@@ -217,7 +228,7 @@ class WholeBodyQP:
         mujoco.mj_fullM(m, d, M)
         h = d.qfrc_bias - d.qfrc_passive
         v = d.qvel
-        jacp, jac6, jacdot6, axes, rows = self._jacp, self._jac6, self._jacdot6, self._axes, self._foot_rows
+        jacp, jac6, jacdot6, axes, rows = self._jacp, self._jac6, self._jacdot6, self._axes, self._stance_rows
         for i, sid in enumerate(self._sites):
             mujoco.mj_jacSite(m, d, jacp, None, sid)
             Jc[i * k : (i + 1) * k] = jacp[axes]

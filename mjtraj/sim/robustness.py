@@ -26,16 +26,11 @@ from mjtraj.model import Robot
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import Perturbation, SimOptions, SimResult, simulate
 from mjtraj.sim.validation import TOLERANCE, metrics
-from mjtraj.task import RobustnessSpec
+from mjtraj.task import ROBUSTNESS_BOUNDS, RobustnessSpec
 
-# metrics summed up over the trials (higher is worse for each)
+# metrics summed up over the trials (higher is worse for each): the bounds', then the agreement
 SUMMED = (
-    "slip_max",
-    "unplanned_liftoff_time",
-    "unplanned_contact_time",
-    "base_position_error_max",
-    "base_orientation_error_max",
-    "torque_saturation_fraction",
+    *ROBUSTNESS_BOUNDS,
     "contact_force_rms_error",
     "cop_error_max",
     "foot_friction_usage_max_simulated",
