@@ -422,15 +422,8 @@ def _write(task: Task, run: Optimization, rd: RunDirectory, native: NativeOutput
     arrays |= optimizer_arrays(run)
     stage("writing the run directory" + (" and the Rerun recording" if task.recording.enabled else ""))
     (tmp / "task.toml").write_text(resolved_toml(task))
-    if robot.generated is not None:  # the MJCF a robot description made: what was simulated
-        (tmp / "model.xml").write_text(robot.generated.xml)
-    np.savez(tmp / "trajectory.npz", **arrays)
-    if result is not None:
-        np.savez(tmp / "simulation.npz", **simulation_arrays(result.sim))
-    (tmp / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (tmp / "report.md").write_text(report_markdown(task, summary))
-    if task.recording.enabled:
-        write_recording(tmp, stride=task.recording.stride)
+    stride = task.recording.stride if task.recording.enabled else None
+    _write_results(tmp, robot, arrays, result, summary, report_markdown(task, summary), stride)
     library = _library_messages(native, tmp, "the run")
     (tmp / "solver.log").write_text("\n".join(run.result.log_lines() + library) + "\n")
     (tmp / NATIVE_OUTPUT).unlink()
@@ -439,6 +432,21 @@ def _write(task: Task, run: Optimization, rd: RunDirectory, native: NativeOutput
 
 
 _PLAN_KEYS = ("t", "q", "qd", "qdd", "u")
+
+
+def _write_results(folder: Path, robot: Robot, arrays: dict, result, summary: dict, markdown: str, stride) -> None:
+    """What a run directory holds of a validated plan: model.xml (the MJCF a robot description
+    made: what was simulated), trajectory.npz, simulation.npz, report.json, report.md, and the
+    recording (every ``stride``-th step; None: no recording)."""
+    if robot.generated is not None:
+        (folder / "model.xml").write_text(robot.generated.xml)
+    np.savez(folder / "trajectory.npz", **arrays)
+    if result is not None:
+        np.savez(folder / "simulation.npz", **simulation_arrays(result.sim))
+    (folder / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (folder / "report.md").write_text(markdown)
+    if stride is not None:
+        write_recording(folder, stride=stride)
 
 
 def plan_markdown(name: str, summary: dict) -> str:
@@ -491,14 +499,7 @@ def validate_plan_file(plan_path: Path, robot_path: Path, out_dir: Path, force: 
             summary["validation"], result = validate_plan(robot, arrays, spec, unjudged, **overrides)
             summary["messages"] = native.counts()
             tmp = rd.path
-            if robot.generated is not None:
-                (tmp / "model.xml").write_text(robot.generated.xml)
-            np.savez(tmp / "trajectory.npz", **arrays)
-            if result is not None:
-                np.savez(tmp / "simulation.npz", **simulation_arrays(result.sim))
-            (tmp / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
-            (tmp / "report.md").write_text(plan_markdown(name, summary))
-            write_recording(tmp)
+            _write_results(tmp, robot, arrays, result, summary, plan_markdown(name, summary), 1)
             library = _library_messages(native, tmp, "the validation")
             (tmp / "solver.log").write_text("\n".join(library) + "\n")
             (tmp / NATIVE_OUTPUT).unlink()
