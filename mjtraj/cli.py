@@ -11,6 +11,7 @@ import math
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 from mjtraj.batch import BatchInterrupted
@@ -314,7 +315,17 @@ def cmd_validate(args) -> int:
             print(f"{run_dir}:")
             print(_validation_line(report["validation"]))
     if args.trials:
-        report = validate_robustness(run_dir, args.trials, args.seed or 0, args.jobs, **overrides)
+        start = time.monotonic()
+
+        def progress(done: int, passed: int) -> None:
+            if args.quiet:
+                return
+            left = (time.monotonic() - start) / done * (args.trials - done)
+            print(
+                f"  trial {done}/{args.trials}: {passed} passed, about {left:.0f} s left", file=sys.stderr, flush=True
+            )
+
+        report = validate_robustness(run_dir, args.trials, args.seed or 0, args.jobs, progress, **overrides)
         if not target.is_file():
             print(f"{run_dir}:")
         print(_robustness_line(report["robustness"]))
@@ -453,6 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=_seed, help="the trials' seed (default 0): the same seed, the same trials")
     p.add_argument("-j", "--jobs", type=_jobs, default=1, help="trials run at once, one process each")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--controller", choices=CONTROLLERS, help="qp: whole-body QP; pd: planned torques + joint PD")
     p.add_argument("--timestep", type=_timestep, help="simulation step, s (default 0.001)")
     p.add_argument("--mu", type=_mu, help="floor friction (default: the planner's)")

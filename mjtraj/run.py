@@ -363,6 +363,12 @@ def simulation_arrays(sim: SimResult) -> dict[str, np.ndarray]:
 NATIVE_OUTPUT = ".native-output"  # what the compiled libraries print, in the directory being assembled
 
 
+def _console(native: NativeOutput, fn, *args) -> None:
+    """Call ``fn`` (a progress callback) printing to the terminal, not to the libraries' file."""
+    with native.console():
+        fn(*args)
+
+
 def _on_console(native: NativeOutput, fn):
     """``fn`` (a progress callback) printing to the terminal, not to the libraries' file."""
     if fn is None:
@@ -566,13 +572,14 @@ def _write_beside(run_dir: Path, texts: dict, arrays: dict, written: list) -> No
         written.append((path, run_dir / name))
 
 
-def validate_robustness(run_dir: Path, trials: int, seed: int = 0, jobs: int = 1, **overrides) -> dict:
+def validate_robustness(run_dir: Path, trials: int, seed: int = 0, jobs: int = 1, progress=None, **overrides) -> dict:
     """Monte Carlo validation of a run directory's plan (mjtraj.sim.robustness): ``trials`` trials
     of ``seed`` in worlds drawn from its task's [robustness] section (a plan file's: the defaults),
     on the simulation its [validation] section and ``overrides`` set. Adds the ``robustness`` block
     to report.json and report.md, and writes robustness.json (every trial: what it drew, its
     metrics, the bounds it failed), robustness_worst.npz and robustness_worst.rrd (the worst
-    trial's simulation and recording), each beside its target before it replaces it."""
+    trial's simulation and recording), each beside its target before it replaces it.
+    ``progress(done, passed)`` is called as each trial ends."""
     from mjtraj.sim.robustness import monte_carlo
 
     run_dir = Path(run_dir)
@@ -581,8 +588,9 @@ def validate_robustness(run_dir: Path, trials: int, seed: int = 0, jobs: int = 1
     plan = Plan.from_arrays(arrays)
     with RunLock(run_dir):
         with _replacing(run_dir) as (capture, written):
-            with NativeOutput(capture):
-                block, results, worst = monte_carlo(robot, plan, options, robustness, trials, seed, jobs)
+            with NativeOutput(capture) as native:
+                report = None if progress is None else (lambda *a: _console(native, progress, *a))
+                block, results, worst = monte_carlo(robot, plan, options, robustness, trials, seed, jobs, report)
             summary["robustness"] = block
             files = {
                 "report.json": json.dumps(summary, indent=2) + "\n",

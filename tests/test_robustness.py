@@ -23,9 +23,12 @@ def _trials(run_dir) -> list:
     return json.loads((run_dir / "robustness.json").read_text())["trials"]
 
 
-def test_the_same_seed_gives_the_same_trials(tmp_path, humanoid):  # noqa: F811
+def test_the_same_seed_gives_the_same_trials(tmp_path, humanoid, capsys):  # noqa: F811
     _, run = _validated_squat(tmp_path, humanoid)
+    capsys.readouterr()
     assert main(["validate", str(run), "--trials", "4", "--seed", "7"]) in (0, 1)
+    err = capsys.readouterr().err
+    assert "trial 1/4" in err and "trial 4/4" in err  # progress on stderr
     first = _trials(run)
     assert main(["validate", str(run), "--trials", "4", "--seed", "7", "-j", "2"]) in (0, 1)
     second = _trials(run)

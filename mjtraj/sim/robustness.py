@@ -14,7 +14,7 @@ over the trials as median, 95th percentile and worst.
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
 
@@ -153,22 +153,41 @@ def _worker(index: int):
 
 
 def monte_carlo(
-    robot: Robot, plan: Plan, options: SimOptions, spec: RobustnessSpec, trials: int, seed: int, jobs: int = 1
+    robot: Robot,
+    plan: Plan,
+    options: SimOptions,
+    spec: RobustnessSpec,
+    trials: int,
+    seed: int,
+    jobs: int = 1,
+    progress=None,
 ) -> tuple[dict, list[Trial], SimResult | None]:
     """``trials`` trials of ``seed``: the report's ``robustness`` block, the trials, and the worst
-    trial's simulation (simulated again in this process: the same draws give the same run)."""
+    trial's simulation (simulated again in this process: the same draws give the same run).
+    ``progress(done, passed)`` is called as each trial ends (in the order they end; the trials
+    are reported by index)."""
     indices = list(range(trials))
+    results: list[Trial] = []
+
+    def ended(trial: Trial) -> None:
+        results.append(trial)
+        if progress is not None:
+            progress(len(results), sum(1 for r in results if not r.failed))
+
     if jobs > 1 and trials > 1:
         _WORK.update(robot=robot, plan=plan, options=options, spec=spec, seed=seed)
         try:
             with ProcessPoolExecutor(
                 max_workers=min(jobs, trials, os.cpu_count() or 1), mp_context=get_context("fork")
             ) as pool:
-                results = list(pool.map(_worker, indices))
+                for future in as_completed([pool.submit(_worker, i) for i in indices]):
+                    ended(future.result())
         finally:
             _WORK.clear()
     else:
-        results = [run_trial(robot, plan, options, spec, seed, i)[0] for i in indices]
+        for i in indices:
+            ended(run_trial(robot, plan, options, spec, seed, i)[0])
+    results.sort(key=lambda r: r.index)
     worst = max(results, key=lambda r: r.severity) if results else None
     worst_sim = run_trial(robot, plan, options, spec, seed, worst.index)[1] if worst is not None else None
     passed = sum(1 for r in results if not r.failed)
