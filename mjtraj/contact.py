@@ -154,11 +154,8 @@ class ContactModel:
             m.resistance / m.kem**2,
             np.array(rows),
             np.array(h),
-            # units of the margin LP: m g for forces, m g FOOT for a CoP row (N m)
-            np.concatenate(
-                [np.full(len(rows) - len(load_groups) - len(cop_rows), weight), np.full(len(cop_rows), weight * FOOT)]
-                + [np.full(len(load_groups), weight)]
-            ),
+            # units of the margin LP: m g for a force row, m g FOOT for a CoP row (N m)
+            np.array([weight] * (P * len(per_point)) + [weight * FOOT] * len(cop_rows) + [weight] * len(load_groups)),
             np.arange(len(rows) - len(load_groups), len(rows)),
             np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float),
         )

@@ -18,11 +18,10 @@ it asks for, in actuator order; the simulation clips them to u_max and counts ev
            u_lo ≤ M_act a + h_act - J_actᵀ f ≤ u_hi          (the envelope (25) at the current speed)
 
   and applies u = M_act a + h_act - J_actᵀ f. The floor holds a stance foot along its normal
-  (z, roll, pitch); the QP does not: held there too, the foot kept the compression of its
-  contacts, and where the plan moved load from one foot to the other the simulated split lagged
-  until the tracking errors grew (a G1 foot that had just landed stayed at 40 N for 12 ms while
-  the plan loaded it to 110 N: 5.5 cm of CoP error). Left to the torques, the floor's compression
-  follows the planned forces within a few ms (force errors halved on every shipped walk).
+  (z, roll, pitch); the QP does not: a foot held there too keeps the compression of its
+  contacts, and where the plan moves load from one foot to the other the simulated split lags
+  until tracking errors grow. Left to the torques, the compression follows the planned forces
+  within a few ms.
 
   In a walk (``Scheduled``, one QP per contact state), a foot off the floor is tracked in the
   world: its leg's rows of a_des are q̈_plan plus a PD (``swing_kp``, ``swing_kd``) on the foot's
@@ -141,8 +140,7 @@ class WholeBodyQP:
         self._speed_max = robot.motors.speed_max
         n_f, n_root, n_act = len(self._sites) * k, len(self._root), len(self._va)
         # a stance foot's rows of J_foot q̈ = ...: those the floor does not hold (x, y, yaw; planar:
-        # x). Held along the floor's normal too (z, roll, pitch), the foot keeps the compression it
-        # has and its load follows the plan only as tracking errors grow (module docstring)
+        # x); along its normal the floor holds it (module docstring)
         self._stance_rows = np.array([0]) if k == 2 else np.array([0, 1, 5])
         self._foot_dim = len(self._stance_rows)
         n_foot = len(self._feet) * self._foot_dim

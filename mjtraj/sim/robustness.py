@@ -39,16 +39,16 @@ SUMMED = (
 )
 
 
-def push_window(plan: Plan, duration: float) -> tuple[float, float]:
+def push_window(robot: Robot, plan: Plan, duration: float) -> tuple[float, float]:
     """(start, duration) of the push: from the middle of the plan's first single support (a foot
-    with every contact point off the floor while another has some on), else of the plan."""
+    of the description with every contact point off the floor while another has some on), else
+    of the plan."""
     t = plan.t
-    if plan.active is not None and plan.sites:
-        feet = sorted({s.rsplit("_", 1)[-1] for s in plan.sites})
+    if plan.active is not None and plan.sites and robot.feet is not None:
         on = np.stack(
             [
-                plan.active[:, [i for i, s in enumerate(plan.sites) if s.rsplit("_", 1)[-1] == f]].any(axis=1)
-                for f in feet
+                plan.active[:, [i for i, s in enumerate(plan.sites) if s in foot.contact_sites]].any(axis=1)
+                for foot in robot.feet.values()
             ],
             axis=1,
         )
@@ -80,7 +80,7 @@ def draw(spec: RobustnessSpec, robot: Robot, plan: Plan, options: SimOptions, se
         push[:2] = magnitude * (
             np.array([np.cos(angle), np.sin(angle)]) if free else np.array([np.sign(np.cos(angle)), 0.0])
         )
-    start, duration = push_window(plan, spec.push_duration)
+    start, duration = push_window(robot, plan, spec.push_duration)
     return Perturbation(
         mass_scale=scale,
         floor_height=float(rng.uniform(-spec.floor_height, spec.floor_height)) if robot.feet is not None else 0.0,

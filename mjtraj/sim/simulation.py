@@ -32,6 +32,7 @@ of the planned contact points.
 
 from __future__ import annotations
 
+import collections
 import copy
 import time
 from dataclasses import dataclass
@@ -254,10 +255,8 @@ class _Disturbance:
         self._q_noise = rng.normal(0.0, p.encoder_noise, (T, len(joints))) if noisy else None
         self._v_noise = rng.normal(0.0, p.velocity_noise, (T, len(joints))) if noisy else None
         self._u_noise = rng.normal(0.0, 1.0, (T, m.nu)) * p.torque_noise
-        self._delay = p.delay_steps
-        self._sent = []  # the commands not yet applied
-        pushing = (times >= p.push_start) & (times < p.push_start + p.push_duration)
-        self._push = pushing
+        self._sent = collections.deque(maxlen=p.delay_steps + 1)  # the last commands; the oldest acts
+        self._push = (times >= p.push_start) & (times < p.push_start + p.push_duration)
         self._force = np.asarray(p.push, dtype=float)
         self._base = int(m.jnt_bodyid[0]) if m.njnt else 0  # the root joint's body
 
@@ -271,7 +270,7 @@ class _Disturbance:
         else:
             command = np.array(controller(m, d, k))
         self._sent.append(command)
-        applied = self._sent.pop(0) if len(self._sent) > self._delay else self._sent[0]
+        applied = self._sent[0]  # delay_steps old, or the first command until there are that many
         d.xfrc_applied[self._base, :3] = self._force if self._push[k] else 0.0
         return applied + self._u_noise[k]
 
