@@ -17,8 +17,6 @@ message naming the key or file.
 from __future__ import annotations
 
 import copy
-import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +27,7 @@ from mjtraj.optimize import Optimization
 from mjtraj.optimize import optimize as _optimize
 from mjtraj.run import _read_run, plan_arrays, validate_plan
 from mjtraj.run import run_task as _run_task
-from mjtraj.task import Task, load_task, task_from_text
+from mjtraj.task import Task, load_task, task_from_text, task_toml
 
 __all__ = ["Result", "Run", "load_task", "task_from_dict", "solve", "validate", "run_task", "open_run"]
 
@@ -39,37 +37,10 @@ def task_from_dict(data: dict, folder: str | Path = ".") -> Task:
     e.g. ``{"task": {"name": ..., "model": ..., "phase": ...}, "contacts": {...}, ...}``; relative
     paths in it are relative to ``folder``. Checked as a task file is."""
     try:
-        text = _toml(data)
+        text = task_toml(data)
     except (TypeError, ValueError) as exc:
         raise TaskError(f"task_from_dict: {exc}") from None
     return task_from_text(text, Path(folder) / "task_from_dict")
-
-
-def _toml(data: dict) -> str:
-    """TOML text of nested dicts of numbers, strings, booleans and lists (what a task holds)."""
-
-    def value(v) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, int | float):
-            return repr(float(v)) if isinstance(v, float) else str(v)
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, list | tuple):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        if isinstance(v, dict):
-            return "{ " + ", ".join(f"{json.dumps(str(k))} = {value(x)}" for k, x in v.items()) + " }"
-        raise TypeError(f"{v!r} ({type(v).__name__}) is not a task value")
-
-    lines = []
-    for section, table in data.items():
-        if not isinstance(table, dict):
-            raise TypeError(f"section {section!r} must be a dict of keys, got {type(table).__name__}")
-        lines.append(f"[{section}]")
-        lines += [f"{json.dumps(str(k))} = {value(v)}" for k, v in table.items()]
-    text = "\n".join(lines) + "\n"
-    tomllib.loads(text)  # what was written reads back
-    return text
 
 
 @dataclass(frozen=True)

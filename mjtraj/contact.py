@@ -38,9 +38,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 from scipy.optimize import linprog
 
+from mjtraj.dynamics import rnea, rnea_derivatives
 from mjtraj.errors import ArgumentError, SolverError, TaskError
 from mjtraj.kinematics import PlanarPoint, SpatialPoint, spatial_points
 from mjtraj.model import Robot
@@ -261,12 +261,11 @@ class ContactDynamics:
         solutions = []
         for i in range(S):
             if derivatives:
-                dtq, dtv, M = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
-                tau_all[i] = data.tau
+                tau_all[i], dtq, dtv, M = rnea_derivatives(model, data, q[i], v[i], a[i])
                 dtau_all[i, :, :nv], dtau_all[i, :, nv : 2 * nv] = dtq, dtv
                 dtau_all[i, :, 2 * nv :] = np.triu(M) + np.triu(M, 1).T
             else:
-                tau_all[i] = pin.rnea(model, data, q[i], v[i], a[i])
+                tau_all[i] = rnea(model, data, q[i], v[i], a[i])
             h_force = self.spec.h_force
             if caps is not None:
                 h_force = h_force.copy()

@@ -383,19 +383,17 @@ def _planar_root(base: mujoco.MjsBody, model: mujoco.MjModel) -> tuple[str, str,
 def _planar_legs(spec, model, base, root, legs, where) -> None:
     """Check a planar robot against what the planar phases take, and turn every hinge about -y
     (mjtraj's convention: a positive angle turns +x towards +z): a hinge about +y has its axis and
-    range negated, which renames its coordinate and changes nothing else. The root hinge must
-    turn about the hips' axis at the base's origin, each leg joint sit at its body's origin, and
-    each leg hang along -z at zero angles: thigh from hip to knee, shank from knee to ankle."""
+    range negated, which renames its coordinate and changes nothing else. The root hinge must be at
+    the base's origin and the root's coordinates measure from there (the base's pos and the root
+    joints' ref set to 0); the legs' bodies may sit anywhere in the plane (the hips below the root,
+    a knee ahead of the hip, a foot frame ahead of its ankle: ``mjtraj.ik.planar_stance``), but not
+    turned."""
     by_name = {j.name: j for j in spec.joints}
 
     def jid(name):
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
 
     for name in (root[2], *legs["l"], *legs["r"]):
-        if name != root[2] and np.abs(model.jnt_pos[jid(name)]).max() > 1e-9:
-            raise TaskError(
-                f"{where}: robot.model: leg joint {name!r} must sit at its body's origin (its pos is not 0)"
-            )
         if model.jnt_axis[jid(name)][1] > 0:
             by_name[name].axis = -np.asarray(model.jnt_axis[jid(name)])
             lo, hi = by_name[name].range  # in the file's unit (degrees unless compiler angle="radian")
@@ -405,19 +403,15 @@ def _planar_legs(spec, model, base, root, legs, where) -> None:
         raise TaskError(f"{where}: robot.model: the root hinge {root[2]!r} must be at the base body's origin")
     for side, names in legs.items():
         bodies = [model.body(model.jnt_bodyid[jid(n)]) for n in names]
-        hip = bodies[0].pos
-        if abs(hip[0]) > 1e-9 or abs(hip[2]) > 1e-9:
-            raise TaskError(
-                f"{where}: robot.model: the root hinge {root[2]!r} must turn about the hips' axis "
-                f"({bodies[0].name!r} is at x, z = {hip[0]:g}, {hip[2]:g} in {base.name!r})"
-            )
-        for upper, lower in zip(bodies[:-1], bodies[1:], strict=True):
-            if abs(lower.pos[0]) > 1e-9 or lower.pos[2] >= 0 or np.abs(lower.quat - [1, 0, 0, 0]).max() > 1e-9:
+        for body in bodies:
+            if np.abs(body.quat - [1, 0, 0, 0]).max() > 1e-9:
                 raise TaskError(
-                    f"{where}: robot.model: the {SIDE_NAMES[side]} leg must hang along -z at zero angles "
-                    f"({lower.name!r} is at x, z = {lower.pos[0]:g}, {lower.pos[2]:g} from {upper.name!r})"
+                    f"{where}: robot.model: the {SIDE_NAMES[side]} leg's body {body.name!r} is turned in its parent "
+                    "(a planar leg's bodies keep the base's orientation at zero angles)"
                 )
-    base.pos = [0.0, 0.0, 0.0]  # the root coordinates (x, z) are then the hips' axis
+    for name in root:
+        by_name[name].ref = 0.0
+    base.pos = [0.0, 0.0, 0.0]  # the root coordinates (x, z) are then the root hinge's point
 
 
 def _quat_mul(a, b):
@@ -677,9 +671,10 @@ def summary_lines(robot) -> list[str]:
     for side in SIDES:
         foot = robot.feet[side]
         if foot.planar:
-            model = robot.pin_model
-            thigh, shank = (-model.jointPlacements[model.getJointId(j)].translation[2] for j in robot.legs[side][1:])
-            ik = f"closed form (planar, hip-knee-ankle; thigh {thigh:.3f} m, shank {shank:.3f} m)"
+            from mjtraj.ik.planar_stance import LegGeometry
+
+            leg = LegGeometry.from_model(robot, side, 1e-3).leg
+            ik = f"closed form (planar, hip-knee-ankle; thigh {leg.thigh:.3f} m, shank {leg.shank:.3f} m)"
             lines.append(f"  {SIDE_NAMES[side]} leg: {', '.join(robot.legs[side])}; inverse model {ik}")
             lines.append(
                 f"  {SIDE_NAMES[side]} sole: heel to toe {foot.length:.3f} m, {-foot.sole_z:.3f} m below the ankle"

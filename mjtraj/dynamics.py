@@ -1,5 +1,9 @@
 """Inverse dynamics (1), u = A(q) q̈ + H(q, q̇) - Jᵀ F_c, with pinocchio's RNEA and its derivatives.
 
+A(q) includes the joints' armature (rotor inertia; pinocchio's RNEA and CRBA add it) and H(q, q̇)
+their viscous damping b q̇ (which pinocchio's RNEA leaves out): the torque a motor must give for
+a motion of the robot MuJoCo simulates, whose passive force is -b q̇ (``rnea``).
+
 Batched over samples: a Python loop over pinocchio calls (about 1.4 µs each here), results
 stacked. ``inverse_dynamics`` is the fully actuated case (no contact forces, section III);
 phases with contacts get their torques from ``mjtraj.contact``. Either way a phase hands the
@@ -12,6 +16,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+
+
+def rnea(model: pin.Model, data: pin.Data, q, v, a) -> np.ndarray:
+    """τ = RNEA(q, q̇, q̈) + b q̇ at one state (nv,): the joints' damping b included."""
+    tau = pin.rnea(model, data, q, v, a)
+    return tau + model.damping * v if model.damping.any() else tau
+
+
+def rnea_derivatives(model: pin.Model, data: pin.Data, q, v, a):
+    """``rnea`` and ∂τ/∂q, ∂τ/∂q̇, A(q) (the upper triangle filled, as pinocchio does) at one state."""
+    dq, dv, mass = pin.computeRNEADerivatives(model, data, q, v, a)
+    if not model.damping.any():
+        return data.tau, dq, dv, mass
+    return data.tau + model.damping * v, dq, dv + np.diag(model.damping), mass
 
 
 @dataclass(frozen=True)
@@ -30,15 +48,13 @@ def inverse_dynamics(model: pin.Model, data: pin.Data, q, v, a, derivatives: boo
     u = np.empty((n_samples, model.nv))
     if not derivatives:
         for i in range(n_samples):
-            u[i] = pin.rnea(model, data, q[i], v[i], a[i])
+            u[i] = rnea(model, data, q[i], v[i], a[i])
         return InverseDynamics(u)
     du_dq = np.empty((n_samples, model.nv, model.nv))
     du_dv = np.empty_like(du_dq)
     mass = np.empty_like(du_dq)
-    rnea_derivatives = pin.computeRNEADerivatives
     for i in range(n_samples):
-        du_dq[i], du_dv[i], mass[i] = rnea_derivatives(model, data, q[i], v[i], a[i])
-        u[i] = data.tau
+        u[i], du_dq[i], du_dv[i], mass[i] = rnea_derivatives(model, data, q[i], v[i], a[i])
     mass = np.triu(mass) + np.swapaxes(np.triu(mass, 1), 1, 2)  # pinocchio fills the upper triangle
     return InverseDynamics(u, du_dq, du_dv, mass)
 

@@ -11,10 +11,9 @@ from mjtraj.formulation.cycle import CycleFormulation
 from mjtraj.model import Robot, load_robot
 from mjtraj.phases import LinePath
 from mjtraj.phases.double_support import DoubleSupport
-from mjtraj.phases.humanoid_walk import HumanoidWalk
 from mjtraj.phases.protocol import FullPhase
 from mjtraj.phases.single_support import SingleSupport
-from mjtraj.phases.walk import PlanarWalk
+from mjtraj.phases.walk import Walk
 from mjtraj.solver import SolverResult, SQPOptions, solve
 from mjtraj.task import Task
 
@@ -56,62 +55,40 @@ def _build_phase(task: Task, robot: Robot):
         return LinePath(robot, spec.site, spec.x, spec.z_start, spec.z_end, elbow=elbow, epsilon=spec.epsilon)
     c = task.contacts
     robot = robot.derated(c.torque_margin, c.cop_margin)  # the planner's; validation uses robot.nominal
-    if task.phase.startswith("humanoid_"):
-        from mjtraj.phases.humanoid_double_support import HumanoidDoubleSupport
-        from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport
-
-        if robot.feet is None:
-            raise TaskError(
-                f"task.model: a {task.phase} phase needs a robot description (robots/NAME.toml: base, feet, "
-                f"motors), not the model file {task.model.name}"
-            )
-        mu = floor_friction(task, robot) * (1.0 - c.friction_margin)
-        if task.phase == "humanoid_walk":
-            return _walk(task, robot, mu, HumanoidWalk)
-        if task.phase == "humanoid_single_support":
-            return HumanoidSingleSupport(
-                robot,
-                {task.stance.foot: task.stance.ankle},
-                task.pelvis.start,
-                task.pelvis.end,
-                mu=mu,
-                f_min=c.f_min,
-                epsilon=c.epsilon,
-                stance=task.stance.foot,
-                swing_start=task.swing.start,
-                step=task.swing.step,
-                clearance=task.swing.clearance,
-            )
-        return HumanoidDoubleSupport(
-            robot,
-            {"l": task.feet.left, "r": task.feet.right},
-            task.pelvis.start,
-            task.pelvis.end,
-            mu=mu,
-            f_min=c.f_min,
-            epsilon=c.epsilon,
-        )
-    if robot.feet is None or not robot.feet["l"].planar:
+    spatial = task.phase.startswith("humanoid_")  # the task sections of a 3D robot's phases
+    kind = "3D" if spatial else "planar"
+    if robot.feet is None or robot.feet["l"].planar == spatial:
         raise TaskError(
-            f"task.model: a {task.phase} phase needs the description of a planar robot (robots/NAME.toml: base "
-            f"on a planar root, feet, motors), not {task.model.name}"
+            f"task.model: a {task.phase} phase needs the description of a {kind} robot (robots/NAME.toml: base, "
+            f"feet, motors{', a planar root' if not spatial else ''}), not {task.model.name}"
         )
     mu = floor_friction(task, robot) * (1.0 - c.friction_margin)
-    if task.phase == "walk":
-        return _walk(task, robot, mu, PlanarWalk)
-    common = dict(robot=robot, mu=mu, f_min=c.f_min, epsilon=c.epsilon, start=task.pelvis.start, end=task.pelvis.end)
-    if task.phase == "double_support":
-        return DoubleSupport(ankle_x=(task.feet.left_x, task.feet.right_x), **common)
-    s = task.swing
+    common = dict(mu=mu, f_min=c.f_min, epsilon=c.epsilon)
+    phase = task.phase.removeprefix("humanoid_")
+    if phase == "walk":
+        return _walk(task, robot, mu)
+    if phase == "double_support":
+        feet = (task.feet.left, task.feet.right) if spatial else ((task.feet.left_x,), (task.feet.right_x,))
+        return DoubleSupport(robot, dict(zip("lr", feet, strict=True)), task.pelvis.start, task.pelvis.end, **common)
+    st, sw = task.stance, task.swing
     return SingleSupport(
-        stance=task.stance.foot, stance_x=task.stance.x, swing_x=s.start_x, step=s.step, clearance=s.clearance, **common
+        robot,
+        {st.foot: st.ankle if spatial else (st.x,)},
+        task.pelvis.start,
+        task.pelvis.end,
+        stance=st.foot,
+        swing_start=sw.start if spatial else (sw.start_x,),
+        step=sw.step,
+        clearance=sw.clearance,
+        profile=sw.profile,
+        **common,
     )
 
 
-def _walk(task: Task, robot: Robot, mu: float, cls):
-    """A walk's phases from its [walk] section: the planar biped's or the humanoid's."""
+def _walk(task: Task, robot: Robot, mu: float) -> Walk:
+    """A walk's phases from its [walk] section."""
     c, w = task.contacts, task.walk
-    return cls(
+    return Walk(
         robot,
         mu=mu,
         f_min=c.f_min,
@@ -138,7 +115,7 @@ def build_formulation(
     robot = robot or task_robot(task)
     phase = build_phase(task, robot)
     method = method or task.optimization.formulation
-    if isinstance(phase, PlanarWalk):
+    if isinstance(phase, Walk):
         if method != "reduced" or n_phases is not None:
             raise TaskError("a walk is optimized with the reduced formulation, its N given per phase in [walk]")
         return CycleFormulation(
@@ -146,7 +123,7 @@ def build_formulation(
         )
     if method not in FORMULATIONS:
         raise TaskError(f"formulation {method!r} is unknown; formulations: {', '.join(FORMULATIONS)}")
-    if method == "full" and not isinstance(phase, FullPhase):
+    if method == "full" and not (isinstance(phase, FullPhase) and phase.full):
         raise TaskError(f"the full formulation of a {task.phase} phase is not implemented yet; use reduced")
     disc = task.discretization
     return FORMULATIONS[method](

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from mjtraj.dynamics import rnea
 from mjtraj.errors import MjtrajError
 from mjtraj.model import Robot
 
@@ -317,7 +318,7 @@ def _skew(r: np.ndarray) -> np.ndarray:
 def _inverse_dynamics(robot: Robot, q, v, a) -> np.ndarray:
     model = robot.pin_model
     data = model.createData()
-    return np.array([pin.rnea(model, data, q[k], v[k], a[k]) for k in range(len(q))])
+    return np.array([rnea(model, data, q[k], v[k], a[k]) for k in range(len(q))])
 
 
 def _root_rows(robot: Robot) -> np.ndarray:

@@ -10,14 +10,15 @@ line (TaskError).
     [task]            name, model, phase ("line_path" | "double_support" | "single_support"), description
     line_path:
       [path]          site, x (m), z_start (m), z_end (m), elbow ("positive" | "negative"), epsilon (m)
-    double_support, single_support (planar biped):
+    double_support, single_support (a planar robot; the same phases as humanoid_*, mjtraj.phases):
       [contacts]      mu (default: the model's numeric "friction"), f_min (N), epsilon (m, of (23))
-      [pelvis]        start, end: [x (m), z (m), pitch (rad)] of the hip axis, at rest
+      [pelvis]        start, end: [x (m), z (m), pitch (rad)] of the root (the base's origin), at rest
     double_support:
       [feet]          left_x, right_x: ankle x of each flat foot (m)
     single_support:
       [stance]        foot ("l" | "r"), x: its ankle x (m)
-      [swing]         start_x: swing ankle x at lift-off (m), step (m), clearance (m, obstacle (4))
+      [swing]         start_x: swing ankle x at lift-off (m), step (m), clearance (m, obstacle (4)),
+                      profile ("sin2" | "sin": the clearance bump, flat at lift-off and landing or not)
     walk (planar biped, fixed-contact phases chained across contact switches: mjtraj.phases.walk):
       [contacts]      as above
       [walk]          step (m), speed (m/s), steps (1: half cycle, mirrored; 2: full cycle), periodic,
@@ -25,15 +26,16 @@ line (TaskError).
                       initial guess) and its _bounds, double_support_phases, single_support_phases (N of
                       each), simulated_cycles (validated in MuJoCo)
       [pelvis]        start, end: rest states, only for a walk that is not periodic
-    humanoid_walk (the humanoid's walk: mjtraj.phases.humanoid_walk): [contacts], [walk], [pelvis] (6D) as above
-    humanoid_double_support (the 3D humanoid):
+    humanoid_walk (a 3D robot's walk: mjtraj.phases.walk): [contacts], [walk], [pelvis] (6D) as above
+    humanoid_double_support (a 3D robot):
       [contacts]      as above
       [feet]          left, right: ankle [x, y] of each flat foot (m)
       [pelvis]        start, end: [x, y, z (m), roll, pitch, yaw (rad)], at rest
     humanoid_single_support:
       [contacts], [pelvis] as above
       [stance]        foot ("l" | "r"), ankle: [x, y] (m)
-      [swing]         start: swing ankle [x, y] at lift-off (m), step (m, forward in x), clearance (m)
+      [swing]         start: swing ankle [x, y] at lift-off (m), step (m, forward in x), clearance (m),
+                      profile ("sin" | "sin2")
     [discretization]  phases, samples_per_phase, final_time_initial (s), final_time_bounds ([s, s])
     [criterion]       kind ("energy"), smoothing (W)
     [optimization]    formulation ("reduced" | "full"), solver ("sqp" | "slsqp"), max_iterations, tolerance,
@@ -175,6 +177,7 @@ class HumanoidSwingSpec:
     start: tuple[Position, Position]  # swing ankle (x, y) at lift-off, m
     step: _number(above=0, high=LENGTH_MAX, unit=" m", doc="m, forward in x")
     clearance: Clearance = 0.04  # m, least height of the sole corners at mid-step (obstacle (4))
+    profile: Literal["sin", "sin2"] = "sin"  # the clearance bump: sin (lifts at a slope) or sin2 (flat at the ends)
 
 
 @checked(frozen=True, config=_CONFIG)
@@ -182,6 +185,7 @@ class SwingSpec:
     start_x: Position  # swing ankle x at lift-off (m)
     step: _number(-LENGTH_MAX, LENGTH_MAX, unit=" m", doc="m, forward; not 0")
     clearance: Clearance = 0.05  # m, least height of heel and toe at mid-step (obstacle (4))
+    profile: Literal["sin", "sin2"] = "sin2"  # the clearance bump: sin2 (flat at the ends) or sin (lifts at a slope)
 
 
 @checked(frozen=True, config=_CONFIG)
@@ -539,6 +543,33 @@ def load_task(path: str | Path) -> Task:
     """Read and check a task file; raises TaskError naming the key and the problem."""
     path = Path(path)
     return task_from_text(read_text(path, "task file"), path)
+
+
+def task_toml(data: dict) -> str:
+    """TOML text of nested dicts of numbers, strings, booleans and lists (what a task holds)."""
+
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(float(v)) if isinstance(v, float) else str(v)
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{json.dumps(str(k))} = {value(x)}" for k, x in v.items()) + " }"
+        raise TypeError(f"{v!r} ({type(v).__name__}) is not a task value")
+
+    lines = []
+    for section, table in data.items():
+        if not isinstance(table, dict):
+            raise TypeError(f"section {section!r} must be a dict of keys, got {type(table).__name__}")
+        lines.append(f"[{section}]")
+        lines += [f"{json.dumps(str(k))} = {value(v)}" for k, v in table.items()]
+    text = "\n".join(lines) + "\n"
+    tomllib.loads(text)  # what was written reads back
+    return text
 
 
 def task_from_text(text: str, path: Path) -> Task:

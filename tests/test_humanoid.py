@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mjtraj.contact import GRAVITY, ContactDynamics
-from mjtraj.ik.humanoid_stance import FixedFeet
+from mjtraj.ik.spatial_stance import SpatialFeet
 from mjtraj.model import load_robot
 from mjtraj.sim.plan import Plan
 from mjtraj.sim.simulation import SimOptions
@@ -152,7 +152,7 @@ def fixed_feet(humanoid):
     mujoco.mj_kinematics(m, d)
     ankles = {s: d.site(f"ankle_{s}").xpos.copy() for s in "lr"}
     feet = {s: d.xmat[m.body(f"foot_{s}").id].reshape(3, 3).copy() for s in "lr"}
-    return FixedFeet(humanoid, ankles, feet)
+    return SpatialFeet(humanoid, ankles, feet)
 
 
 def _pelvis_motion(t):
@@ -289,7 +289,7 @@ def swinging(humanoid):
     """The left foot fixed flat, the right one moving in 6D (single support)."""
     h = 0.08
     ankles = {"l": np.array([0.0, 0.07, h]), "r": np.array([-0.15, -0.07, h])}
-    return FixedFeet(humanoid, ankles, {s: np.eye(3) for s in "lr"}, 0.01, swing="r")
+    return SpatialFeet(humanoid, ankles, {s: np.eye(3) for s in "lr"}, 0.01, swing="r")
 
 
 def _step_motion(t):
@@ -326,7 +326,7 @@ def test_single_support_joint_motion_moves_the_swing_foot_and_keeps_the_stance_f
     the Jacobians with respect to (z, ż) equal central differences (1e-7)."""
     import pinocchio as pin
 
-    from mjtraj.ik.humanoid_stance import pelvis_rotation
+    from mjtraj.ik.spatial_stance import pelvis_rotation
 
     t = np.array([0.2, 0.9, 1.6])
     z, zd, zdd = _step_motion(t)
@@ -388,9 +388,9 @@ def test_humanoid_single_support_task_steps_over_and_passes_in_mujoco(shipped_ru
 def test_single_support_domain_and_its_gradient(humanoid, rng):
     """(23) of both legs (the swing leg to the moving ankle) and the swing foot's angle bounds:
     the gradient equals central differences (1e-8)."""
-    from mjtraj.phases.humanoid_single_support import HumanoidSingleSupport
+    from mjtraj.phases.single_support import SingleSupport
 
-    phase = HumanoidSingleSupport(
+    phase = SingleSupport(
         humanoid,
         {"l": (0.0, 0.07)},
         (0.0, 0.05, 0.62, 0, 0, 0),

@@ -26,23 +26,23 @@ def biped():
 
 def double_support(biped):
     return DoubleSupport(
-        biped, mu=0.8, f_min=10.0, epsilon=1e-3, ankle_x=(-0.15, 0.15), start=(-0.08, 0.60, 0.0), end=(0.08, 0.60, 0.0)
+        biped, {"l": (-0.15,), "r": (0.15,)}, (-0.08, 0.60, 0.0), (0.08, 0.60, 0.0), mu=0.8, f_min=10.0, epsilon=1e-3
     )
 
 
 def single_support(biped):
     return SingleSupport(
         biped,
+        {"l": (0.0,)},
+        (-0.02, 0.60, 0.0),
+        (0.02, 0.60, 0.0),
         mu=0.8,
         f_min=10.0,
         epsilon=1e-3,
         stance="l",
-        stance_x=0.0,
-        swing_x=-0.2,
+        swing_start=(-0.2,),
         step=0.4,
         clearance=0.05,
-        start=(-0.02, 0.60, 0.0),
-        end=(0.02, 0.60, 0.0),
     )
 
 
@@ -89,9 +89,7 @@ def test_formulation_gradients_match_central_differences(biped, make, cls, rng):
 
 def test_unreachable_pelvis_is_a_task_error(biped):
     with pytest.raises(TaskError, match="pelvis.start .* leg l cannot reach its ankle"):
-        DoubleSupport(
-            biped, mu=0.8, f_min=10.0, epsilon=1e-3, ankle_x=(-0.4, 0.4), start=(0.0, 0.6, 0.0), end=(0.0, 0.6, 0.0)
-        )
+        DoubleSupport(biped, {"l": (-0.4,), "r": (0.4,)}, (0.0, 0.6, 0.0), (0.0, 0.6, 0.0), epsilon=1e-3)
 
 
 @pytest.fixture(scope="module")
@@ -190,14 +188,14 @@ def test_every_shipped_phase_declares_the_phase_protocol(name):
     are FullPhases."""
     from mjtraj.optimize import build_phase, task_robot
     from mjtraj.phases.protocol import FullPhase, Phase
-    from mjtraj.phases.walk import PlanarWalk
+    from mjtraj.phases.walk import Walk
 
     task = load_task(ROOT / "tasks" / f"{name}.toml")
     phase = build_phase(task, task_robot(task))
-    phases = [s.phase for s in phase.segments] if isinstance(phase, PlanarWalk) else [phase]
+    phases = [s.phase for s in phase.segments] if isinstance(phase, Walk) else [phase]
     for ph in phases:
         assert isinstance(ph, Phase), type(ph).__name__
     if task.phase in ("line_path", "double_support", "single_support"):
-        assert isinstance(phase, FullPhase)
-    if isinstance(phase, PlanarWalk):
+        assert isinstance(phase, FullPhase) and phase.full
+    if isinstance(phase, Walk):
         assert any(s.phase.timed for s in phase.segments)  # a walk's double support moves the load

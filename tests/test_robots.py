@@ -14,9 +14,9 @@ import pytest
 from mjtraj.contact import GRAVITY, ContactDynamics
 from mjtraj.description import CORNERS, read_description, simulated_mjcf
 from mjtraj.errors import MjtrajError
-from mjtraj.ik.humanoid_stance import FixedFeet
 from mjtraj.ik.leg6 import Leg6
 from mjtraj.ik.leg_chain import LegChain
+from mjtraj.ik.spatial_stance import SpatialFeet
 from mjtraj.model import engines_disagree, load_robot
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -118,7 +118,7 @@ def _feet_standing(robot, numerical):
         p, _ = chain.forward(np.zeros(3), np.eye(3), np.zeros((1, 6)))
         ankles[s] = np.array([p[0, 0], p[0, 1], -robot.feet[s].sole_z])
     height = -robot.feet["l"].sole_z + 0.9 * chains["l"].reach - chains["l"].hip[2]
-    feet = FixedFeet(robot, ankles, {s: np.eye(3) for s in "lr"}, 1e-3, numerical=numerical)
+    feet = SpatialFeet(robot, ankles, {s: np.eye(3) for s in "lr"}, 1e-3, numerical=numerical)
     return feet, height
 
 
@@ -447,3 +447,156 @@ def test_a_body_with_two_locked_joints_is_fixed_where_both_put_it(tmp_path):
     np.testing.assert_allclose(d.xpos[b], d0.xpos[b0], atol=1e-6)
     np.testing.assert_allclose(d.xmat[b], d0.xmat[b0], atol=1e-6)
     assert robot.generated.locked == ("shoulder_a", "shoulder_b", "reach")
+
+
+def _offset_strider_xml() -> str:
+    """A planar biped whose legs are offset the way models in the wild are (gymnasium's walker2d):
+    the hips 0.12 m below the root hinge, joints placed away from their bodies' origins, a knee
+    2 cm ahead of the hip, each foot frame 5 cm ahead of its ankle joint, a root slide with a ref,
+    and leg joints with armature and damping (the planner's (1) includes both)."""
+
+    def leg(side: str, y: float) -> str:
+        return f"""
+      <body name="{side}_thigh" pos="0 {y} -0.12">
+        <joint name="{side}_hip" type="hinge" axis="0 -1 0" range="-1.2 2.0"/>
+        <inertial pos="0.01 0 -0.15" mass="6.5" diaginertia="0.055 0.055 0.01"/>
+        <body name="{side}_shin" pos="0.02 0 -0.45">
+          <joint name="{side}_knee" type="hinge" axis="0 -1 0" pos="0 0 0.15" range="-2.4 0"/>
+          <inertial pos="0 0 0" mass="3.5" diaginertia="0.027 0.027 0.004"/>
+          <body name="{side}_foot" pos="0.05 0 -0.15">
+            <joint name="{side}_ankle" type="hinge" axis="0 -1 0" pos="-0.05 0 0" range="-0.8 0.8"/>
+            <inertial pos="0 0 -0.04" mass="1" diaginertia="0.001 0.0035 0.004"/>
+          </body>
+        </body>
+      </body>"""
+
+    motors = "".join(
+        f'<motor joint="{s}_{j}" ctrlrange="-{u} {u}"/>' for s in "LR" for j, u in (("hip", 150), ("knee", 150))
+    ) + "".join(f'<motor joint="{s}_ankle" ctrlrange="-100 100"/>' for s in "LR")
+    return f"""<mujoco model="offset_strider">
+  <compiler angle="radian"/>
+  <default><joint armature="0.01" damping="0.1"/></default>
+  <worldbody>
+    <geom name="ground" type="plane" size="10 1 0.1"/>
+    <body name="torso" pos="0 0 1.25">
+      <joint name="rx" type="slide" axis="1 0 0" pos="0 0 -1.25" armature="0" damping="0"/>
+      <joint name="rz" type="slide" axis="0 0 1" pos="0 0 -1.25" ref="1.25" armature="0" damping="0"/>
+      <joint name="ry" type="hinge" axis="0 1 0" armature="0" damping="0"/>
+      <inertial pos="0 0 0.2" mass="34" diaginertia="1.2 1.2 0.3"/>{leg("L", 0.1)}{leg("R", -0.1)}
+    </body>
+  </worldbody>
+  <actuator>{motors}</actuator>
+</mujoco>
+"""
+
+
+OFFSET_STRIDER = (
+    STRIDER.replace("strider", "offset_strider")
+    .replace('base = "hips"', 'base = "torso"')
+    .replace("_sole", "_foot")
+    .replace("[-0.05, 0.15]", "[-0.1, 0.1]")
+)
+
+
+@pytest.fixture(scope="module")
+def offset_strider(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("offset_strider")
+    (folder / "offset_strider.xml").write_text(_offset_strider_xml())
+    (folder / "offset_strider.toml").write_text(OFFSET_STRIDER)
+    return load_robot(folder / "offset_strider.toml"), folder
+
+
+def test_a_planar_leg_with_offsets_is_inverted_exactly(offset_strider, rng):
+    """The offsets are in the inverse model, not dropped: the pelvis and swing foot poses go
+    through the planar legs' inverse and back through pinocchio's forward kinematics to 1e-9 (the
+    stance foot flat at its ankle point, the swing foot at its pose), and the Jacobians of
+    (q, q̇, q̈) equal central differences."""
+    from mjtraj.ik.planar_stance import PlanarFeet
+
+    robot, _ = offset_strider
+    assert engines_disagree(robot, samples=20, seed=1) is None  # M and RNEA with armature and damping
+    assert robot.pin_model.damping[robot.actuated_v_index].tolist() == [0.1] * 6
+    geometry = PlanarFeet(robot, {}).geometry["l"]
+    np.testing.assert_allclose(geometry.hip, [0.0, -0.12], atol=1e-12)
+    np.testing.assert_allclose(geometry.foot, [0.05, 0.0], atol=1e-12)
+    assert geometry.leg.thigh == pytest.approx(np.hypot(0.02, 0.30))
+    stance = np.array([0.0, 0.06])
+    feet = PlanarFeet(robot, {"l": stance, "r": np.array([-0.2, 0.06])}, 1e-3, swing="r")
+    model, data = robot.pin_model, robot.pin_model.createData()
+    frames = {s: robot.frame_id(robot.feet[s].origin_site) for s in "lr"}
+    for _ in range(10):
+        z = np.array([[0.0, 0.66, 0.0, -0.1, 0.12, 0.0]]) + rng.uniform(-0.05, 0.05, (1, 6))
+        m = feet.pinocchio_motion(z, 0 * z, 0 * z)
+        pin.framesForwardKinematics(model, data, m.q[0])
+        for side, (point, pitch) in {"l": (stance, 0.0), "r": (z[0, 3:5], z[0, 5])}.items():
+            M = data.oMf[frames[side]]
+            np.testing.assert_allclose(M.translation[[0, 2]], point, atol=1e-9)
+            assert np.arctan2(M.rotation[2, 0], M.rotation[0, 0]) == pytest.approx(pitch, abs=1e-9)  # about -y
+    z = np.array([[0.01, 0.66, 0.04, -0.08, 0.1, 0.1]])
+    zd, zdd = rng.uniform(-1, 1, (1, 6)), rng.uniform(-3, 3, (1, 6))
+    m, step = feet.pinocchio_motion(z, zd, zdd), 1e-6
+    for j in range(6):
+        e = np.zeros((1, 6))
+        e[0, j] = step
+        for key, (a, b, c) in {"z": (e, 0 * e, 0 * e), "zd": (0 * e, e, 0 * e), "zdd": (0 * e, 0 * e, e)}.items():
+            plus, minus = feet.pinocchio_motion(z + a, zd + b, zdd + c), feet.pinocchio_motion(z - a, zd - b, zdd - c)
+            fd = {k: (getattr(plus, k) - getattr(minus, k))[0] / (2 * step) for k in ("q", "qd", "qdd")}
+            expected = {
+                "z": {"q": m.dq_dz, "qd": m.dqd_dz, "qdd": m.dqdd_dz},
+                "zd": {"q": 0 * m.dq_dz, "qd": m.dq_dz, "qdd": m.dqdd_dzd},
+                "zdd": {"q": 0 * m.dq_dz, "qd": 0 * m.dq_dz, "qdd": m.dq_dz},
+            }[key]
+            for k in ("q", "qd", "qdd"):
+                np.testing.assert_allclose(expected[k][0][:, j], fd[k], atol=1e-6, err_msg=f"d{k}/d{key}[{j}]")
+    values, grads = feet.leg_reach(z)
+    for j in range(6):
+        e = np.zeros((1, 6))
+        e[0, j] = step
+        fd = (feet.leg_reach(z + e)[0] - feet.leg_reach(z - e)[0]) / (2 * step)
+        np.testing.assert_allclose(grads[0, :, j], fd[0], atol=1e-8)
+
+
+OFFSET_STRIDER_DS = """
+[task]
+name = "offset_strider_ds"
+model = "offset_strider.toml"
+phase = "double_support"
+
+[contacts]
+epsilon = 0.01
+
+[feet]
+left_x = -0.12
+right_x = 0.12
+
+[pelvis]
+start = [-0.02, 0.71, 0.0]
+end = [0.02, 0.71, 0.0]
+
+[discretization]
+phases = 6
+samples_per_phase = 4
+final_time_initial = 1.0
+final_time_bounds = [0.3, 3.0]
+
+[optimization]
+max_iterations = 200
+tolerance = 1e-6
+hessian = "bfgs"
+"""
+
+
+def test_a_planar_biped_with_offset_legs_plans_and_passes_its_validation(offset_strider):
+    """A double support of the offset biped from its description alone: converged, certified,
+    never outside (23), its feet where the task puts them (placement 1e-9 m), and the plan
+    passes every default validation bound in MuJoCo."""
+    from mjtraj.run import run_task
+    from mjtraj.task import load_task
+
+    _, folder = offset_strider
+    (folder / "ds.toml").write_text(OFFSET_STRIDER_DS)
+    report = run_task(load_task(folder / "ds.toml"), folder / "run")
+    o = report["optimization"]
+    assert o["status"] == "converged" and o["certification"]["certified"], o["status"]
+    assert o["out_of_domain_evaluations"] == 0 and o["path_violation"] < 1e-9
+    assert report["validation"]["passed"], report["validation"]["failed"]

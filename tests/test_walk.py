@@ -59,9 +59,17 @@ def test_q_qd_qdd_are_continuous_at_every_switch_and_across_the_period(cycle, rn
         end, start = parts[-1][1], parts[0][1]
         q_end = end.q[-1].copy()
         q_end[walk.root_x] -= walk.stride
-        np.testing.assert_allclose(q_end, start.q[0][walk.mirror_q], atol=1e-9)
-        np.testing.assert_allclose(end.v[-1], start.v[0][walk.mirror_q], atol=1e-9)
-        np.testing.assert_allclose(end.a[-1], start.a[0][walk.mirror_q], atol=1e-9)
+        nu, sites = len(walk.robot.actuated_joints), len(walk.sites)
+        none = (np.zeros((1, nu)), np.zeros((1, sites, 2)), np.zeros((1, sites), dtype=bool))
+        qm, vm, am, *_ = walk.mirror(start.q[:1], start.v[:1], start.a[:1], *none)
+        np.testing.assert_allclose(q_end, qm[0], atol=1e-9)
+        np.testing.assert_allclose(end.v[-1], vm[0], atol=1e-9)
+        np.testing.assert_allclose(end.a[-1], am[0], atol=1e-9)
+        legs = walk.robot.legs  # the planar mirror swaps the legs, joint by joint, signs unchanged
+        model = walk.robot.pin_model
+        for a, b in zip(legs["l"], legs["r"], strict=True):
+            ia, ib = (model.joints[model.getJointId(n)].idx_q for n in (a, b))
+            assert qm[0, ia] == start.q[0, ib] and qm[0, ib] == start.q[0, ia]
 
 
 def test_the_repeated_plan_is_continuous_where_periods_meet(cycle):

@@ -26,9 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from mjtraj.contact import ContactDynamics  # noqa: E402
+from mjtraj.description import CORNERS  # noqa: E402
 from mjtraj.model import load_robot  # noqa: E402
 from mjtraj.optimize import optimize  # noqa: E402
-from mjtraj.phases.humanoid_double_support import CORNERS  # noqa: E402
 from mjtraj.run import sim_options, trajectory_arrays  # noqa: E402
 from mjtraj.sim.plan import Plan  # noqa: E402
 from mjtraj.sim.validation import validate  # noqa: E402

@@ -1,12 +1,11 @@
 """A walking cycle as one nonlinear program: fixed-contact phases chained across contact switches.
 
-Each segment j (a double or single support of a walk: mjtraj.phases.walk for the planar biped,
-mjtraj.phases.humanoid_walk for the humanoid) is a reduced formulation of
-its own phase, with its own knots z_k = (z, ż, z̈) on N_j spline phases and its own duration
+Each segment j (a double or single support of a walk: mjtraj.phases.walk, planar or 3D) is a
+reduced formulation of its own phase, with its own knots z_k = (z, ż, z̈) on N_j spline phases and its own duration
 T_j. The cycle's parameter vector p holds what is free, and every segment's parameters are an
 affine function of it, p_j = A_j p + b_j:
 
-- shared parameters: the pelvis knots ((x, z, pitch), or the humanoid's 6D pose) form one
+- shared parameters: the pelvis knots ((x, z, pitch), or the 6D pose in 3D) form one
   sequence across the cycle; the knot
   at a switch is the last knot of one segment and the first of the next. The pelvis, its speed
   and its acceleration are therefore continuous at every switch by construction;
@@ -39,7 +38,7 @@ from mjtraj.contact import GRAVITY
 from mjtraj.errors import OutOfDomainError
 from mjtraj.formulation.base import Counters, Evaluation, JointSamples, Verification
 from mjtraj.formulation.reduced import ReducedFormulation
-from mjtraj.phases.walk import PlanarWalk
+from mjtraj.phases.walk import Walk
 from mjtraj.spline import KnotLayout, bump_knots, quintic_knots
 
 
@@ -57,7 +56,7 @@ class SegmentFormulation(ReducedFormulation):
 class CycleFormulation:
     """The walk's segments as one problem over p (module docstring)."""
 
-    walk: PlanarWalk
+    walk: Walk
     per_phase: int = 4
     smoothing: float = 0.01
     counters: Counters = field(default_factory=Counters)

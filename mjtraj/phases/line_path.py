@@ -107,6 +107,7 @@ class LinePath(PhaseDefaults):
         return self.chain.inverse(np.array([[self.x_path, self.z_end]]))[0]
 
     equality_orders = (0, 1, 2)  # time-derivative order of each row of (12)
+    full = True
 
     def equalities(self, q, v, a):
         """(12) for g(q) = x_e(q) - x_path: [g, G q̇, G q̈ + Ġ q̇] (S, 3) and d/d(q, q̇, q̈) (S, 3, 3n)."""

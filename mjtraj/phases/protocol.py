@@ -59,6 +59,9 @@ class FullPhase(Phase, Protocol):
     equality_orders: tuple[int, ...]
 
     @property
+    def full(self) -> bool: ...  # whether its equalities are implemented (a 3D stance's are not)
+
+    @property
     def q_start(self) -> np.ndarray: ...
 
     @property

@@ -1,9 +1,12 @@
-"""What the planar biped's fixed-contact phases share: legs, fixed feet, contact dynamics, checks.
+"""What the fixed-contact phases of a biped share, planar or 3D: feet flat on the floor, the legs'
+inverse model, contact dynamics, the checks of a task's numbers.
 
-A phase keeps some feet flat on the floor (their ankles at fixed points) and moves the pelvis,
-and in single support the swing foot, as its reduced coordinates z_a (II-D); the legs follow
-from the planar leg's inverse model (19). Contact forces at the fixed feet's heel and toe come
-from QP (14), whose feasibility margin is one more inequality row per sample.
+A phase keeps some feet flat on the floor (their ankles, the foot frames' origins, at fixed
+points) and moves the pelvis, and in single support the swing foot, as its reduced coordinates
+z_a (II-D), in the robot's ``Space`` (``mjtraj.phases.space``): the legs follow from their inverse
+model (``mjtraj.ik.planar_stance``, ``mjtraj.ik.spatial_stance``). Contact forces at the fixed
+feet's contact points (heel and toe in the plane, the four sole corners in 3D) come from QP (14),
+whose feasibility margin is one more inequality row per sample.
 """
 
 from __future__ import annotations
@@ -15,114 +18,185 @@ import numpy as np
 import pinocchio as pin
 
 from mjtraj.contact import ContactDynamics
+from mjtraj.description import SIDES
 from mjtraj.dynamics import PhaseDynamics
-from mjtraj.errors import ModelError
-from mjtraj.ik.planar_leg import PlanarLeg
-from mjtraj.kinematics import PlanarPoint
+from mjtraj.errors import ModelError, TaskError
 from mjtraj.model import Robot
 from mjtraj.phases.protocol import PhaseDefaults
-
-SIDES = ("l", "r")
-
-
-def require_planar(robot: Robot) -> None:
-    """A planar phase needs a planar robot's description (its root, legs and feet)."""
-    if robot.feet is None or not robot.feet["l"].planar:
-        raise ModelError(
-            f"model {robot.name}: a planar phase needs the description of a planar robot (robots/NAME.toml "
-            "whose base has a planar root: slide x, slide z, hinge about y)"
-        )
+from mjtraj.phases.space import PLANE, Space, space_of
+from mjtraj.phases.transfer import capped_feet, phase_caps
 
 
-def planar_leg(robot: Robot, side: str, epsilon: float) -> tuple[PlanarLeg, float]:
-    """The leg's lengths from the model (hip to knee, knee to ankle), and the ankle's height above
-    a flat sole, m."""
-    model = robot.pin_model
-    knee, ankle = (model.getJointId(j) for j in robot.legs[side][1:])
-    thigh, shank = -model.jointPlacements[knee].translation[2], -model.jointPlacements[ankle].translation[2]
-    if thigh <= 0 or shank <= 0:
-        raise ModelError(f"model {robot.name}: leg {side} must hang along -z")
-    return PlanarLeg(float(thigh), float(shank), knee=-1, epsilon=epsilon), float(-robot.feet[side].sole_z)
+def floor_key(side: str, floor) -> str:
+    """How a task names a foot's place on the floor: feet.left_x = x, feet.left = [x, y]."""
+    name = "left" if side == "l" else "right"
+    values = [float(c) for c in np.atleast_1d(floor)]
+    return f"feet.{name}_x = {values[0]}" if len(values) == 1 else f"feet.{name} = {values}"
 
 
 @dataclass(frozen=True)
-class PlanarStance(PhaseDefaults):
-    """Base of the planar phases: the robot, friction μ, f_min (N), ε of (23) (m)."""
+class Stance(PhaseDefaults):
+    """Feet flat with their ankles above ``ankles`` (side → the place on the floor: (x) or (x, y));
+    the pelvis from ``start`` to ``end``, at rest at both ends. μ, f_min (N), ε of (23) (m);
+    ``numerical``: Newton's leg inverse even where a closed form exists (3D)."""
 
     robot: Robot
-    mu: float
-    f_min: float
-    epsilon: float
+    ankles: dict
+    start: tuple
+    end: tuple
+    mu: float = 0.8
+    f_min: float = 10.0
+    epsilon: float = 1e-3
+    numerical: bool = False
+
+    swing = None  # the foot that moves, in single support
 
     @cached_property
-    def legs(self) -> tuple[PlanarLeg, PlanarLeg]:
-        return tuple(planar_leg(self.robot, side, self.epsilon)[0] for side in SIDES)
+    def space(self) -> Space:
+        return space_of(self.robot)
+
+    @property
+    def full(self) -> bool:
+        """The full formulation (II-C) takes the planar phases (their feet as equalities (12))."""
+        return self.space is PLANE
+
+    def ankle_height(self, side: str) -> float:
+        """The foot origin (the "ankle") above the floor with the foot flat, m."""
+        return -self.robot.feet[side].sole_z
+
+    def ankle_point(self, side: str, floor) -> np.ndarray:
+        return self.space.ankle_point(floor, self.ankle_height(side))
+
+    @property
+    def placed(self) -> dict:
+        """Where every foot is on the floor at the start (side → (x) or (x, y))."""
+        return dict(self.ankles)
 
     @cached_property
-    def ankle_height(self) -> float:
-        return planar_leg(self.robot, "l", self.epsilon)[1]
+    def feet(self):
+        """The legs' inverse model, the feet other than the swing foot fixed."""
+        ankles = {s: self.ankle_point(s, f) for s, f in self.placed.items()}
+        return self.space.feet(self.robot, ankles, self.epsilon, self.swing, self.numerical, self.tilt)
+
+    tilt = 0.5  # rad, in 3D the bound on a swing foot's angles (the spatial legs' domain)
 
     @cached_property
-    def foot_length(self) -> float:
-        """Heel to toe, m (the longer foot)."""
-        return max(foot.length for foot in self.robot.feet.values())
+    def fixed_feet(self) -> dict[str, np.ndarray]:
+        """The ankle points of the feet on the floor."""
+        return {s: self.ankle_point(s, f) for s, f in self.ankles.items() if s != self.swing}
 
-    @cached_property
-    def q_order(self) -> np.ndarray:
-        """Where (root x, z, pitch, left leg, right leg) sit in the model's q (= q̇)."""
-        model, root = self.robot.pin_model, self.robot.generated.planar_root
-        names = (*root, *self.robot.legs["l"], *self.robot.legs["r"])
-        return np.array([model.joints[model.getJointId(n)].idx_q for n in names])
+    @property
+    def sites(self) -> tuple[str, ...]:
+        """The contact points of the feet on the floor, in the order of the forces."""
+        return tuple(site for side in SIDES if side in self.fixed_feet for site in self.robot.feet[side].contact_sites)
 
-    def site_side(self, site: str) -> str:
-        """The foot ("l" or "r") a contact site belongs to."""
-        return next(s for s, foot in self.robot.feet.items() if site in foot.sites())
+    @property
+    def z_start(self) -> np.ndarray:
+        return np.asarray(self.start, dtype=float)
+
+    @property
+    def z_end(self) -> np.ndarray:
+        return np.asarray(self.end, dtype=float)
+
+    def check_pose(self, key: str, pose) -> None:
+        """A pelvis (dims,) with a foot pose after it in single support must be a pose of the
+        space, within reach of every leg; else one line naming it."""
+        d = self.space.dims
+        if np.shape(self.start) != (d,) or np.shape(self.end) != (d,):
+            raise TaskError(f"pelvis.start, pelvis.end: a {self.space.name} pelvis pose has {d} coordinates")
+        margins = self.domain(np.asarray(pose, dtype=float)[None])[0][0][:2]
+        if np.any(margins > 0):
+            side = SIDES[int(np.argmax(margins))]
+            if side == self.swing:
+                which = "the swing leg cannot reach its ankle"
+            elif self.swing is not None:
+                which = "the stance leg cannot reach its ankle"
+            else:
+                which = f"leg {side} cannot reach its ankle at {floor_key(side, self.ankles[side])}"
+            raise TaskError(
+                f"{key} = {[float(x) for x in pose[:d]]}: {which} "
+                f"(hip-ankle distance exceeds thigh + shank - ε by {margins.max():.4g} m)"
+            )
+
+    def soles_overlap(self, a: str, floor_a, b: str, floor_b) -> bool:
+        """Whether feet a and b, flat and pointing +x at those places, overlap (in the plane:
+        whether their heel-to-toe spans do)."""
+        fa, fb = self.robot.feet[a], self.robot.feet[b]
+        pa, pb = np.atleast_1d(floor_a), np.atleast_1d(floor_b)
+        spans = [(fa.sole_x, fb.sole_x)] + ([(fa.sole_y, fb.sole_y)] if self.space.lateral else [])
+        return all(pa[k] + sa[0] < pb[k] + sb[1] and pb[k] + sb[0] < pa[k] + sa[1] for k, (sa, sb) in enumerate(spans))
+
+    # --- the inverse model's domain (23) ----------------------------------------------------
+    def domain(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(23): the legs' inverse model's existence domain at every sample, per leg (S, 2) then
+        any bound of the model on a swing foot's pose, and d/dz."""
+        return self.feet.domain(np.atleast_2d(z))
+
+    def task_motion(self, z, zd, zdd, jacobian: bool = True):
+        """pinocchio's (q, v, a) and their Jacobians with respect to (z, ż, z̈)."""
+        return self.feet.pinocchio_motion(z, zd, zdd, jacobian)
+
+    def clamp(self, z: np.ndarray) -> np.ndarray:
+        """z pulled back within the legs' reach (for baselines; counted)."""
+        return self.feet.clamp(z)
+
+    # --- contact dynamics (14) --------------------------------------------------------------
+    transfer = None  # (landing, lifting) side of a walk's double support
+
+    @property
+    def timed(self) -> bool:
+        """Whether the contact model depends on the phase's fraction (the load caps of a walk)."""
+        return self.transfer is not None
 
     @cached_property
     def contact(self) -> ContactDynamics:
-        return ContactDynamics(self.robot, self.sites, self.mu, self.f_min)
+        groups = tuple(points for _, points in capped_feet(self.sites, self.transfer))
+        return ContactDynamics(
+            self.robot, self.sites, self.mu, self.f_min, dim=self.space.contact_dim, load_groups=groups
+        )
 
-    @cached_property
-    def _data(self):
-        return self.robot.pin_model.createData()
-
-    def contact_dynamics(self, q, v, a, derivatives: bool, caps: np.ndarray | None = None) -> PhaseDynamics:
-        sol = self.contact.solve(q, v, a, derivatives, caps)
+    def dynamics(self, q, v, a, derivatives: bool = True, fraction: np.ndarray | None = None) -> PhaseDynamics:
+        sol = self.contact.solve(q, v, a, derivatives, phase_caps(self, fraction))
         extra = {"contact_margin": sol.margin[:, None]}
         if not derivatives:
             return PhaseDynamics(sol.u, extra=extra, forces=sol.f)
         return PhaseDynamics(sol.u, sol.du, extra, {"contact_margin": sol.dmargin[:, None]}, sol.f)
 
-    def site_targets(self, ankles: dict[str, np.ndarray]) -> np.ndarray:
-        """Where each contact site must stay: on the floor below its fixed foot's ankle."""
-        return np.array([ankles[self.site_side(s)] + self.robot.site_position_in_body(s)[[0, 2]] for s in self.sites])
+    # --- checks -----------------------------------------------------------------------------
+    @cached_property
+    def _data(self):
+        return self.robot.pin_model.createData()
 
-    def placement_error(self, q: np.ndarray, targets: np.ndarray) -> float:
-        """max distance of a contact site from its place on the floor (pinocchio's kinematics), m."""
-        model, data = self.robot.pin_model, self._data
-        ids = [self.robot.frame_id(s) for s in self.sites]
+    def path_violation(self, q: np.ndarray) -> float:
+        """max distance of a contact point from its place on the floor (pinocchio's kinematics), m."""
+        model, data, axes = self.robot.pin_model, self._data, list(self.space.world)
+        ids, targets = [], []
+        for side, ankle in self.fixed_feet.items():
+            for site in self.robot.feet[side].contact_sites:
+                ids.append(self.robot.frame_id(site))
+                targets.append(ankle + self.robot.site_position_in_body(site)[axes])
         worst = 0.0
         for qi in q:
             pin.framesForwardKinematics(model, data, qi)
             for fid, target in zip(ids, targets, strict=True):
-                worst = max(worst, float(np.linalg.norm(data.oMf[fid].translation[[0, 2]] - target)))
+                worst = max(worst, float(np.linalg.norm(data.oMf[fid].translation[axes] - target)))
         return worst
 
-    # --- full formulation (II-C): the fixed feet as equalities (12) at the knots ------------------
-    def leg_existence(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(23) from the joints, for the full formulation: per leg, |hip - ankle| - (A + B) + ε,
-        where |hip - ankle|² = A² + B² + 2AB cos(knee). The reduced formulation keeps it by its
-        domain; the full one must be held to it too, or it straightens the knees the reduced
-        one may not (S, 2) and d/dq (S, 2, nv)."""
-        model = self.robot.pin_model
-        values, jac = np.zeros((q.shape[0], 2)), np.zeros((q.shape[0], 2, model.nv))
-        for i, (side, leg) in enumerate(zip(SIDES, self.legs, strict=True)):
-            joint = model.joints[model.getJointId(self.robot.legs[side][1])]
-            A, B, theta = leg.thigh, leg.shank, q[:, joint.idx_q]
-            reach = np.sqrt(A**2 + B**2 + 2 * A * B * np.cos(theta))
-            values[:, i] = reach - (A + B) + leg.epsilon
-            jac[:, i, joint.idx_v] = -A * B * np.sin(theta) / reach
-        return values, jac
+    # --- full formulation (II-C): the fixed feet as equalities (12) at the knots --------------
+    @property
+    def leg_existence(self):
+        """(23) from the joints, for the full formulation (``PlanarFeet.leg_existence``)."""
+        return self.feet.leg_existence if self.full else None
+
+    @property
+    def equality_orders(self) -> tuple[int, ...]:
+        return self.feet.equality_orders
+
+    def equalities(self, q, v, a):
+        """(12) for the fixed feet, flat: (S, 9 per foot) and d/d(q, q̇, q̈) (``PlanarFeet``)."""
+        if not self.full:
+            raise ModelError("the full formulation (II-C) takes planar phases only")
+        return self.feet.equalities(q, v, a)
 
     @cached_property
     def q_start(self) -> np.ndarray:
@@ -133,39 +207,3 @@ class PlanarStance(PhaseDefaults):
     def q_end(self) -> np.ndarray:
         z = self.z_end[None]
         return self.task_motion(z, 0 * z, 0 * z).q[0]
-
-    def _sole(self, side: str, ankle: np.ndarray):
-        """A foot's sole point (as a planar chain), its target on the floor, its pitch row."""
-        sole = self.robot.feet[side].sole_site
-        point = PlanarPoint.from_model(self.robot.pin_model, self.robot.frame_id(sole))
-        target = ankle + self.robot.site_position_in_body(sole)[[0, 2]]
-        pitch = np.zeros(self.robot.pin_model.nv)
-        pitch[list(point.hinges)] = 1.0  # foot pitch = θ + hip + knee + ankle
-        return point, target, pitch
-
-    def foot_equalities(self, q, v, a, ankles: dict[str, np.ndarray]):
-        """(12) for feet flat and fixed with their ankles at ``ankles``: per foot, g = (sole x,
-        sole z, foot pitch) - target, G q̇, G q̈ + Ġ q̇: (S, 9 per foot) and d/d(q, q̇, q̈)."""
-        S, nv = q.shape
-        values, jacs = [], []
-        for side, ankle in ankles.items():
-            point, target, pitch = self._sole(side, ankle)
-            p, J, H, T = point.derivatives(q, order=3)
-            Hv = np.einsum("scij,sj->sci", H, v)
-            acc = np.einsum("scj,sj->sc", J, a) + np.einsum("sci,si->sc", Hv, v)
-            pos = [p - target, np.einsum("scj,sj->sc", J, v), acc]
-            ang = [q @ pitch, v @ pitch, a @ pitch]
-            for order in range(3):
-                values += [pos[order], ang[order][:, None]]
-                jp = np.zeros((S, 2, 3 * nv))
-                if order == 0:
-                    jp[:, :, :nv] = J
-                elif order == 1:
-                    jp[:, :, :nv], jp[:, :, nv : 2 * nv] = Hv, J
-                else:
-                    jp[:, :, :nv] = np.einsum("scijk,sj,sk->sci", T, v, v) + np.einsum("scij,sj->sci", H, a)
-                    jp[:, :, nv : 2 * nv], jp[:, :, 2 * nv :] = 2.0 * Hv, J
-                ja = np.zeros((S, 1, 3 * nv))
-                ja[:, 0, order * nv : (order + 1) * nv] = pitch
-                jacs += [jp, ja]
-        return np.concatenate(values, axis=1), np.concatenate(jacs, axis=1)

@@ -1,13 +1,16 @@
-"""A planar walk: fixed-contact phases chained across contact switches (docs/method.md, Walks).
+"""A walk: fixed-contact phases chained across contact switches (docs/method.md, Walks), for a
+planar or a 3D biped alike.
 
-The feet start with the left ankle at x = 0 (rear) and the right at x = L (front). One step is a
-double support (the weight goes from the rear foot to the front one) and a single support on
-the front foot, during which the rear foot swings 2L forward and lands in front. ``steps`` = 1
-is the half cycle (the next step is its mirror image: left and right swapped, L further on);
+The feet start with the left ankle at x = 0 (rear) and the right at x = L (front), in 3D under
+the hips (y = ± the hip's lateral offset). One step is a double support (the weight goes from the
+rear foot to the front one) and a single support on the front foot, during which the rear foot
+swings 2L forward and lands in front. ``steps`` = 1 is the half cycle: the next step is its mirror
+image in the sagittal plane (left and right swapped, L further on; in 3D y, roll and yaw change
+sign), so the periodic half cycle ends at the start's pelvis knot mirrored and moved on by L.
 ``steps`` = 2 is the full cycle DS → SS (left swing) → DS → SS (right swing).
 
-Each phase keeps its own reduced parametrization (double_support: pelvis (x, z, pitch);
-single_support: pelvis + swing ankle (x, z, pitch)); how they are chained is the formulation's
+Each phase keeps its own reduced parametrization (double support: the pelvis pose; single
+support: the pelvis and swing foot poses); how they are chained is the formulation's
 (mjtraj.formulation.cycle). Here: the phases, where the feet are, the durations the walking
 speed allows, and the left/right mirror that turns one step into the next.
 """
@@ -18,11 +21,17 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import pinocchio as pin
 
-from mjtraj.errors import TaskError
+from mjtraj.description import SIDES
+from mjtraj.errors import ModelError, TaskError
 from mjtraj.model import Robot
 from mjtraj.phases.double_support import DoubleSupport
 from mjtraj.phases.single_support import SingleSupport
+from mjtraj.phases.space import Space, space_of
+
+POLAR = np.array([1.0, -1.0, 1.0])  # a point's or a slide's axis in the mirror y -> -y
+AXIAL = np.array([-1.0, 1.0, -1.0])  # a hinge's axis (a pseudovector)
 
 
 @dataclass(frozen=True)
@@ -39,12 +48,13 @@ class Segment:
 
 
 @dataclass(frozen=True)
-class PlanarWalk:
+class Walk:
     """Step length ``step`` (m) at ``speed`` (m/s) over ``steps`` steps (1: half cycle, 2: full).
 
     Periodic: the state at the end is the state at the start, mirrored ``steps`` times and moved
     on by ``steps`` L (the pelvis knots of the end are those of the start). Not periodic: the
-    pelvis starts and ends at rest at ``start`` and ``end`` (x, z, pitch).
+    pelvis starts and ends at rest at ``start`` and ``end``. ``height`` and, in 3D, ``sway`` (m,
+    the pelvis' lateral swing) shape the initial guess.
     """
 
     robot: Robot
@@ -61,11 +71,10 @@ class PlanarWalk:
     double_support_fraction_bounds: tuple[float, float] = (0.1, 0.5)
     double_support_phases: int = 4
     single_support_phases: int = 6
-    start: tuple[float, float, float] | None = None  # pelvis at rest, not periodic
-    end: tuple[float, float, float] | None = None
-
-    pelvis_dims = 3  # (x, z, pitch): the first coordinates of every phase's z
-    swing_axes = (0, 1)  # the swing ankle's x and height among its coordinates (x, z, pitch)
+    start: tuple | None = None  # pelvis at rest, not periodic
+    end: tuple | None = None
+    sway: float = 0.03  # m
+    numerical: bool = False  # Newton's leg inverse even where a closed form exists (3D)
 
     def __post_init__(self):
         if self.steps not in (1, 2):
@@ -84,8 +93,24 @@ class PlanarWalk:
         self._check_feet()
         self.segments  # the phases check the reach of the legs  # noqa: B018
 
+    @cached_property
+    def space(self) -> Space:
+        return space_of(self.robot)
+
+    @property
+    def pelvis_dims(self) -> int:
+        """The pelvis pose's coordinates: the first of every phase's z."""
+        return self.space.dims
+
+    @property
+    def swing_axes(self) -> tuple[int, int]:
+        """The swing foot's x and height among its pose's coordinates."""
+        return 0, self.space.height
+
     def _check_feet(self) -> None:
-        """The feet must not overlap: a step is at least a foot's length (heel to toe)."""
+        """In the plane the feet are in line: a step is at least a foot's length (heel to toe)."""
+        if self.space.lateral is not None:
+            return
         foot = max(f.length for f in self.robot.feet.values())
         if self.step < foot:
             raise TaskError(
@@ -126,12 +151,37 @@ class PlanarWalk:
         return 0.5 * self.step * (1.0 - self.double_support_fraction)
 
     def guess_pelvis(self, t: float) -> np.ndarray:
-        """The initial guess of the pelvis at time t: constant speed, constant height, upright
-        (periodic); from ``start`` to ``end`` at constant speed otherwise."""
-        if self.periodic:
-            return np.array([self.guess_pelvis_x0 + self.speed * t, self.height, 0.0])
-        tau = t / self.period
-        return np.asarray(self.start) + tau * (np.asarray(self.end) - np.asarray(self.start))
+        """The initial guess of the pelvis at time t (periodic): constant forward speed and height,
+        upright, in 3D swaying over the stance foot in single support: y = -sway cos(π (t - t_mid)
+        / T_step), t_mid the single support's middle (the right foot's, y < 0), which changes sign
+        from one step to the next as the mirror does. Not periodic: from ``start`` to ``end`` at
+        constant speed."""
+        if not self.periodic:
+            tau = t / self.period
+            return np.asarray(self.start) + tau * (np.asarray(self.end) - np.asarray(self.start))
+        pose = np.zeros(self.space.dims)
+        pose[0], pose[self.space.height] = self.guess_pelvis_x0 + self.speed * t, self.height
+        if self.space.lateral is not None:
+            T = self.step_time
+            t_ds = self.double_support_fraction * T
+            t_mid = t_ds + 0.5 * (T - t_ds)
+            pose[self.space.lateral] = -self.sway * np.cos(np.pi * (t - t_mid) / T)
+        return pose
+
+    @cached_property
+    def foot_y(self) -> float:
+        """In 3D, the ankles' lateral offset: where the left foot's origin is, in the base frame,
+        with the leg's hinges at zero (under the hip, for a leg that hangs straight)."""
+        from mjtraj.ik.leg_chain import leg_chains
+
+        p, _ = leg_chains(self.robot, self.epsilon)["l"].forward(np.zeros(3), np.eye(3), np.zeros((1, 6)))
+        return float(abs(p[0, 1]))
+
+    def _initial_feet(self) -> dict:
+        """Where each foot is on the floor at the start: (x), or (x, y) under its hip."""
+        if self.space.lateral is None:
+            return {"l": (0.0,), "r": (self.step,)}
+        return {"l": (0.0, self.foot_y), "r": (self.step, -self.foot_y)}
 
     @cached_property
     def segments(self) -> tuple[Segment, ...]:
@@ -140,6 +190,7 @@ class PlanarWalk:
         rear = "l"
         out, t = [], 0.0
         t_ds = self.double_support_fraction * self.step_time
+        common = dict(mu=self.mu, f_min=self.f_min, epsilon=self.epsilon, numerical=self.numerical)
         for kind, duration in zip(("double_support", "single_support") * self.steps, self.durations(t_ds), strict=True):
             start, end = (tuple(float(x) for x in self.guess_pelvis(s)) for s in (t, t + duration))
             front = "r" if rear == "l" else "l"
@@ -148,12 +199,23 @@ class PlanarWalk:
                     # the weight goes from the rear foot (it lifts off next) to the front one (it
                     # landed at the start, but for the first phase of a walk from rest)
                     landing = front if (self.periodic or out) else None
-                    phase = self._double_support(dict(feet), start, end, (landing, rear))
+                    phase = DoubleSupport(self.robot, dict(feet), start, end, transfer=(landing, rear), **common)
                     n = self.double_support_phases
                 else:
-                    phase = self._single_support(front, feet[front], feet[rear], start, end)
+                    phase = SingleSupport(
+                        self.robot,
+                        {front: feet[front]},
+                        start,
+                        end,
+                        stance=front,
+                        swing_start=feet[rear],
+                        step=2 * self.step,
+                        clearance=self.clearance,
+                        profile="sin",
+                        **common,
+                    )
                     n = self.single_support_phases
-                    feet[rear] = self._stepped(feet[rear])
+                    feet[rear] = (feet[rear][0] + 2 * self.step, *feet[rear][1:])
                     rear = front
             except TaskError as exc:
                 raise self._reach_error(t, exc) from None
@@ -161,99 +223,135 @@ class PlanarWalk:
             t += duration
         return tuple(out)
 
-    # the planar phases; HumanoidWalk has its own
-    def _initial_feet(self) -> dict:
-        """Where each foot is at the start: its ankle x."""
-        return {"l": 0.0, "r": self.step}
-
-    def _stepped(self, foot):
-        """A foot's place after it swung: 2L further on."""
-        return foot + 2 * self.step
-
-    @property
-    def _common(self) -> dict:
-        return dict(robot=self.robot, mu=self.mu, f_min=self.f_min, epsilon=self.epsilon)
-
-    def _double_support(self, feet: dict, start, end, transfer) -> DoubleSupport:
-        return DoubleSupport(ankle_x=(feet["l"], feet["r"]), start=start, end=end, transfer=transfer, **self._common)
-
-    def _single_support(self, stance: str, stance_foot, swing_foot, start, end) -> SingleSupport:
-        return SingleSupport(
-            stance=stance,
-            stance_x=stance_foot,
-            swing_x=swing_foot,
-            step=2 * self.step,
-            clearance=self.clearance,
-            profile="sin",
-            start=start,
-            end=end,
-            **self._common,
-        )
-
     @property
     def pelvis_scale(self) -> np.ndarray:
         """Typical magnitudes of the pelvis coordinates (the solver's scaling)."""
-        return np.array([max(self.stride, 0.05), 0.05, 0.1])
+        scale = np.array(self.space.pose_typical)
+        scale[0] = max(self.stride, 0.05)
+        return scale
 
     @property
     def swing_scale(self) -> np.ndarray:
-        return np.array([2 * self.step, max(self.clearance, 0.02), 0.1])
+        scale = np.array(self.space.pose_typical)
+        scale[0], scale[self.space.height] = 2 * self.step, max(self.clearance, 0.02)
+        return scale
 
     @property
     def period_signs(self) -> np.ndarray:
-        """The end pelvis knot = signs × the start's + period_offset: a sagittal plane mirrors
-        nothing of (x, z, pitch)."""
-        return np.ones(3)
+        """The end pelvis knot = signs × the start's + period_offset: the half cycle ends at its
+        start mirrored, the full one as it was."""
+        return np.array(self.space.mirror) if self.steps == 1 else np.ones(self.space.dims)
 
     @property
     def period_offset(self) -> np.ndarray:
-        return np.array([self.stride, 0.0, 0.0])
-
-    # --- left/right symmetry ----------------------------------------------------------------
-    @cached_property
-    def _other_joint(self) -> dict[str, str]:
-        """Each leg joint's counterpart on the other leg (the same hinge of the chain); the root's
-        joints are their own."""
-        legs = self.robot.legs
-        pairs = {a: b for a, b in zip(legs["l"], legs["r"], strict=True)}
-        return pairs | {b: a for a, b in pairs.items()}
-
-    @cached_property
-    def mirror_q(self) -> np.ndarray:
-        """Permutation of q (= of q̇: the planar model has no free joint) swapping the legs."""
-        model = self.robot.pin_model
-        perm = np.arange(model.nq)
-        for a, b in self._other_joint.items():
-            perm[model.joints[model.getJointId(a)].idx_q] = model.joints[model.getJointId(b)].idx_q
-        return perm
-
-    @cached_property
-    def mirror_u(self) -> np.ndarray:
-        """The same permutation on the actuated joints (motor order)."""
-        joints = list(self.robot.actuated_joints)
-        return np.array([joints.index(self._other_joint.get(j, j)) for j in joints])
-
-    @cached_property
-    def root_x(self) -> int:
-        """Index of the pelvis x in q."""
-        model = self.robot.pin_model
-        return model.joints[model.getJointId(self.robot.generated.planar_root[0])].idx_q
+        offset = np.zeros(self.space.dims)
+        offset[0] = self.stride
+        return offset
 
     @property
     def sites(self) -> tuple[str, ...]:
         """Every contact point of the walk, in the order of the plan's force arrays."""
-        return tuple(site for side in ("l", "r") for site in self.robot.feet[side].contact_sites)
+        return tuple(site for side in SIDES for site in self.robot.feet[side].contact_sites)
 
-    def mirror_sites(self) -> np.ndarray:
-        """Heel to heel and toe to toe of the other foot."""
-        n = len(self.robot.feet["l"].contact_sites)
-        return np.concatenate([np.arange(n, 2 * n), np.arange(n)])
+    # --- the sagittal mirror ----------------------------------------------------------------
+    @cached_property
+    def _free_base(self) -> bool:
+        return self.robot.pin_model.joints[1].shortname() == "JointModelFreeFlyer"
+
+    @cached_property
+    def _joint_mirror(self) -> tuple[list[tuple[int, int, int, int, float]], dict[int, tuple[int, float]]]:
+        """Per one-coordinate joint: its (q, v) index, its mirror's (the same hinge of the other
+        leg; a root joint is its own) and the sign that maps one coordinate onto the other. A
+        hinge's axis is a pseudovector: the mirror y → -y turns (a_x, a_y, a_z) into (-a_x, a_y,
+        -a_z), which is the other hinge's axis (sign +1) or its opposite (sign -1), or the legs
+        are not mirror images; a slide's axis is a polar vector, (a_x, -a_y, a_z)."""
+        model = self.robot.pin_model
+        data = model.createData()
+        pin.computeJointJacobians(model, data, pin.neutral(model))
+        legs = self.robot.legs
+        other = {a: b for a, b in zip(legs["l"], legs["r"], strict=True)}
+        other |= {b: a for a, b in other.items()}
+
+        def axis(jid: int) -> tuple[np.ndarray, bool]:
+            column = pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.WORLD)[:, model.joints[jid].idx_v]
+            hinge = np.linalg.norm(column[3:]) > 1e-9
+            return (column[3:] if hinge else column[:3]), hinge
+
+        out, by_v = [], {}
+        for jid in range(1, model.njoints):
+            joint = model.joints[jid]
+            if joint.shortname() == "JointModelFreeFlyer":
+                continue
+            if joint.nv != 1:
+                raise ModelError(f"model {self.robot.name}: joint {model.names[jid]} has {joint.nv} coordinates")
+            mate = model.getJointId(other.get(model.names[jid], model.names[jid]))
+            a, hinge = axis(jid)
+            b, _ = axis(mate)
+            dot = float((a * (AXIAL if hinge else POLAR)) @ b)
+            if abs(abs(dot) - 1.0) > 1e-6:
+                raise ModelError(
+                    f"model {self.robot.name}: joints {model.names[jid]} and {model.names[mate]} are not mirror "
+                    "images in the sagittal plane; a walk's half cycle needs mirrored legs (walk.steps = 2 does not)"
+                )
+            sign = float(np.sign(dot))
+            out.append((joint.idx_q, joint.idx_v, model.joints[mate].idx_q, model.joints[mate].idx_v, sign))
+            by_v[joint.idx_v] = (model.joints[mate].idx_v, sign)
+        return out, by_v
+
+    @cached_property
+    def _site_mirror(self) -> np.ndarray:
+        """For each contact point, the index of its mirror image: the other foot's point at the
+        mirrored place in the foot frame (heel to heel; a sole's front-left corner to the other's
+        front-right)."""
+        sites = self.sites
+        places = {s: self.robot.site_position_in_body(s) for s in sites}
+        side_of = {s: side for side in SIDES for s in self.robot.feet[side].contact_sites}
+        out = []
+        for s in sites:
+            target = places[s] * POLAR
+            others = [o for o in sites if side_of[o] != side_of[s]]
+            mate = min(others, key=lambda o: float(np.linalg.norm(places[o] - target)))
+            if np.linalg.norm(places[mate] - target) > 1e-6:
+                raise ModelError(
+                    f"model {self.robot.name}: the soles are not mirror images (no contact point of the other foot "
+                    f"at the mirror image of {s}); a walk's half cycle needs mirrored feet (walk.steps = 2 does not)"
+                )
+            out.append(sites.index(mate))
+        return np.array(out)
 
     def mirror(self, q, v, a, u, f, on):
-        """A plan's samples with the legs swapped: q, q̇, q̈ (S, n), u (S, nu), contact forces
-        (S, P, 2) and which points are on the floor (S, P)."""
-        mq, mu, ms = self.mirror_q, self.mirror_u, self.mirror_sites()
-        return q[:, mq], v[:, mq], a[:, mq], u[:, mu], f[:, ms], on[:, ms]
+        """A plan (pinocchio's coordinates) mirrored: a free base's y and its quaternion's x, z
+        negated, with its local linear velocity's y and angular velocity's x, z; every other joint
+        onto its mirror with the sign of their axes; contact points onto their mirror images,
+        forces' y negated."""
+        joints, by_v = self._joint_mirror
+        q2, v2, a2 = q.copy(), v.copy(), a.copy()
+        if self._free_base:
+            q2[:, 1] *= -1.0
+            q2[:, [3, 5]] *= -1.0  # quaternion xyzw: x, z
+            for x2 in (v2, a2):
+                x2[:, 1] *= -1.0
+                x2[:, [3, 5]] *= -1.0
+        for iq, iv, mq, mv, sign in joints:
+            q2[:, mq] = q[:, iq] * sign
+            v2[:, mv], a2[:, mv] = v[:, iv] * sign, a[:, iv] * sign
+        v_of_u = list(self.robot.actuated_v_index)
+        u_index = np.array([v_of_u.index(by_v[i][0]) for i in v_of_u])
+        u_sign = np.array([by_v[i][1] for i in v_of_u])
+        u2 = np.empty_like(u)
+        u2[:, u_index] = u * u_sign
+        m_sites = self._site_mirror
+        f2, on2 = np.empty_like(f), np.empty_like(on)
+        f2[:, m_sites], on2[:, m_sites] = f * self.space.force_mirror, on
+        return q2, v2, a2, u2, f2, on2
+
+    @cached_property
+    def root_x(self) -> int:
+        """Index of the base's x in q: the free flyer's, or the planar root's slide."""
+        if self._free_base:
+            return 0
+        model = self.robot.pin_model
+        return model.joints[model.getJointId(self.robot.generated.planar_root[0])].idx_q
 
     def moved_on(self, q: np.ndarray, distance: float) -> np.ndarray:
         """Configurations moved ``distance`` m forward."""

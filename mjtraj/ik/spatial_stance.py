@@ -1,4 +1,4 @@
-"""The humanoid's joint motion from its pelvis motion with both feet fixed (double support), or
+"""A 3D biped's joint motion from its pelvis motion with both feet fixed (double support), or
 with one foot fixed and the other moving (single support): reduced coordinates.
 
 The pelvis pose z = (x, y, z, roll, pitch, yaw) is the task: R = Rz(yaw) Ry(pitch) Rx(roll).
@@ -47,7 +47,7 @@ import numpy as np
 import pinocchio as pin
 
 from mjtraj.description import SIDES
-from mjtraj.errors import ModelError
+from mjtraj.errors import ModelError, TaskError
 from mjtraj.ik.inverse import TaskMotion, joint_motion
 from mjtraj.ik.leg6 import Leg6, rot_x, rot_y, rot_z
 from mjtraj.ik.leg_chain import LegChain, leg_chains
@@ -57,6 +57,7 @@ from mjtraj.model import Robot
 FIXTURE = (("origin", (0, 1, 2)), ("front_left", (1, 2)), ("back_left", (2,)))
 # task z = (x, y, z, roll, pitch, yaw) -> base θ = (x, y, z, yaw, pitch, roll)
 TASK_TO_BASE = np.array([0, 1, 2, 5, 4, 3])
+UNREACHED = 0.01  # m, the (23) value of a leg whose inverse model found no angles
 
 
 def pelvis_rotation(roll, pitch, yaw) -> np.ndarray:
@@ -70,7 +71,7 @@ def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class FixedFeet:
+class SpatialFeet:
     """Feet fixed at ankle points ``ankles`` (side → (3,)) with orientations ``feet``
     (side → (3, 3)); ``epsilon`` is the legs' existence margin (23), m. With ``swing`` ("l" or
     "r") that foot moves instead, by the last six task coordinates (module docstring)."""
@@ -86,6 +87,7 @@ class FixedFeet:
         return 6 if self.swing is None else 12
 
     numerical: bool = False  # Newton's method on every leg, even one with a closed form
+    tilt: float = 0.5  # rad, bound on the swing foot's roll, pitch and yaw (the legs' branch holds far beyond)
 
     def __post_init__(self):
         self.chains  # noqa: B018  (a model file or a planar robot: one line, now)
@@ -188,6 +190,64 @@ class FixedFeet:
         for i, side in enumerate(SIDES):
             theta[:, 6 + 6 * i : 12 + 6 * i] = self.legs[side].inverse(z[:, :3], R, *poses[side])
         return theta
+
+    def domain(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The inverse model's existence domain (23), ≤ 0 inside, and d/dz: per leg its reach
+        (``leg_reach``), UNREACHED where the inverse model finds no angles although the reach
+        allows them (a numerical leg's miss: outside, so the feasible SQP backs off from such a
+        point as from any other outside it); with a swing foot, ±angle - tilt for its roll, pitch
+        and yaw. (S, 2) or (S, 8)."""
+        z = np.atleast_2d(z)
+        reach, grads = self.leg_reach(z)
+        reach = np.where(self.unreached(z), np.maximum(reach, UNREACHED), reach)
+        if self.swing is None:
+            return reach, grads
+        S = z.shape[0]
+        values, jac = np.zeros((S, 8)), np.zeros((S, 8, 12))
+        values[:, :2], jac[:, :2] = reach, grads
+        values[:, 2:5], values[:, 5:8] = z[:, 9:12] - self.tilt, -z[:, 9:12] - self.tilt
+        jac[:, 2:5, 9:12], jac[:, 5:8, 9:12] = np.eye(3), -np.eye(3)
+        return values, jac
+
+    def leg_reach(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(23) per leg, |hip - ankle| - (A + B) + ε (S, 2), for task coordinates z (the swing
+        foot's ankle z[:, 6:9]), and d/dz (S, 2, n_z). The distance does not depend on the foot's
+        orientation."""
+        z = np.atleast_2d(z)
+        ankles = {s: self.ankles[s] for s in SIDES if s != self.swing}
+        if self.swing is not None:
+            ankles[self.swing] = z[:, 6:9]
+        values, d_pelvis, units = self.reach(z, ankles)
+        grads = np.zeros((z.shape[0], 2, self.n_z))
+        grads[:, :, :6] = d_pelvis
+        if self.swing is not None:
+            i = SIDES.index(self.swing)
+            grads[:, i, 6:9] = -units[:, i]
+        return values, grads
+
+    def reach(self, z: np.ndarray, ankles: dict):
+        """Each leg's |hip - ankle| - (A + B) + ε (S, 2) for the pelvis z[:, :6] and ankle points
+        (side → (3,) or (S, 3)), its gradient with respect to the pelvis pose (S, 2, 6), and the
+        unit vectors from ankle to hip (S, 2, 3) (the gradient's with respect to -ankle)."""
+        S = z.shape[0]
+        theta = z[:, TASK_TO_BASE]
+        R, dR = rotation_derivatives(theta[:, 3], theta[:, 4], theta[:, 5])
+        values, grads, units = np.zeros((S, 2)), np.zeros((S, 2, 6)), np.zeros((S, 2, 3))
+        for i, side in enumerate(SIDES):
+            leg = self.legs[side]
+            offset = np.asarray(leg.hip)
+            r = z[:, :3] + R @ offset - ankles[side]
+            norm = np.linalg.norm(r, axis=1)
+            values[:, i] = norm - leg.reach + leg.epsilon
+            units[:, i] = r / norm[:, None]
+            dtheta = np.zeros((S, 6))
+            dtheta[:, :3] = units[:, i]
+            dtheta[:, 3:] = np.einsum("si,sijk,j->sk", units[:, i], dR, offset)
+            grads[:, i][:, TASK_TO_BASE] = dtheta
+        return values, grads, units
+
+    def clamp(self, z: np.ndarray) -> np.ndarray:
+        raise TaskError("the 3D phases run with the feasible SQP only (no clamped baseline)")
 
     def unreached(self, z: np.ndarray) -> np.ndarray:
         """(S, 2) bool: where a leg's inverse model finds no angles for task coordinates z (inside
@@ -381,7 +441,7 @@ def rotation_derivatives(yaw, pitch, roll):
 def base_to_pinocchio(motion: TaskMotion, leg_v: dict, nv: int) -> TaskMotion:
     """pinocchio's v, a for a θ motion and the Jacobians of (q, v, a) with respect to the same
     task coordinates, q's in the tangent space (as pinocchio differentiates); the returned q is
-    still θ (``FixedFeet.to_pinocchio`` gives pinocchio's q).
+    still θ (``SpatialFeet.to_pinocchio`` gives pinocchio's q).
 
     v_lin = Rᵀ ṗ, ω = E Θ̇ (local); a_lin = Rᵀ p̈ - ω × v_lin, α = E Θ̈ + Ė Θ̇; a tangent step
     δθ moves the base by (Rᵀ δp, E δΘ). So T = blockdiag(Rᵀ, E, I) maps θ's Jacobians, and the
