@@ -1,8 +1,10 @@
-"""Several tasks at once: ``mjtraj run A.toml B.toml ... -j JOBS``.
+"""Several tasks at once: ``mjtraj run A.toml B.toml ... -j JOBS [--ray ADDRESS]``, and the points of
+a sweep (``mjtraj.sweep``).
 
-Each task runs in its own process (at most JOBS at a time), writes its own run directory and
-reports back one row; a task that fails (does not converge, fails its validation, or raises)
-does not stop the others. At the end a Markdown table sums them up. Interrupting the batch
+Each task runs in its own process (at most JOBS at a time), or as a task on a Ray cluster
+(``mjtraj.executors``), writes its own run directory and reports back one row; a task that fails
+(does not converge, fails its validation, or raises; or loses its Ray worker) does not stop the
+others. At the end a Markdown table sums them up. Interrupting the batch
 (Ctrl-C, SIGTERM) stops every worker, and each removes the run directory it was assembling; the
 message says which finished run directories were kept. Workers also stop when the parent is
 killed outright.
@@ -11,6 +13,7 @@ killed outright.
 from __future__ import annotations
 
 import ctypes
+import json
 import multiprocessing
 import os
 import signal
@@ -66,9 +69,14 @@ def _init_worker(parent: int) -> None:
         raise SystemExit(128 + signal.SIGTERM)
 
 
-def run_one(task_file: str, run_dir: str, force: bool, quiet: bool) -> Outcome:
-    """Run one task (in a worker process) and say how it went; never raises for a task's failure."""
-    from mjtraj.run import run_task
+def run_one(
+    task_file: str, run_dir: str, force: bool, quiet: bool, trials: int = 0, seed: int = 0, reuse: bool = False
+) -> Outcome:
+    """Run one task (in a worker process) and say how it went; never raises for a task's failure.
+    With ``trials``, also its Monte Carlo validation of ``seed``; with ``reuse``, a finished run
+    directory is kept as it is (a sweep's point run again: only its Monte Carlo, if missing)."""
+    from mjtraj.run import run_task, validate_robustness
+    from mjtraj.rundir import is_run_directory
     from mjtraj.task import load_task
 
     task = None
@@ -87,7 +95,14 @@ def run_one(task_file: str, run_dir: str, force: bool, quiet: bool) -> Outcome:
                     flush=True,
                 )
 
-        report = run_task(task, Path(run_dir), force=force, callback=progress)
+        finished = reuse and is_run_directory(Path(run_dir)) and (Path(run_dir) / "report.json").is_file()
+        if finished:
+            report = json.loads((Path(run_dir) / "report.json").read_text())
+        else:
+            report = run_task(task, Path(run_dir), force=force, callback=progress)
+        block = report.get("robustness") or {}
+        if trials and (block.get("trials"), block.get("seed")) != (trials, seed):
+            report = validate_robustness(Path(run_dir), trials, seed)
     except MjtrajError as exc:
         return Outcome(task.name if task else Path(task_file).stem, task_file, run_dir, error=str(exc))
     except Exception as exc:  # a bug must not take the other tasks down; say where it happened
@@ -126,15 +141,46 @@ class BatchInterrupted(BaseException):
         return f"kept {len(kept)} {what} finished before it ({', '.join(kept)}); the unfinished tasks left none"
 
 
-def run_batch(jobs: list[tuple[str, str]], processes: int, force: bool, quiet: bool, report=None) -> list[Outcome]:
-    """Run (task file, run directory) pairs in ``processes`` worker processes; ``report`` is
-    called with each Outcome as it arrives. Returns the outcomes in the order of ``jobs``; an
-    interruption raises BatchInterrupted, which says which run directories were kept."""
-    context = multiprocessing.get_context("spawn")  # no fork of a parent that has loaded MuJoCo
+def _ray_one(*args) -> dict:
+    return asdict(run_one(*args))
+
+
+def run_batch(
+    jobs: list[tuple[str, str]],
+    processes: int,
+    force: bool,
+    quiet: bool,
+    report=None,
+    ray: str | None = None,
+    trials: int = 0,
+    seed: int = 0,
+    reuse: bool = False,
+) -> list[Outcome]:
+    """Run (task file, run directory) pairs in ``processes`` worker processes, or on Ray at
+    ``ray`` (``mjtraj.executors``); ``report`` is called with each Outcome as it arrives (a task
+    whose Ray worker died is one with that error). Returns the outcomes in the order of ``jobs``;
+    an interruption raises BatchInterrupted, which says which run directories were kept."""
+    work = [(task, out, force, quiet, trials, seed, reuse) for task, out in jobs]
     outcomes: dict[str, Outcome] = {}
+    if ray is not None:
+        from mjtraj.executors import Lost, ray_map
+
+        try:
+            for index, row in ray_map(_ray_one, work, ray, processes):
+                task, out = jobs[index]
+                outcome = (
+                    Outcome(Path(task).stem, task, out, error=row.reason) if isinstance(row, Lost) else Outcome(**row)
+                )
+                outcomes[outcome.file] = outcome
+                if report:
+                    report(outcome)
+        except (KeyboardInterrupt, SystemExit) as exc:
+            code = exc.code if isinstance(exc, SystemExit) else None
+            raise BatchInterrupted(code, list(outcomes.values())) from None
+        return [outcomes[task] for task, _ in jobs]
+    context = multiprocessing.get_context("spawn")  # no fork of a parent that has loaded MuJoCo
     pool = context.Pool(min(processes, len(jobs)), initializer=_init_worker, initargs=(os.getpid(),))
     try:
-        work = [(task, out, force, quiet) for task, out in jobs]
         for row in pool.imap_unordered(_star, work):
             outcome = Outcome(**row)
             outcomes[outcome.file] = outcome

@@ -140,7 +140,7 @@ def cmd_run(args) -> int:
 
     jobs = [(str(t.file), str(out)) for t, out in zip(tasks, outs, strict=True)]
     print(f"running {len(jobs)} tasks, {min(args.jobs, len(jobs))} at a time", file=sys.stderr, flush=True)
-    outcomes = run_batch(jobs, args.jobs, args.force, args.quiet, report=finished)
+    outcomes = run_batch(jobs, args.jobs, args.force, args.quiet, report=finished, ray=args.ray)
     print(summary_table(outcomes))
     return 0 if all(o.ok for o in outcomes) else 1
 
@@ -285,6 +285,41 @@ def _robustness_line(r: dict) -> str:
     )
 
 
+RAY_HELP = (
+    "run on Ray instead of local processes: 'local' starts a Ray instance here, 'auto' joins the cluster this "
+    'machine is a node of, HOST:PORT the cluster with that head (pip install "mjtraj[ray]")'
+)
+
+
+def cmd_sweep(args) -> int:
+    from mjtraj.sweep import Sweep, parse_vary, run_sweep
+
+    if args.seed is not None and not args.trials:
+        raise MjtrajError("--seed is for Monte Carlo validation: give --trials N too")
+    variations = [parse_vary(text) for text in args.vary]
+    from mjtraj.task import load_task
+
+    base = load_task(args.task)
+    folder = Path(args.output) if args.output else Path("runs") / f"{base.name}-sweep"
+    if folder == Path("runs") / f"{base.name}-sweep" and not folder.parent.exists():
+        folder.parent.mkdir()
+    sweep = Sweep(Path(args.task), variations, folder, args.trials or 0, args.seed or 0)
+
+    def say(line: str) -> None:
+        if not args.quiet:
+            print(line, file=sys.stderr, flush=True)
+
+    rows = run_sweep(sweep, args.jobs, args.ray, args.force, say)
+    ok = [
+        r["status"] == "converged"
+        and r["validation"] == "passed"
+        and (not args.trials or (r["pass_rate"] or 0) >= base.robustness.required_pass_rate)
+        for r in rows
+    ]
+    print(f"{folder}: {len(rows)} points, {sum(ok)} converged and passed; summary.md, summary.csv")
+    return 0 if all(ok) else 1
+
+
 def cmd_validate(args) -> int:
     from mjtraj.run import validate_plan_file, validate_robustness, validate_run
 
@@ -292,6 +327,8 @@ def cmd_validate(args) -> int:
     overrides = dict(controller=args.controller, timestep=args.timestep, mu=args.mu, hold=args.hold)
     if args.seed is not None and not args.trials:
         raise MjtrajError("--seed is for Monte Carlo validation: give --trials N too")
+    if args.ray is not None and not args.trials:
+        raise MjtrajError("--ray runs Monte Carlo trials: give --trials N too")
     if target.is_file():  # a plan file
         if args.robot is None:
             raise MjtrajError(f"{target} is a plan file: name its robot description with --robot robots/NAME.toml")
@@ -325,7 +362,7 @@ def cmd_validate(args) -> int:
                 f"  trial {done}/{args.trials}: {passed} passed, about {left:.0f} s left", file=sys.stderr, flush=True
             )
 
-        report = validate_robustness(run_dir, args.trials, args.seed or 0, args.jobs, progress, **overrides)
+        report = validate_robustness(run_dir, args.trials, args.seed or 0, args.jobs, progress, args.ray, **overrides)
         if not target.is_file():
             print(f"{run_dir}:")
         print(_robustness_line(report["robustness"]))
@@ -411,9 +448,35 @@ def build_parser() -> argparse.ArgumentParser:
         help="run directory (default: runs/TASK_NAME); with several tasks, the folder of their run directories",
     )
     p.add_argument("-j", "--jobs", type=_jobs, default=1, help="tasks run at once, one process each")
+    p.add_argument("--ray", metavar="ADDRESS", help=RAY_HELP)
     p.add_argument("--force", action="store_true", help="replace existing run directories")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser(
+        "sweep",
+        help="run a task over the product of varied values: a summary table and plots",
+        description="Run TASK at every point of the product of the --vary values, each point a variant of the "
+        "task with its own run directory (DIR/points/NAME), then write DIR/summary.md, DIR/summary.csv and a plot "
+        "per varied key. A point that cannot run is a row with its reason. Run again into the same DIR, it runs "
+        "only the points not finished (--force: all). Exit code 0 if every point converged and passed its "
+        "validation (and its Monte Carlo), 1 if not.",
+    )
+    p.add_argument("task", type=_path, metavar="TASK", help="the task file (TOML) the points vary")
+    p.add_argument(
+        "--vary",
+        action="append",
+        required=True,
+        metavar="KEY=VALUES",
+        help="SECTION.KEY=LOW:HIGH:N (N values, both ends included) or SECTION.KEY=A,B,... (repeat for a product)",
+    )
+    p.add_argument("-o", "--output", type=_path, help="the sweep's folder (default: runs/TASK_NAME-sweep)")
+    p.add_argument("-j", "--jobs", type=_jobs, default=1, help="points run at once (local processes or Ray workers)")
+    p.add_argument("--ray", metavar="ADDRESS", help=RAY_HELP)
+    p.add_argument("--trials", type=_count, help="also a Monte Carlo validation of N trials per point")
+    p.add_argument("--seed", type=_seed, help="the trials' seed (default 0)")
+    p.add_argument("--force", action="store_true", help="run every point again, finished or not")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=cmd_sweep)
     p = sub.add_parser(
         "check",
         help="check task files (and robot descriptions) without optimizing",
@@ -464,6 +527,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=_seed, help="the trials' seed (default 0): the same seed, the same trials")
     p.add_argument("-j", "--jobs", type=_jobs, default=1, help="trials run at once, one process each")
+    p.add_argument("--ray", metavar="ADDRESS", help=RAY_HELP + " (the Monte Carlo trials)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--controller", choices=CONTROLLERS, help="qp: whole-body QP; pd: planned torques + joint PD")
     p.add_argument("--timestep", type=_timestep, help="simulation step, s (default 0.001)")

@@ -572,14 +572,17 @@ def _write_beside(run_dir: Path, texts: dict, arrays: dict, written: list) -> No
         written.append((path, run_dir / name))
 
 
-def validate_robustness(run_dir: Path, trials: int, seed: int = 0, jobs: int = 1, progress=None, **overrides) -> dict:
+def validate_robustness(
+    run_dir: Path, trials: int, seed: int = 0, jobs: int = 1, progress=None, ray: str | None = None, **overrides
+) -> dict:
     """Monte Carlo validation of a run directory's plan (mjtraj.sim.robustness): ``trials`` trials
     of ``seed`` in worlds drawn from its task's [robustness] section (a plan file's: the defaults),
     on the simulation its [validation] section and ``overrides`` set. Adds the ``robustness`` block
     to report.json and report.md, and writes robustness.json (every trial: what it drew, its
     metrics, the bounds it failed), robustness_worst.npz and robustness_worst.rrd (the worst
     trial's simulation and recording), each beside its target before it replaces it.
-    ``progress(done, passed)`` is called as each trial ends."""
+    ``progress(done, passed)`` is called as each trial ends; ``ray``: the trials run on Ray there
+    (``mjtraj.executors``)."""
     from mjtraj.sim.robustness import monte_carlo
 
     run_dir = Path(run_dir)
@@ -590,7 +593,7 @@ def validate_robustness(run_dir: Path, trials: int, seed: int = 0, jobs: int = 1
         with _replacing(run_dir) as (capture, written):
             with NativeOutput(capture) as native:
                 report = None if progress is None else (lambda *a: _console(native, progress, *a))
-                block, results, worst = monte_carlo(robot, plan, options, robustness, trials, seed, jobs, report)
+                block, results, worst = monte_carlo(robot, plan, options, robustness, trials, seed, jobs, report, ray)
             summary["robustness"] = block
             files = {
                 "report.json": json.dumps(summary, indent=2) + "\n",

@@ -152,6 +152,10 @@ def _worker(index: int):
     return trial
 
 
+def _ray_trial(robot: Robot, plan: Plan, options: SimOptions, spec: RobustnessSpec, seed: int, index: int) -> Trial:
+    return run_trial(robot, plan, options, spec, seed, index)[0]
+
+
 def monte_carlo(
     robot: Robot,
     plan: Plan,
@@ -161,6 +165,7 @@ def monte_carlo(
     seed: int,
     jobs: int = 1,
     progress=None,
+    ray: str | None = None,
 ) -> tuple[dict, list[Trial], SimResult | None]:
     """``trials`` trials of ``seed``: the report's ``robustness`` block, the trials, and the worst
     trial's simulation (simulated again in this process: the same draws give the same run).
@@ -174,7 +179,16 @@ def monte_carlo(
         if progress is not None:
             progress(len(results), sum(1 for r in results if not r.failed))
 
-    if jobs > 1 and trials > 1:
+    if ray is not None:
+        from mjtraj.errors import MjtrajError
+        from mjtraj.executors import Lost, connect, ray_map
+
+        shared = [connect(ray, jobs).put(x) for x in (robot, plan, options, spec)]
+        for _, trial in ray_map(_ray_trial, [(*shared, seed, i) for i in indices], ray, jobs):
+            if isinstance(trial, Lost):
+                raise MjtrajError(f"Monte Carlo on Ray: a trial {trial.reason}; run it again")
+            ended(trial)
+    elif jobs > 1 and trials > 1:
         _WORK.update(robot=robot, plan=plan, options=options, spec=spec, seed=seed)
         try:
             with ProcessPoolExecutor(
