@@ -1,6 +1,7 @@
 """A 12-point sweep of the planar walk (speed x step), on local processes and on a local Ray
 instance with the same number of workers, in one run: wall time, and the overhead per point
-(what the wall time costs beyond the points' own work spread over the workers).
+(what the wall time costs beyond the points' own work spread over the workers: the executor's own
+cost, and the workers left idle at the end when fewer points than workers remain).
 
     python tools/bench_sweep.py [--jobs 2] [--out docs/sweeps.md] [--keep DIR]
 
@@ -23,7 +24,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-VARY = ("walk.speed=0.3:0.5:3", "walk.step=0.25:0.35:2", "walk.height=0.58,0.62")  # 3 x 2 x 2 = 12 points
+VARY = ("walk.speed=0.3:0.5:3", "walk.step=0.25:0.35:2", "walk.clearance=0.04,0.06")  # 3 x 2 x 2 = 12 points
 
 
 def _sweep(folder: Path, jobs: int, ray: bool) -> float:
@@ -48,6 +49,8 @@ def _point_seconds(folder: Path) -> float:
 
     total = 0.0
     for r in _rows(folder):
+        if not r["run_dir"]:  # a point that could not run: no work
+            continue
         report = json.loads((Path(r["run_dir"]) / "report.json").read_text())
         v = report["validation"]
         total += report["optimization"]["seconds"] + v["duration"] / v["realtime_factor"]
@@ -61,6 +64,7 @@ def main() -> None:
     parser.add_argument("--keep", type=Path, help="keep the local sweep's folder here (its summary and plots)")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench_sweep-"))
+    print(f"sweeps in {work} (removed at the end unless something fails)", file=sys.stderr, flush=True)
     try:
         results = {}
         for name, ray in (("local processes", False), ("Ray (local instance)", True)):
@@ -77,7 +81,7 @@ def main() -> None:
             f"12-point sweep of tasks/planar_walk.toml ({', '.join(VARY)}), {args.jobs} workers, "
             f"{platform.processor() or platform.machine()}, {platform.python_version()}:",
             "",
-            "| executor | wall (s) | points' own work (s) | overhead per point (s) | same numbers as local |",
+            "| executor | wall (s) | points' own work (s) | idle and overhead per point (s) | same numbers as local |",
             "|---|---|---|---|---|",
         ]
         for name, (folder, wall) in results.items():
@@ -86,7 +90,7 @@ def main() -> None:
             agree = "–" if folder == local else f"{sum(same)}/12"
             lines.append(f"| {name} | {wall:.1f} | {own:.1f} | {overhead:.2f} | {agree} |")
         lines += ["", "The gait library (the local sweep's summary.md):", ""]
-        lines += (local / "summary.md").read_text().splitlines()[4:]
+        lines += (local / "summary.md").read_text().splitlines()[3:]
         text = "\n".join(lines) + "\n"
         print(text)
         if args.out:
@@ -95,8 +99,10 @@ def main() -> None:
             if args.keep.exists():
                 shutil.rmtree(args.keep)
             shutil.copytree(local, args.keep)
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
+    except BaseException:
+        print(f"kept {work}", file=sys.stderr)
+        raise
+    shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == "__main__":
