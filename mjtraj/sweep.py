@@ -134,6 +134,23 @@ def variant(data: dict, task_file: Path, point: Point) -> str:
     return task_toml(out)
 
 
+def key_problem(phase: str, key: str) -> str | None:
+    """Why a task of ``phase`` has no key ``key`` ("section.key"), or None: a typo is the sweep's
+    one-line error, not a row per point."""
+    import dataclasses
+
+    from mjtraj.task import COMMON_SECTIONS, PHASE_SECTIONS
+
+    section, name = key.split(".")
+    sections = PHASE_SECTIONS[phase] | COMMON_SECTIONS
+    if section not in sections:
+        return f"no section [{section}] in a {phase} task; sections: {', '.join(sorted(sections))}"
+    names = [f.name for f in dataclasses.fields(sections[section])]
+    if name not in names:
+        return f"unknown key; keys of [{section}]: {', '.join(names)}"
+    return None
+
+
 @dataclass
 class Sweep:
     """A sweep of ``task_file`` over ``variations`` into ``folder`` (module docstring)."""
@@ -156,6 +173,10 @@ class Sweep:
             raise ArgumentError(
                 f"--vary: a key is varied twice ({', '.join(sorted({k for k in keys if keys.count(k) > 1}))})"
             )
+        for v in self.variations:
+            problem = key_problem(self.base.phase, v.key)
+            if problem:
+                raise ArgumentError(f"--vary {v.key}: {problem}")
         self.points = points(self.base.name, self.variations)
         names = [p.name for p in self.points]
         if len(set(names)) != len(names):

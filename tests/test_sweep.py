@@ -24,7 +24,7 @@ def _mjtraj(*args, timeout=900):
     )
 
 
-def test_vary_reads_ranges_and_lists_and_names_what_is_wrong():
+def test_vary_reads_ranges_and_lists_and_names_what_is_wrong(tmp_path):
     assert parse_vary("walk.speed=0.2:0.6:5").values == (0.2, 0.3, 0.4, 0.5, 0.6)
     assert parse_vary("walk.step=0.2,0.3").values == (0.2, 0.3)
     assert parse_vary("walk.steps=1,2").values == (1, 2)  # integers stay integers
@@ -41,6 +41,14 @@ def test_vary_reads_ranges_and_lists_and_names_what_is_wrong():
     ):
         with pytest.raises(ArgumentError, match=message.replace("[", r"\[")):
             parse_vary(text)
+    task = write_task(tmp_path)
+    for vary, message in (
+        ("feet.left_xx=1,2", "unknown key; keys of [feet]: left_x, right_x"),
+        ("walk.step=1", "no section [walk]"),
+    ):
+        proc = _mjtraj("sweep", task, "--vary", vary, "-o", tmp_path / "sweep")
+        assert proc.returncode == 2 and f"--vary {vary.split('=')[0]}: {message}" in proc.stderr, proc.stderr
+        assert not (tmp_path / "sweep").exists()
     names = [p.name for p in points("walk", [parse_vary("walk.speed=0.2,0.4"), parse_vary("walk.step=0.3")])]
     assert names == ["walk-walk.speed_0.2-walk.step_0.3", "walk-walk.speed_0.4-walk.step_0.3"]
 
