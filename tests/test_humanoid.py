@@ -354,6 +354,7 @@ def test_single_support_joint_motion_moves_the_swing_foot_and_keeps_the_stance_f
         np.testing.assert_allclose(motion.dqdd_dzd[:, :, k], (p.qdd - m.qdd) / (2 * step), atol=1e-7)
 
 
+@pytest.mark.slow
 def test_humanoid_single_support_task_steps_over_and_passes_in_mujoco(shipped_run, humanoid):
     """The shipped step: converged, zero evaluations outside (23), the stance corners in place
     (1e-12 m), the swing foot from flat to flat 0.3 m on, clearing 4 cm mid-step and never

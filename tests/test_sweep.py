@@ -94,6 +94,7 @@ def test_a_sweep_runs_every_point_and_a_failing_point_is_a_row_with_its_reason(t
     assert other.returncode == 2 and "holds another sweep" in other.stderr
 
 
+@pytest.mark.slow
 def test_a_sweep_killed_half_way_finishes_only_the_missing_points_when_run_again(tmp_path):
     """SIGKILL after the first of three points: the re-run keeps that point's run directory as it
     was and runs the two others (the killed worker's partial directory is cleaned up)."""

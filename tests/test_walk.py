@@ -375,6 +375,7 @@ def test_the_humanoid_walks_two_cycles_in_mujoco(tmp_path):
     assert v["base_position_error_max"] < 0.01 and v["base_orientation_error_max"] < 0.05
 
 
+@pytest.mark.slow
 def test_a_walk_from_rest_to_rest_converges_and_stops(walk_task):
     """periodic = false: one step from standing to standing (at 0.25 m/s, pelvis rest states
     given), converged, at rest at both ends, the stance feet in place."""
