@@ -95,14 +95,16 @@ def test_a_sweep_runs_every_point_and_a_failing_point_is_a_row_with_its_reason(t
 
 
 @pytest.mark.slow
-def test_a_sweep_killed_half_way_finishes_only_the_missing_points_when_run_again(tmp_path):
-    """SIGKILL after the first of three points: the re-run keeps that point's run directory as it
-    was and runs the two others (the killed worker's partial directory is cleaned up)."""
+@pytest.mark.parametrize("executor", [(), ("--ray", "local")], ids=["local", "ray"])
+def test_a_sweep_killed_half_way_finishes_only_the_missing_points_when_run_again(tmp_path, executor):
+    """SIGKILL of the sweep after the first of three points, on local processes or a local Ray
+    instance: the re-run keeps that point's run directory as it was and runs the two others (the
+    killed worker's partial directory is cleaned up)."""
     task = write_task(tmp_path, name="ds", phases=3)
     out = tmp_path / "sweep"
-    args = ("sweep", task, "--vary", "contacts.f_min=10,15,20", "-o", out, "-j", "1")
+    args = ("sweep", task, "--vary", "contacts.f_min=10,15,20", "-o", out, "-j", "1", *executor)
     proc = start_mjtraj(*args, until="[1/3]", timeout=300)
-    proc.kill()  # the sweep's parent: its workers die with it (PR_SET_PDEATHSIG)
+    proc.kill()  # the sweep's parent: local workers die with it (PR_SET_PDEATHSIG), Ray's are left to Ray
     proc.wait(timeout=30)
     time.sleep(1.0)  # the worker notices its parent is gone
     done = [p for p in (out / "points").iterdir() if (p / "report.json").is_file()]
