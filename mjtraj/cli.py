@@ -297,13 +297,12 @@ def cmd_sweep(args) -> int:
     if args.seed is not None and not args.trials:
         raise MjtrajError("--seed is for Monte Carlo validation: give --trials N too")
     variations = [parse_vary(text) for text in args.vary]
-    from mjtraj.task import load_task
-
-    base = load_task(args.task)
-    folder = Path(args.output) if args.output else Path("runs") / f"{base.name}-sweep"
-    if folder == Path("runs") / f"{base.name}-sweep" and not folder.parent.exists():
-        folder.parent.mkdir()
-    sweep = Sweep(Path(args.task), variations, folder, args.trials or 0, args.seed or 0)
+    sweep = Sweep(Path(args.task), variations, Path(args.output or "."), args.trials or 0, args.seed or 0)
+    base = sweep.base
+    if args.output is None:  # runs/TASK_NAME-sweep, runs/ made if need be (once the sweep is checked)
+        sweep.folder = Path("runs") / f"{base.name}-sweep"
+        sweep.folder.parent.mkdir(exist_ok=True)
+    folder = sweep.folder
 
     def say(line: str) -> None:
         if not args.quiet:

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linprog
 
-from mjtraj.dynamics import rnea, rnea_derivatives
+from mjtraj.dynamics import joint_damping, rnea, rnea_derivatives
 from mjtraj.errors import ArgumentError, SolverError, TaskError
 from mjtraj.kinematics import PlanarPoint, SpatialPoint, spatial_points
 from mjtraj.model import Robot
@@ -259,13 +259,14 @@ class ContactDynamics:
         tau_all = np.zeros((S, nv))
         dtau_all = np.zeros((S, nv, 3 * nv)) if derivatives else None
         solutions = []
+        damping = joint_damping(model)
         for i in range(S):
             if derivatives:
-                tau_all[i], dtq, dtv, M = rnea_derivatives(model, data, q[i], v[i], a[i])
+                tau_all[i], dtq, dtv, M = rnea_derivatives(model, data, q[i], v[i], a[i], damping)
                 dtau_all[i, :, :nv], dtau_all[i, :, nv : 2 * nv] = dtq, dtv
                 dtau_all[i, :, 2 * nv :] = np.triu(M) + np.triu(M, 1).T
             else:
-                tau_all[i] = rnea(model, data, q[i], v[i], a[i])
+                tau_all[i] = rnea(model, data, q[i], v[i], a[i], damping)
             h_force = self.spec.h_force
             if caps is not None:
                 h_force = h_force.copy()

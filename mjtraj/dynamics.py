@@ -18,18 +18,25 @@ import numpy as np
 import pinocchio as pin
 
 
-def rnea(model: pin.Model, data: pin.Data, q, v, a) -> np.ndarray:
-    """τ = RNEA(q, q̇, q̈) + b q̇ at one state (nv,): the joints' damping b included."""
+def joint_damping(model: pin.Model) -> np.ndarray | None:
+    """The joints' viscous damping b (nv,), or None where there is none: read once per batch, not
+    per sample (pinocchio copies the vector at every access)."""
+    b = np.array(model.damping)
+    return b if b.any() else None
+
+
+def rnea(model: pin.Model, data: pin.Data, q, v, a, damping: np.ndarray | None = None) -> np.ndarray:
+    """τ = RNEA(q, q̇, q̈) + b q̇ at one state (nv,), ``damping`` = ``joint_damping(model)``."""
     tau = pin.rnea(model, data, q, v, a)
-    return tau + model.damping * v if model.damping.any() else tau
+    return tau if damping is None else tau + damping * v
 
 
-def rnea_derivatives(model: pin.Model, data: pin.Data, q, v, a):
+def rnea_derivatives(model: pin.Model, data: pin.Data, q, v, a, damping: np.ndarray | None = None):
     """``rnea`` and ∂τ/∂q, ∂τ/∂q̇, A(q) (the upper triangle filled, as pinocchio does) at one state."""
     dq, dv, mass = pin.computeRNEADerivatives(model, data, q, v, a)
-    if not model.damping.any():
+    if damping is None:
         return data.tau, dq, dv, mass
-    return data.tau + model.damping * v, dq, dv + np.diag(model.damping), mass
+    return data.tau + damping * v, dq, dv + np.diag(damping), mass
 
 
 @dataclass(frozen=True)
@@ -46,15 +53,16 @@ def inverse_dynamics(model: pin.Model, data: pin.Data, q, v, a, derivatives: boo
     """RNEA at every sample of q, v, a (S, nv); with ∂u/∂q, ∂u/∂q̇, ∂u/∂q̈ if ``derivatives``."""
     n_samples = q.shape[0]
     u = np.empty((n_samples, model.nv))
+    damping = joint_damping(model)
     if not derivatives:
         for i in range(n_samples):
-            u[i] = rnea(model, data, q[i], v[i], a[i])
+            u[i] = rnea(model, data, q[i], v[i], a[i], damping)
         return InverseDynamics(u)
     du_dq = np.empty((n_samples, model.nv, model.nv))
     du_dv = np.empty_like(du_dq)
     mass = np.empty_like(du_dq)
     for i in range(n_samples):
-        u[i], du_dq[i], du_dv[i], mass[i] = rnea_derivatives(model, data, q[i], v[i], a[i])
+        u[i], du_dq[i], du_dv[i], mass[i] = rnea_derivatives(model, data, q[i], v[i], a[i], damping)
     mass = np.triu(mass) + np.swapaxes(np.triu(mass, 1), 1, 2)  # pinocchio fills the upper triangle
     return InverseDynamics(u, du_dq, du_dv, mass)
 

@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from mjtraj.dynamics import rnea
+from mjtraj.dynamics import joint_damping, rnea
 from mjtraj.errors import ModelError
 
 MOTOR_KEYS = ("motor_resistance", "motor_kem", "motor_torque_max", "motor_speed_max")
@@ -337,7 +337,7 @@ def engines_disagree(robot: Robot, samples: int = 3, seed: int = 0) -> str | Non
         mujoco.mj_inverse(m, d)
         T = robot.velocity_map(q)
         M_pin = T.T @ pin.crba(robot.pin_model, data, q) @ T
-        tau = T.T @ rnea(robot.pin_model, data, q, v, a)
+        tau = T.T @ rnea(robot.pin_model, data, q, v, a, joint_damping(robot.pin_model))
         for what, ours, theirs in (("M", M_pin, M), ("RNEA", tau, d.qfrc_inverse)):
             error = float(np.abs(ours - theirs).max())
             if error > 1e-8 * max(1.0, float(np.abs(theirs).max())):

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from mjtraj.dynamics import rnea
+from mjtraj.dynamics import joint_damping, rnea
 from mjtraj.errors import MjtrajError
 from mjtraj.model import Robot
 
@@ -318,7 +318,8 @@ def _skew(r: np.ndarray) -> np.ndarray:
 def _inverse_dynamics(robot: Robot, q, v, a) -> np.ndarray:
     model = robot.pin_model
     data = model.createData()
-    return np.array([rnea(model, data, q[k], v[k], a[k]) for k in range(len(q))])
+    damping = joint_damping(model)
+    return np.array([rnea(model, data, q[k], v[k], a[k], damping) for k in range(len(q))])
 
 
 def _root_rows(robot: Robot) -> np.ndarray:
