@@ -61,8 +61,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, help="write the tables to this Markdown file")
-    parser.add_argument("--keep", type=Path, help="keep the local sweep's folder here (its summary and plots)")
+    parser.add_argument("--keep", type=Path, help="keep the local sweep's folder here (a new folder)")
     args = parser.parse_args()
+    if args.keep and args.keep.exists():
+        raise SystemExit(f"--keep {args.keep}: exists; give a new folder")
     work = Path(tempfile.mkdtemp(prefix="bench_sweep-"))
     print(f"sweeps in {work} (removed at the end unless something fails)", file=sys.stderr, flush=True)
     try:
@@ -96,9 +98,7 @@ def main() -> None:
         if args.out:
             args.out.write_text(text)
         if args.keep:
-            if args.keep.exists():
-                shutil.rmtree(args.keep)
-            shutil.copytree(local, args.keep)
+            shutil.copytree(local, args.keep)  # refuses an existing folder: nothing of the user's replaced
     except BaseException:
         print(f"kept {work}", file=sys.stderr)
         raise
