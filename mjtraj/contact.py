@@ -228,6 +228,7 @@ class ContactDynamics:
         self.spec = ContactModel.build(self.robot, self.sites, self.mu, self.f_min, self.dim, self.load_groups)
         self._data = self.robot.pin_model.createData()
         self._solvers: dict[str, DenseQP] = {}
+        self._lp_const: tuple | None = None
         self.cache = SampleCache()
 
     def at_rest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -443,18 +444,27 @@ class ContactDynamics:
             self._solvers[name] = DenseQP(**self.settings)
         return self._solvers[name]
 
+    def _lp_constants(self, n: int):
+        """The margin LP's P = 1e-5 I, q = e_t and bounds t ≥ -1 (_margin_lp), made once."""
+        if self._lp_const is None or self._lp_const[1].size != n + 1:
+            q = np.zeros(n + 1)
+            q[-1] = 1.0
+            lb, ub = np.append(np.full(n, -np.inf), -1.0), np.full(n + 1, np.inf)
+            self._lp_const = (np.asfortranarray(1e-5 * np.eye(n + 1)), q, lb, ub)
+        return self._lp_const
+
     def _margin_lp(self, G, h, A, b) -> QPSolution:
         """min t s.t. G x - t ≤ h, A x = b, t ≥ -1 (which bounds it), for x = f / m g.
 
         piqp takes it with a small quadratic term (it stalls on the bare, degenerate LP), raised
         if it still fails; HiGHS (scipy) is the last resort. Duals in piqp's signs (z ≥ 0)."""
         n = G.shape[1]
-        q = np.zeros(n + 1)
-        q[-1] = 1.0
-        G_lp = np.hstack([G, -np.ones((G.shape[0], 1))])
-        A_lp = np.hstack([A, np.zeros((A.shape[0], 1))])
-        lb, ub = np.append(np.full(n, -np.inf), -1.0), np.full(n + 1, np.inf)
-        lp = self._dense("lp").solve(1e-5 * np.eye(n + 1), q, G_lp, h, A_lp, b, lb, ub)  # shifts t* by < 1e-5
+        P, q, lb, ub = self._lp_constants(n)
+        G_lp = np.empty((G.shape[0], n + 1), order="F")
+        G_lp[:, :n], G_lp[:, n] = G, -1.0
+        A_lp = np.zeros((A.shape[0], n + 1), order="F")
+        A_lp[:, :n] = A
+        lp = self._dense("lp").solve(P, q, G_lp, h, A_lp, b, lb, ub)  # shifts t* by < 1e-5
         if lp.found:
             return lp
         lp = solve_qp(1e-3 * np.eye(n + 1), q, G_lp, h, A_lp, b, lb, ub, backend=self.backend, **self.settings)
@@ -473,6 +483,13 @@ def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray
     are active than f has unknowns; with all of them the KKT matrix is singular and its solve
     returned derivatives of 1e17. Without the dependent ones it gives a one-sided derivative."""
     rows = np.flatnonzero(active)
+    stack = np.vstack([E, G[rows]])
+    if stack.shape[0] <= stack.shape[1]:
+        # the usual case in one SVD: if E and every active row are independent, each subset the
+        # loop below would try is too (its singular values are no smaller, its scale no larger)
+        scale = np.linalg.norm(stack, axis=1).max()
+        if np.linalg.matrix_rank(stack, tol=1e-9 * scale) == stack.shape[0]:
+            return active.copy()
     rows = rows[np.argsort(-z[rows])]
     basis = E
     rank = np.linalg.matrix_rank(basis)

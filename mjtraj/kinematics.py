@@ -163,6 +163,13 @@ def _chain_columns(model: pin.Model, chain: tuple[int, ...]):
     return np.array(index), np.array(slide), np.array(owner), np.array(local)
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis, broadcast (np.cross without its axis juggling)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def spatial_points(points, q: np.ndarray, order: int = 2):
     """Positions (S, 3P), Jacobians (S, 3P, nv) and, for order 2, dJ (S, 3P, nv, nv) of several
     SpatialPoints of one model (rows 3i..3i+2: point i), with SpatialPoint's formulas: one forward
@@ -196,7 +203,7 @@ def spatial_points(points, q: np.ndarray, order: int = 2):
         offsets = np.array([model.frames[points[i].frame_id].placement.translation for i in members])
         p = np.einsum("skij,kj->ski", R[:, parents], offsets) + T[:, parents]  # (S, K, 3)
         lever = p[:, :, None] - O[:, None]  # (S, K, n, 3)
-        columns = np.where(slide[None, None, :, None], A[:, None], np.cross(A[:, None], lever))  # (S, K, n, 3)
+        columns = np.where(slide[None, None, :, None], A[:, None], cross(A[:, None], lever))  # (S, K, n, 3)
         rows = np.array([[3 * i + r for r in range(3)] for i in members])  # (K, 3)
         p_all[:, rows.ravel()] = p.reshape(S, -1)
         J_all[:, rows.ravel()[:, None], index[None, :]] = np.swapaxes(columns, 2, 3).reshape(S, -1, len(index))
@@ -211,13 +218,13 @@ def spatial_points(points, q: np.ndarray, order: int = 2):
         o_t, o_j = O[:, :, None], O[:, None, :]
         mask = turned[None, :, :, None]
         slide_t = slide[None, :, None, None]
-        da = np.where(slide_t, 0.0, np.cross(a_t, a_j) * mask)  # (S, t, j, 3), the same for every point
-        do = np.where(slide_t, a_t * mask, np.cross(a_t, o_j - o_t) * mask)
+        da = np.where(slide_t, 0.0, cross(a_t, a_j) * mask)  # (S, t, j, 3), the same for every point
+        do = np.where(slide_t, a_t * mask, cross(a_t, o_j - o_t) * mask)
         dp = columns[:, :, :, None]  # (S, K, t, 1, 3): the point moved along t
         value = np.where(
             slide[None, None, None, :, None],
             da[:, None],
-            np.cross(da[:, None], p[:, :, None, None] - o_j[:, None]) + np.cross(a_j[:, None], dp - do[:, None]),
+            cross(da[:, None], p[:, :, None, None] - o_j[:, None]) + cross(a_j[:, None], dp - do[:, None]),
         )  # (S, K, t, j, 3)
         block = np.transpose(value, (0, 1, 4, 3, 2)).reshape(S, 3 * len(members), n, n)  # (S, 3K, j, t)
         dJ_all[:, rows.ravel()[:, None, None], index[None, :, None], index[None, None, :]] = block

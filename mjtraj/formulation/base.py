@@ -209,11 +209,7 @@ class TrajectoryFormulation(ABC):
     def _chain(self, d_qva: np.ndarray, s: JointSamples) -> np.ndarray:
         """d/dp of a per-sample quantity from its derivatives with respect to (q, q̇, q̈) stacked."""
         nv = self.robot.pin_model.nv
-        return (
-            np.einsum("sij,sjp->sip", d_qva[:, :, :nv], s.dq)
-            + np.einsum("sij,sjp->sip", d_qva[:, :, nv : 2 * nv], s.dv)
-            + np.einsum("sij,sjp->sip", d_qva[:, :, 2 * nv :], s.da)
-        )
+        return d_qva[:, :, :nv] @ s.dq + d_qva[:, :, nv : 2 * nv] @ s.dv + d_qva[:, :, 2 * nv :] @ s.da
 
     def hessian_colors(self) -> tuple[np.ndarray, np.ndarray]:
         """Column groups and sparsity of ∇²L, for the solver's finite-difference Hessian."""

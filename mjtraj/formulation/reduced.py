@@ -59,7 +59,7 @@ class ReducedFormulation(TrajectoryFormulation):
         values, grad = self.phase.domain(Z[0])
         if not jacobian:
             return values.ravel(), None
-        return values.ravel(), np.einsum("ska,sap->skp", grad, dZ[0]).reshape(-1, p.size)
+        return values.ravel(), (grad @ dZ[0]).reshape(-1, p.size)
 
     def _domain_values(self, p, grid):
         Z, _ = self._z_samples(p, grid, False)
@@ -77,11 +77,7 @@ class ReducedFormulation(TrajectoryFormulation):
         if not jacobian:
             return JointSamples(m.q, m.qd, m.qdd)
         dz, dzd, dzdd = dZ
-        dq = np.einsum("sia,sap->sip", m.dq_dz, dz)
-        dv = np.einsum("sia,sap->sip", m.dqd_dz, dz) + np.einsum("sia,sap->sip", m.dq_dz, dzd)
-        da = (
-            np.einsum("sia,sap->sip", m.dqdd_dz, dz)
-            + np.einsum("sia,sap->sip", m.dqdd_dzd, dzd)
-            + np.einsum("sia,sap->sip", m.dq_dz, dzdd)
-        )
+        dq = m.dq_dz @ dz
+        dv = m.dqd_dz @ dz + m.dq_dz @ dzd
+        da = m.dqdd_dz @ dz + m.dqdd_dzd @ dzd + m.dq_dz @ dzdd
         return JointSamples(m.q, m.qd, m.qdd, dq, dv, da)

@@ -48,24 +48,27 @@ def joint_motion(q, F1, F2, F3, Y, z, zd, zdd, G2=None, G3=None, jacobian: bool 
     """
     F1inv = np.linalg.inv(F1)
     h1 = F1inv @ Y  # (S, n, m)
-    F2h1 = np.einsum("sjkl,ska->sjal", F2, h1)
-    rhs2 = -np.einsum("sjal,slb->sjab", F2h1, h1)
+    S, n, m = h1.shape
+    h1T = h1.transpose(0, 2, 1)[:, None]  # (S, 1, m, n)
+    F2h1 = h1T @ F2  # F2[h1] (S, n, m, n): Σ_k F2[s, j, k, l] h1[s, k, a]
+    rhs2 = -(F2h1 @ h1[:, None])  # -F2[h1, h1] (S, n, m, m)
     if G2 is not None:
         rhs2 = rhs2 + G2
-    h2 = np.einsum("sij,sjab->siab", F1inv, rhs2)
-    qd = np.einsum("sia,sa->si", h1, zd)
-    h2zd = np.einsum("siab,sb->sia", h2, zd)
-    qdd = np.einsum("sia,sa->si", h1, zdd) + np.einsum("sia,sa->si", h2zd, zd)
+    h2 = (F1inv @ rhs2.reshape(S, n, m * m)).reshape(S, n, m, m)
+    qd = (h1 @ zd[:, :, None])[:, :, 0]
+    h2zd = (h2 @ zd[:, None, :, None])[..., 0]  # h2[ż] (S, n, m)
+    qdd = (h1 @ zdd[:, :, None])[:, :, 0] + (h2zd @ zd[:, :, None])[:, :, 0]
     if not jacobian:
         return TaskMotion(q, qd, qdd)
     # only h3[ż] is needed: with w = h1 ż = q̇ and h2ż = h2[ż],
     # h3[a, b, ż] = -F1⁻¹ (F2[h1_a, h2ż_b] + F2[h1_b, h2ż_a] + F2[w, h2_ab] + F3[h1_a, h1_b, w] - G3[a, b, ż])
-    T = np.einsum("sjal,slb->sjab", F2h1, h2zd)
-    rhs = T + T.transpose(0, 1, 3, 2) + np.einsum("sjl,slab->sjab", np.einsum("sjkl,sk->sjl", F2, qd), h2)
-    F3w = F3(qd) if callable(F3) else np.einsum("sjklr,sr->sjkl", F3, qd)
-    rhs += np.einsum("sjal,slb->sjab", np.einsum("sjkl,ska->sjal", F3w, h1), h1)
+    T = F2h1 @ h2zd[:, None]
+    F2w = (qd[:, None, None, :] @ F2)[:, :, 0, :]  # F2[w] (S, n, n): Σ_k F2[s, j, k, l] w_k
+    rhs = T + T.transpose(0, 1, 3, 2) + (F2w @ h2.reshape(S, n, m * m)).reshape(S, n, m, m)
+    F3w = F3(qd) if callable(F3) else (F3 @ qd[:, None, None, :, None])[..., 0]
+    rhs += (h1T @ F3w) @ h1[:, None]
     if G3 is not None:
-        rhs = rhs - np.einsum("sjabc,sc->sjab", G3, zd)
-    h3zd = -np.einsum("sij,sjab->siab", F1inv, rhs)
-    dqdd_dz = np.einsum("siab,sb->sia", h2, zdd) + np.einsum("siab,sb->sia", h3zd, zd)
+        rhs = rhs - (G3 @ zd[:, None, None, :, None])[..., 0]
+    h3zd = -(F1inv @ rhs.reshape(S, n, m * m)).reshape(S, n, m, m)
+    dqdd_dz = (h2 @ zdd[:, None, :, None])[..., 0] + (h3zd @ zd[:, None, :, None])[..., 0]
     return TaskMotion(q, qd, qdd, h1, h2zd, dqdd_dz, 2.0 * h2zd)

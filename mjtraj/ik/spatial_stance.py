@@ -51,6 +51,7 @@ from mjtraj.errors import ModelError, TaskError
 from mjtraj.ik.inverse import TaskMotion, joint_motion
 from mjtraj.ik.leg6 import Leg6, rot_x, rot_y, rot_z
 from mjtraj.ik.leg_chain import LegChain, leg_chains
+from mjtraj.kinematics import cross
 from mjtraj.model import Robot
 
 # each foot's fixture: (point, coordinates used); the point is the foot origin or a sole corner
@@ -322,9 +323,8 @@ class SpatialFeet:
         F1, F2 = np.zeros((S, 18, 18)), np.zeros((S, 18, 18, 18))
         y[:, :6] = theta[:, :6]
         F1[:, np.arange(6), np.arange(6)] = 1.0
-        # chain order i ≤ j ≤ k: the sorted index of every (i, j) and (i, j, k)
+        # chain order j ≤ k: the sorted index of every (j, k)
         I2 = np.sort(np.stack(np.meshgrid(np.arange(12), np.arange(12), indexing="ij"), -1), axis=-1)
-        I3 = np.sort(np.stack(np.meshgrid(np.arange(12), np.arange(12), np.arange(12), indexing="ij"), -1), axis=-1)
         # the fixture's rows of one foot: (point, coordinate) in FIXTURE order
         pairs = [(f, c) for f, (_, coords) in enumerate(FIXTURE) for c in coords]
         point_of, coord_of = np.array([f for f, _ in pairs]), np.array([c for _, c in pairs])
@@ -335,9 +335,9 @@ class SpatialFeet:
             a, o = axes[:, i], origins[:, i]  # (S, 12, 3)
             p = points[:, i]  # (S, F, 3)
             # per fixture point (axis 1): d1[k] = a_k × (p - o_k), a slide's a_k
-            d1 = np.where(slide[None, None, :, None], a[:, None], np.cross(a[:, None], p[:, :, None] - o[:, None]))
+            d1 = np.where(slide[None, None, :, None], a[:, None], cross(a[:, None], p[:, :, None] - o[:, None]))
             # unsymmetrized d2[j, k] = a_j × d1[k] (valid for j ≤ k), zero with a slide; d3 likewise
-            d2u = np.cross(a[:, None, :, None], d1[:, :, None, :])  # (S, F, 12, 12, 3)
+            d2u = cross(a[:, None, :, None], d1[:, :, None, :])  # (S, F, 12, 12, 3)
             d2u[:, :, slide] = 0.0
             d2u[:, :, :, slide] = 0.0
             d2 = d2u[:, :, I2[..., 0], I2[..., 1]]
@@ -346,18 +346,31 @@ class SpatialFeet:
             F2[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = d2[
                 :, point_of, :, :, coord_of
             ].transpose(1, 0, 2, 3)
-            third.append((rows, cols, a, d2u))
+            third.append((rows, cols, a, d1, d2u))
+
+        hinge = (~slide).astype(float)
 
         def F3(w: np.ndarray) -> np.ndarray:
-            """F3[·, ·, ·, w]: d3[j, k, l] = a_j × d2[k, l] in chain order, formed only when asked."""
+            """F3[·, ·, ·, w] without the tensor: for j ≤ k, Σ_l d3[sort(j, k, l)] w_l splits by
+            where l falls, d3[m1, m2, m3] = a_m1 × d2[m2, m3] (zero if any is a slide):
+            l ≤ j: C_j × d2[j, k];  j < l ≤ k: a_j × ((C_k - C_j) × d1[k]);  l > k: a_j × (a_k × D_k),
+            with C_j = Σ_{l ≤ j} w_l a_l and D_k = Σ_{l > k} w_l d1[l] over hinges."""
             out = np.zeros((S, 18, 18, 18))
-            for rows, cols, a, d2u in third:
-                d3u = np.cross(a[:, None, :, None, None], d2u[:, :, None])  # (S, F, 12, 12, 12, 3)
-                d3u[:, :, slide] = 0.0
-                d3 = d3u[:, :, I3[..., 0], I3[..., 1], I3[..., 2]][:, point_of, :, :, :, coord_of]  # (6, S, 12³)
-                out[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = np.einsum(
-                    "rsjkl,sl->srjk", d3, w[:, cols]
-                )
+            upper = np.triu(np.ones((12, 12), dtype=bool))
+            both = hinge[:, None] * hinge[None, :] * upper  # (12, 12): j ≤ k, both hinges
+            for rows, cols, a, d1, d2u in third:
+                wh = w[:, cols] * hinge  # (S, 12)
+                C = np.cumsum(wh[:, :, None] * a, axis=1)  # (S, 12, 3)
+                wd1 = wh[:, None, :, None] * d1  # (S, F, 12, 3)
+                D = np.cumsum(wd1[:, :, ::-1], axis=2)[:, :, ::-1] - wd1  # Σ_{l > k}
+                t = cross(C[:, None, :, None], d2u)  # (S, F, 12, 12, 3)
+                t += cross(a[:, None, :, None], cross(C[:, None, None, :] - C[:, None, :, None], d1[:, :, None]))
+                t += cross(a[:, None, :, None], cross(a[:, None], D)[:, :, None])
+                t *= both[None, None, :, :, None]
+                t = t + t.transpose(0, 1, 3, 2, 4) * (1.0 - np.eye(12))[None, None, :, :, None]  # symmetric
+                out[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = t[
+                    :, point_of, :, :, coord_of
+                ].transpose(1, 0, 2, 3)
             return out
 
         return y, F1, F2, F3

@@ -55,13 +55,16 @@ class DenseQP:
         self.settings = settings
         self._solver = None
         self._shape = None
+        self._h_l = None
 
     def solve(self, P, q, G, h, A, b, lb=None, ub=None) -> QPSolution:
         import piqp
 
         shape = (P.shape[0], G.shape[0], A.shape[0], lb is None, ub is None)
         P, G, A = (np.asfortranarray(M, dtype=float) for M in (P, G, A))
-        h_l = np.full(h.shape, -np.inf)
+        if self._h_l is None or self._h_l.shape != h.shape:
+            self._h_l = np.full(h.shape, -np.inf)
+        h_l = self._h_l
         if self._solver is None or shape != self._shape:
             self._solver = piqp.DenseSolver()
             for key, value in self.settings.items():
