@@ -229,6 +229,7 @@ class ContactDynamics:
         self._data = self.robot.pin_model.createData()
         self._solvers: dict[str, DenseQP] = {}
         self._lp_const: tuple | None = None
+        self._active_sets: dict[tuple[int, int], tuple] = {}  # per sample slot: the LP's and (14)'s last active rows
         self.cache = SampleCache()
 
     def at_rest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -273,7 +274,7 @@ class ContactDynamics:
                 h_force = h_force.copy()
                 h_force[self.spec.cap_rows] = caps[i]
             key = q[i].tobytes() + v[i].tobytes() + a[i].tobytes() + h_force.tobytes()
-            lp, qp, active, G = self._sample(tau_all[i], J[i], v[i, self.spec.act], key, h_force)
+            lp, qp, active, G = self._sample(tau_all[i], J[i], v[i, self.spec.act], key, h_force, (S, i))
             if derivatives and active.any():
                 active = _independent(J[i][:, self.spec.root].T, G, qp.z, active)
             solutions.append((lp, qp, active, G))
@@ -287,8 +288,9 @@ class ContactDynamics:
         return ContactSolution(f_all, u_all, t_all, df, du, dt)
 
     # --- one sample --------------------------------------------------------------------------
-    def _sample(self, tau, J, v_a, key: bytes, h_force):
-        """The margin LP, QP (14) and its active rows at one sample, and its rows G."""
+    def _sample(self, tau, J, v_a, key: bytes, h_force, slot):
+        """The margin LP, QP (14) and its active rows at one sample, and its rows G; ``slot``
+        (samples, index) names the sample across calls, for the active sets' warm start."""
         J_r, J_a = J[:, self.spec.root], J[:, self.spec.act]
         tau_r, tau_a = tau[self.spec.root], tau[self.spec.act]
         G, h, w = self.spec.rows(tau_a, J_a, v_a, h_force)
@@ -298,7 +300,7 @@ class ContactDynamics:
         else:
             P = 2.0 * (J_a * self.spec.W) @ J_a.T + 2.0 * self.regularization * np.eye(self.n_forces)
             c = -2.0 * (J_a * self.spec.W) @ tau_a - J_a @ v_a
-            lp, qp, active = self._solve_sample(P, c, G, h, w, J_r.T, tau_r)
+            lp, qp, active = self._solve_sample(P, c, G, h, w, J_r.T, tau_r, slot)
         self.cache.put(key, (lp, qp, active))
         return lp, qp, active, G
 
@@ -394,23 +396,31 @@ class ContactDynamics:
         dt -= np.einsum("sr,srd->sd", y_lp, dr_lp) / weight
         return df, du, dt
 
-    def _solve_sample(self, P, c, G, h, w, E, e):
-        """The margin LP (in units of m g: x = (f / m g, t)) and QP (14), and (14)'s active rows."""
+    def _solve_sample(self, P, c, G, h, w, E, e, slot=None):
+        """The margin LP (in units of m g: x = (f / m g, t)) and QP (14), and (14)'s active rows.
+
+        Each is first tried on the active set it had at the same sample (``slot``) in an earlier
+        call (``_on_active_set``: kept only if it is the optimum), then solved by piqp."""
         weight = self.spec.w_force[0]
-        lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight)
+        lp_rows, qp_rows = self._active_sets.get(slot, (None, None))
+        lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight, lp_rows)
         t = float(lp.x[-1])
         # (14) is tried wherever the LP cannot tell it infeasible: its quadratic term moves t* by
         # up to LP_SHIFT, and the optimizer holds t* ≤ 0 only to its tolerance
-        qp = self._energy_qp(P, c, G, h, w, E, e) if t <= LP_SHIFT else None
+        qp = self._energy_qp(P, c, G, h, w, E, e, qp_rows) if t <= LP_SHIFT else None
+        if slot is not None:
+            self._active_sets[slot] = (_active_rows(lp.z), None if qp is None else _active_rows(qp.z))
         solved = qp is not None and qp.found
         if t <= 0.0 and not solved:
             self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
         if not solved:  # infeasible (14): the balance alone, for a finite u
             qp = solve_qp(P, c, None, None, E, e, backend=self.backend, **self.settings)
             return lp, qp, np.zeros(G.shape[0], dtype=bool)
-        return lp, qp, qp.z > 1e-9 * max(1.0, float(np.max(qp.z, initial=0.0)))
+        active = np.zeros(G.shape[0], dtype=bool)
+        active[_active_rows(qp.z)] = True
+        return lp, qp, active
 
-    def _energy_qp(self, P, c, G, h, w, E, e) -> QPSolution:
+    def _energy_qp(self, P, c, G, h, w, E, e, rows=None) -> QPSolution:
         """QP (14): from the balance rows alone when that solution keeps every inequality (no row
         active: then it is the convex QP's optimum, exactly); else piqp, and on a failure at the
         tight tolerance piqp again at 1e-8, then 1e-6, then with every row widened by each of RELAX
@@ -427,6 +437,10 @@ class ContactDynamics:
             xy = None
         if xy is not None and np.all(G @ xy[:n] <= h):
             return QPSolution(True, xy[:n], np.zeros(G.shape[0]), xy[n:])
+        if rows is not None and rows.size:
+            qp = _on_active_set(P, c, E, e, G, h, rows)
+            if qp is not None:
+                return qp
         qp = self._dense("qp").solve(P, c, G, h, E, e)
         for settings in ({"eps_abs": 1e-8, "eps_rel": 1e-8}, {"eps_abs": 1e-6, "eps_rel": 1e-6}):
             if qp.found:
@@ -453,17 +467,22 @@ class ContactDynamics:
             self._lp_const = (np.asfortranarray(1e-5 * np.eye(n + 1)), q, lb, ub)
         return self._lp_const
 
-    def _margin_lp(self, G, h, A, b) -> QPSolution:
+    def _margin_lp(self, G, h, A, b, rows=None) -> QPSolution:
         """min t s.t. G x - t ≤ h, A x = b, t ≥ -1 (which bounds it), for x = f / m g.
 
         piqp takes it with a small quadratic term (it stalls on the bare, degenerate LP), raised
-        if it still fails; HiGHS (scipy) is the last resort. Duals in piqp's signs (z ≥ 0)."""
+        if it still fails; HiGHS (scipy) is the last resort. Duals in piqp's signs (z ≥ 0).
+        With ``rows``, the same problem is first tried on that active set (``_on_active_set``)."""
         n = G.shape[1]
         P, q, lb, ub = self._lp_constants(n)
         G_lp = np.empty((G.shape[0], n + 1), order="F")
         G_lp[:, :n], G_lp[:, n] = G, -1.0
         A_lp = np.zeros((A.shape[0], n + 1), order="F")
         A_lp[:, :n] = A
+        if rows is not None and rows.size:
+            lp = _on_active_set(P, q, A_lp, b, G_lp, h, rows)
+            if lp is not None and lp.x[-1] > lb[-1]:  # the bound t ≥ -1 not active
+                return lp
         lp = self._dense("lp").solve(P, q, G_lp, h, A_lp, b, lb, ub)  # shifts t* by < 1e-5
         if lp.found:
             return lp
@@ -474,6 +493,37 @@ class ContactDynamics:
         if res.status != 0:
             raise SolverError(f"contact margin LP failed in piqp and HiGHS: {res.message}")
         return QPSolution(True, res.x, -res.ineqlin.marginals, -res.eqlin.marginals)
+
+
+def _active_rows(z: np.ndarray) -> np.ndarray:
+    """The rows whose multiplier is not an interior point's residue."""
+    return np.flatnonzero(z > 1e-9 * max(1.0, float(np.max(z, initial=0.0))))
+
+
+def _on_active_set(P, q, A, b, G, h, rows: np.ndarray, tolerance: float = 1e-11) -> QPSolution | None:
+    """min ½xᵀPx + qᵀx s.t. Ax = b, Gx ≤ h (P ≻ 0) solved as if exactly ``rows`` of G were active:
+    the KKT system P x + q + Aᵀy + G_rowsᵀz = 0, A x = b, G_rows x = h_rows. It is the optimum, and
+    returned, only if every other row holds (to ``tolerance``) and every z ≥ 0; else None.
+    The optimizer's trial points lie close together, so a sample's active set seldom changes
+    between calls: this is a tenth of an interior-point solve's time."""
+    n, ne, na = P.shape[0], A.shape[0], rows.size
+    M = np.vstack([A, G[rows]])
+    K = np.zeros((n + ne + na, n + ne + na))
+    K[:n, :n], K[:n, n:], K[n:, :n] = P, M.T, M
+    try:
+        sol = np.linalg.solve(K, np.concatenate([-q, b, h[rows]]))
+    except np.linalg.LinAlgError:
+        return None
+    x, y, z_rows = sol[:n], sol[n : n + ne], sol[n + ne :]
+    if not np.all(np.isfinite(sol)) or np.min(z_rows) < 0.0:
+        return None
+    slack = G @ x - h
+    slack[rows] = 0.0
+    if np.max(slack) > tolerance:
+        return None
+    z = np.zeros(G.shape[0])
+    z[rows] = z_rows
+    return QPSolution(True, x, z, y)
 
 
 def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray) -> np.ndarray:

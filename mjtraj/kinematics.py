@@ -163,6 +163,28 @@ def _chain_columns(model: pin.Model, chain: tuple[int, ...]):
     return np.array(index), np.array(slide), np.array(owner), np.array(local)
 
 
+_PLACEMENTS: dict[int, tuple] = {}  # per model: (the model, q's bytes, its placements), the last q asked
+
+
+def joint_placements(model: pin.Model, q: np.ndarray) -> np.ndarray:
+    """Every joint's world placement (S, njoints, 4, 4) at the configurations q (S, nq), one
+    forward kinematics per sample. The last q's are kept per model (read-only): the contact
+    points and the legs' chains ask for the same samples in one evaluation."""
+    q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
+    key = q.tobytes()
+    cached = _PLACEMENTS.get(id(model))
+    if cached is not None and cached[0] is model and cached[1] == key:
+        return cached[2]
+    data = model.createData()
+    H = np.empty((q.shape[0], model.njoints, 4, 4))
+    for s in range(q.shape[0]):
+        pin.forwardKinematics(model, data, q[s])
+        H[s] = [M.homogeneous for M in data.oMi]
+    H.flags.writeable = False
+    _PLACEMENTS[id(model)] = (model, key, H)  # holding the model: its id is not reused meanwhile
+    return H
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a × b over the last axis, broadcast (np.cross without its axis juggling)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
@@ -180,13 +202,8 @@ def spatial_points(points, q: np.ndarray, order: int = 2):
     S, nv, P = q.shape[0], model.nv, len(points)
     joints = sorted({j for pt in points for j in pt.chain} | {model.frames[pt.frame_id].parentJoint for pt in points})
     slot = {j: i for i, j in enumerate(joints)}
-    R, T = np.zeros((S, len(joints), 3, 3)), np.zeros((S, len(joints), 3))
-    data = model.createData()
-    for s in range(S):  # forward kinematics per sample; the algebra below is batched
-        pin.forwardKinematics(model, data, q[s])
-        for j, i in slot.items():
-            M = data.oMi[j]
-            R[s, i], T[s, i] = M.rotation, M.translation
+    H = joint_placements(model, q)[:, joints]  # forward kinematics per sample; the algebra below is batched
+    R, T = H[:, :, :3, :3], H[:, :, :3, 3]
     p_all = np.zeros((S, 3 * P))
     J_all = np.zeros((S, 3 * P, nv))
     dJ_all = np.zeros((S, 3 * P, nv, nv)) if order >= 2 else None

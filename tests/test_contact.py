@@ -209,3 +209,44 @@ def test_derivatives_where_the_envelope_binds_match_central_differences(biped, r
     np.testing.assert_allclose(sol.df[0], fd["f"], atol=5e-4 * scale)
     np.testing.assert_allclose(sol.du[0], fd["u"], atol=2e-7 * scale)
     np.testing.assert_allclose(sol.dmargin[0], fd["t"], atol=1e-3)
+
+
+def test_the_active_set_warm_start_gives_the_interior_point_solution(biped, rng, monkeypatch):
+    """A second call at nearby states first tries each sample's last active sets (an exact KKT
+    solve, kept only where it is the optimum): forces, torques, margins and their derivatives
+    equal those of a model that solves every QP by piqp afresh."""
+    from mjtraj import contact as contact_module
+
+    q0 = standing(pelvis=(0.2, 0.58, 0.05))  # over the front foot: with f_min = 80 N, rows bind
+    q = q0 + rng.normal(0, 0.01, (4, 9))
+    v, a = rng.normal(0, 0.2, (4, 9)), rng.normal(0, 0.5, (4, 9))
+    warm = ContactDynamics(biped, FEET, mu=0.8, f_min=80.0)
+    warm.solve(q, v, a)
+    kept = []
+    exact = contact_module._on_active_set
+    monkeypatch.setattr(contact_module, "_on_active_set", lambda *args: kept.append(exact(*args)) or kept[-1])
+    moved = q + rng.normal(0, 1e-4, q.shape)
+    got = warm.solve(moved, v, a)
+    assert any(k is not None for k in kept)  # the warm start served some samples
+    assert np.all(got.margin < 0)  # (14) feasible at every sample
+    fresh = ContactDynamics(biped, FEET, mu=0.8, f_min=80.0).solve(moved, v, a)
+    scale = biped.total_mass * GRAVITY
+    for name in ("f", "u", "df", "du"):
+        np.testing.assert_allclose(getattr(got, name), getattr(fresh, name), atol=1e-7 * scale)
+    np.testing.assert_allclose(got.margin, fresh.margin, atol=1e-9)
+    np.testing.assert_allclose(got.dmargin, fresh.dmargin, atol=1e-6)
+
+
+def test_an_active_set_that_is_not_the_optimum_is_refused():
+    """min ½‖x‖² - x₀ s.t. x₀ ≤ 0.5, x₁ ≤ 1: the first row is active (x₀ = 0.5, z = 0.5). With
+    the second row as well its multiplier would be negative; without the first, x₀ = 1 breaks
+    it: both guesses are refused, the right one gives the optimum."""
+    from mjtraj.contact import _on_active_set
+
+    P, q, A, b = np.eye(2), np.array([-1.0, 0.0]), np.zeros((0, 2)), np.zeros(0)
+    G, h = np.eye(2), np.array([0.5, 1.0])
+    right = _on_active_set(P, q, A, b, G, h, np.array([0]))
+    np.testing.assert_allclose(right.x, [0.5, 0.0])
+    np.testing.assert_allclose(right.z, [0.5, 0.0])
+    assert _on_active_set(P, q, A, b, G, h, np.array([0, 1])) is None
+    assert _on_active_set(P, q, A, b, G, h, np.array([1])) is None

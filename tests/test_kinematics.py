@@ -44,3 +44,23 @@ def test_higher_derivatives_match_finite_differences(biped, rng):
                 2 * step
             )
             np.testing.assert_allclose(tensors[order][..., j], fd, atol=1e-8, err_msg=f"order {order}, v {j}")
+
+
+def test_joint_placements_are_pinocchios_and_follow_q():
+    """The shared forward kinematics: every joint's oMi as pinocchio gives it, the same array
+    again for the same q, new values for another q."""
+    from mjtraj.kinematics import joint_placements
+
+    model = pin.buildSampleModelHumanoid()  # a free flyer and 28 hinges
+    data = model.createData()
+    rng = np.random.default_rng(3)
+    q = np.array([pin.randomConfiguration(model) for _ in range(3)])
+    H = joint_placements(model, q)
+    for s in range(3):
+        pin.forwardKinematics(model, data, q[s])
+        for j in range(model.njoints):
+            np.testing.assert_allclose(H[s, j], data.oMi[j].homogeneous, atol=1e-14)
+    assert joint_placements(model, q.copy()) is H
+    q2 = q.copy()
+    q2[:, -1] += rng.normal(0, 0.1, 3)
+    assert not np.allclose(joint_placements(model, q2), H)

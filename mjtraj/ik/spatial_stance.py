@@ -51,7 +51,7 @@ from mjtraj.errors import ModelError, TaskError
 from mjtraj.ik.inverse import TaskMotion, joint_motion
 from mjtraj.ik.leg6 import Leg6, rot_x, rot_y, rot_z
 from mjtraj.ik.leg_chain import LegChain, leg_chains
-from mjtraj.kinematics import cross
+from mjtraj.kinematics import cross, joint_placements
 from mjtraj.model import Robot
 
 # each foot's fixture: (point, coordinates used); the point is the foot origin or a sole corner
@@ -278,7 +278,7 @@ class SpatialFeet:
         """Per sample and foot: the 12 chain elements' world axis and a point on it (the base's
         three slides and three hinges (yaw, pitch, roll), then the leg's joints), and the fixture
         points' world positions (S, 2, len(FIXTURE), 3)."""
-        model, data = self.robot.pin_model, self.robot.pin_model.createData()
+        model = self.robot.pin_model
         S = theta.shape[0]
         q = self.to_pinocchio(theta)
         axes, origins = np.zeros((S, 2, 12, 3)), np.zeros((S, 2, 12, 3))
@@ -295,16 +295,15 @@ class SpatialFeet:
         base[:, 4] = Rz[:, :, 1]
         base[:, 5] = (Rz @ Ry)[:, :, 0]
         axes[:, :, :6], origins[:, :, :6] = base[:, None], theta[:, None, None, :3]
-        joint_ids = [self.chains[side].joint_ids for side in SIDES]
-        R, T = np.zeros((S, 2, 6, 3, 3)), np.zeros((S, 2, 6, 3))
-        for n in range(S):
-            pin.forwardKinematics(model, data, q[n])
-            for i in range(len(SIDES)):
-                for k, jid in enumerate(joint_ids[i]):
-                    M = data.oMi[jid]
-                    R[n, i, k], T[n, i, k] = M.rotation, M.translation
-                for f, fid in enumerate(frames[i]):
-                    points[n, i, f] = pin.updateFramePlacement(model, data, fid).translation
+        joint_ids = np.array([self.chains[side].joint_ids for side in SIDES])  # (2, 6)
+        H = joint_placements(model, q)
+        Hj = H[:, joint_ids]  # (S, 2, 6, 4, 4)
+        R, T = Hj[..., :3, :3], Hj[..., :3, 3]
+        for i in range(len(SIDES)):  # each fixture point from its joint's placement
+            parents = [model.frames[fid].parentJoint for fid in frames[i]]
+            offsets = np.array([model.frames[fid].placement.translation for fid in frames[i]])  # (F, 3)
+            Hp = H[:, parents]
+            points[:, i] = (Hp[:, :, :3, :3] @ offsets[:, :, None])[..., 0] + Hp[:, :, :3, 3]
         local = np.array([self.chains[side].axes for side in SIDES])  # (2, 6, 3)
         axes[:, :, 6:] = np.einsum("sikab,ikb->sika", R, local)
         origins[:, :, 6:] = T

@@ -216,9 +216,15 @@ class SQPCore:
         return mode == "colored" or (mode == "auto" and hasattr(self.problem, "hessian_colors"))
 
     def _lagrangian_gradient(self, pt: _Point, lam: dict[str, np.ndarray]) -> np.ndarray:
-        grad = pt.g + pt.C.T @ lam["c"] + pt.H.T @ lam["h"]
-        if pt.D is not None and pt.D.size:
-            grad = grad + pt.D.T @ lam["d"]
+        """∇f + Σ λ ∇(rows), over the rows with a multiplier only (the working set's: a few of
+        thousands)."""
+        grad = pt.g + pt.H.T @ lam["h"]
+        for name, jac in (("c", pt.C), ("d", pt.D)):
+            if jac is None or not jac.size:
+                continue
+            rows = np.flatnonzero(lam[name])
+            if rows.size:
+                grad = grad + jac[rows].T @ lam[name][rows]
         return grad
 
     def _colored_hessian(self, pt: _Point, lam: dict[str, np.ndarray], step: float = 1e-6) -> np.ndarray:
