@@ -176,14 +176,18 @@ class ContactModel:
         return p, J, np.concatenate([d[2] for d in parts], axis=1)
 
     def rows(self, tau_a, J_a, v_a, h_force):
-        """All inequality rows G f ≤ h at a state, with their scales w (forces, then the envelope)."""
+        """All inequality rows G f ≤ h at every sample's state, with their scales w (forces, then
+        the envelope): tau_a, v_a (S, nu), J_a (S, kP, nu), h_force (S, force rows) give G
+        (S, rows, kP), h (S, rows) and w (rows,)."""
         m = self.robot.motors
-        s1, s2 = self.signs[:, :1], self.signs[:, 1:]
-        G_env = (-(s1 / m.torque_max)[:, :, None] * J_a.T[None]).reshape(-1, self.n_forces)  # (4·nu, kP)
-        h_env = (1.0 - s2 * v_a / m.speed_max - s1 * tau_a / m.torque_max).ravel()
-        G = np.vstack([self.G_force, G_env])
-        h = np.concatenate([h_force, h_env])
-        w = np.concatenate([self.w_force, np.ones(h_env.size)])
+        S, s1, s2 = J_a.shape[0], self.signs[:, :1], self.signs[:, 1:]
+        G_env = -(s1 / m.torque_max)[None, :, :, None] * J_a.transpose(0, 2, 1)[:, None]  # (S, 4, nu, kP)
+        h_env = 1.0 - s2 * v_a[:, None] / m.speed_max - s1 * tau_a[:, None] / m.torque_max  # (S, 4, nu)
+        n_force = self.G_force.shape[0]
+        G = np.empty((S, n_force + G_env.shape[1] * G_env.shape[2], self.n_forces))
+        G[:, :n_force], G[:, n_force:] = self.G_force, G_env.reshape(S, -1, self.n_forces)
+        h = np.concatenate([h_force, h_env.reshape(S, -1)], axis=1)
+        w = np.concatenate([self.w_force, np.ones(G.shape[1] - n_force)])
         return G, h, w
 
 
@@ -250,17 +254,14 @@ class ContactDynamics:
     def solve(self, q, v, a, derivatives: bool = True, caps: np.ndarray | None = None) -> ContactSolution:
         """QP (14) and the margin LP at every sample, with their derivatives if asked; ``caps``
         (S, len(load_groups)): each group's load cap per sample, N (constants: no derivative).
-        The QPs are solved sample by sample; their derivatives for all samples at once
+        The QPs are solved for all samples at once where a KKT system does (``_solve_samples``),
+        by piqp sample by sample where not; their derivatives for all samples at once
         (``_derivatives``)."""
-        model, data = self.robot.pin_model, self._data
+        model, data, spec = self.robot.pin_model, self._data, self.spec
         S, nv = q.shape[0], model.nv  # q has nq columns (nq > nv with a free flyer)
         _, J, dJ = self.jacobians(q, order=2 if derivatives else 1)
-        f_all = np.zeros((S, self.n_forces))
-        u_all = np.zeros((S, self.spec.act.size))
-        t_all = np.zeros(S)
         tau_all = np.zeros((S, nv))
         dtau_all = np.zeros((S, nv, 3 * nv)) if derivatives else None
-        solutions = []
         damping = joint_damping(model)
         for i in range(S):
             if derivatives:
@@ -269,40 +270,88 @@ class ContactDynamics:
                 dtau_all[i, :, 2 * nv :] = np.triu(M) + np.triu(M, 1).T
             else:
                 tau_all[i] = rnea(model, data, q[i], v[i], a[i], damping)
-            h_force = self.spec.h_force
-            if caps is not None:
-                h_force = h_force.copy()
-                h_force[self.spec.cap_rows] = caps[i]
-            key = q[i].tobytes() + v[i].tobytes() + a[i].tobytes() + h_force.tobytes()
-            lp, qp, active, G = self._sample(tau_all[i], J[i], v[i, self.spec.act], key, h_force, (S, i))
+        h_force = np.tile(spec.h_force, (S, 1))
+        if caps is not None:
+            h_force[:, spec.cap_rows] = caps
+        J_r, J_a, v_a = J[:, :, spec.root], J[:, :, spec.act], v[:, spec.act]
+        tau_r, tau_a = tau_all[:, spec.root], tau_all[:, spec.act]
+        G, h, w = spec.rows(tau_a, J_a, v_a, h_force)
+        keys = [q[i].tobytes() + v[i].tobytes() + a[i].tobytes() + h_force[i].tobytes() for i in range(S)]
+        # solved at this very state by the last call (a line-search trial): reused
+        found = [self.cache.get(key) for key in keys]
+        todo = np.array([i for i in range(S) if found[i] is None], dtype=int)
+        if todo.size:
+            solved = self._solve_samples(todo, S, J_r, J_a, v_a, tau_r, tau_a, G, h, w)
+            for i, sol in zip(todo, solved, strict=True):
+                found[i] = sol
+        solutions = []
+        for i in range(S):
+            self.cache.put(keys[i], found[i])
+            lp, qp, active = found[i]
             if derivatives and active.any():
-                active = _independent(J[i][:, self.spec.root].T, G, qp.z, active)
-            solutions.append((lp, qp, active, G))
-            f_all[i] = qp.x
-            u_all[i] = tau_all[i, self.spec.act] - J[i][:, self.spec.act].T @ qp.x
-            t_all[i] = float(lp.x[-1])
+                active = _independent(J_r[i].T, G[i], qp.z, active)
+            solutions.append((lp, qp, active, G[i]))
         self.cache.next_call()
+        f_all = np.array([sol[1].x for sol in solutions])
+        u_all = tau_a - (J_a.transpose(0, 2, 1) @ f_all[:, :, None])[:, :, 0]
+        t_all = np.array([float(sol[0].x[-1]) for sol in solutions])
         if not derivatives:
             return ContactSolution(f_all, u_all, t_all)
-        df, du, dt = self._derivatives(J, dJ, tau_all, dtau_all, v[:, self.spec.act], solutions)
+        df, du, dt = self._derivatives(J, dJ, tau_all, dtau_all, v_a, solutions)
         return ContactSolution(f_all, u_all, t_all, df, du, dt)
 
-    # --- one sample --------------------------------------------------------------------------
-    def _sample(self, tau, J, v_a, key: bytes, h_force, slot):
-        """The margin LP, QP (14) and its active rows at one sample, and its rows G; ``slot``
-        (samples, index) names the sample across calls, for the active sets' warm start."""
-        J_r, J_a = J[:, self.spec.root], J[:, self.spec.act]
-        tau_r, tau_a = tau[self.spec.root], tau[self.spec.act]
-        G, h, w = self.spec.rows(tau_a, J_a, v_a, h_force)
-        cached = self.cache.get(key)  # solved at this very state by the last call (a line-search trial)
-        if cached is not None:
-            lp, qp, active = cached
-        else:
-            P = 2.0 * (J_a * self.spec.W) @ J_a.T + 2.0 * self.regularization * np.eye(self.n_forces)
-            c = -2.0 * (J_a * self.spec.W) @ tau_a - J_a @ v_a
-            lp, qp, active = self._solve_sample(P, c, G, h, w, J_r.T, tau_r, slot)
-        self.cache.put(key, (lp, qp, active))
-        return lp, qp, active, G
+    def _solve_samples(self, todo, S, J_r, J_a, v_a, tau_r, tau_a, G, h, w) -> list[tuple]:
+        """The margin LP (in units of m g: x = (f / m g, t)), QP (14) and its active rows at the
+        samples ``todo`` of S. Each is first solved as a KKT system, for all of them at once
+        (``_on_active_sets``): the LP and (14) on the active sets they had at the same sample in
+        the last call, (14) also with no row active; kept only where it is the optimum. piqp
+        solves the rest, sample by sample (``_margin_lp``, ``_energy_qp``)."""
+        spec, n = self.spec, self.n_forces
+        weight = spec.w_force[0]
+        slots = [(S, int(i)) for i in todo]
+        previous = [self._active_sets.get(slot, (None, None)) for slot in slots]
+        E, e, G, h = J_r[todo].transpose(0, 2, 1), tau_r[todo], G[todo], h[todo]
+        JW = J_a[todo] * spec.W
+        P = 2.0 * JW @ J_a[todo].transpose(0, 2, 1) + 2.0 * self.regularization * np.eye(n)
+        c = -2.0 * (JW @ tau_a[todo][:, :, None])[:, :, 0] - (J_a[todo] @ v_a[todo][:, :, None])[:, :, 0]
+        # the margin LP: G x - t ≤ h, A x = b in units of m g
+        P_lp, q_lp, lb, _ = self._lp_constants(n)
+        G_lp = np.empty((todo.size, G.shape[1], n + 1))
+        G_lp[:, :, :n], G_lp[:, :, n] = G * (weight / w)[None, :, None], -1.0
+        A_lp = np.zeros((todo.size, E.shape[1], n + 1))
+        A_lp[:, :, :n] = E
+        h_lp, b_lp = h / w, e / weight
+        lps = _on_active_sets(P_lp, q_lp, A_lp, b_lp, G_lp, h_lp, [p[0] for p in previous])
+        for k, lp in enumerate(lps):
+            if lp is None or lp.x[-1] <= lb[-1]:  # not the optimum, or the bound t ≥ -1 active
+                lps[k] = self._margin_lp(G_lp[k], h_lp[k], A_lp[k], b_lp[k])
+        t = np.array([lp.x[-1] for lp in lps])
+        # (14) is tried wherever the LP cannot tell it infeasible: its quadratic term moves t* by
+        # up to LP_SHIFT, and the optimizer holds t* ≤ 0 only to its tolerance
+        qps: list[QPSolution | None] = [None] * todo.size
+        tried = np.flatnonzero(t <= LP_SHIFT)
+        # no row active: the balance rows alone, the convex QP's optimum exactly where it keeps every row
+        none = [np.zeros(0, dtype=int)] * tried.size
+        alone = _on_active_sets(P[tried], c[tried], E[tried], e[tried], G[tried], h[tried], none, 0.0)
+        for k, qp in zip(tried, alone, strict=True):
+            qps[k] = qp
+        rest = np.array([k for k in tried if qps[k] is None], dtype=int)
+        warm = _on_active_sets(P[rest], c[rest], E[rest], e[rest], G[rest], h[rest], [previous[k][1] for k in rest])
+        for k, qp in zip(rest, warm, strict=True):
+            qps[k] = qp if qp is not None else self._energy_qp(P[k], c[k], G[k], h[k], w, E[k], e[k])
+        out = []
+        for k, (slot, lp, qp) in enumerate(zip(slots, lps, qps, strict=True)):
+            self._active_sets[slot] = (_active_rows(lp.z), None if qp is None else _active_rows(qp.z))
+            solved = qp is not None and qp.found
+            if t[k] <= 0.0 and not solved:
+                self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
+            active = np.zeros(G.shape[1], dtype=bool)
+            if not solved:  # infeasible (14): the balance alone, for a finite u
+                qp = solve_qp(P[k], c[k], None, None, E[k], e[k], backend=self.backend, **self.settings)
+            else:
+                active[_active_rows(qp.z)] = True
+            out.append((lp, qp, active))
+        return out
 
     # --- derivatives, all samples at once ----------------------------------------------------
     def _derivatives(self, J, dJ, tau, dtau, v_a, solutions):
@@ -396,51 +445,13 @@ class ContactDynamics:
         dt -= np.einsum("sr,srd->sd", y_lp, dr_lp) / weight
         return df, du, dt
 
-    def _solve_sample(self, P, c, G, h, w, E, e, slot=None):
-        """The margin LP (in units of m g: x = (f / m g, t)) and QP (14), and (14)'s active rows.
-
-        Each is first tried on the active set it had at the same sample (``slot``) in an earlier
-        call (``_on_active_set``: kept only if it is the optimum), then solved by piqp."""
-        weight = self.spec.w_force[0]
-        lp_rows, qp_rows = self._active_sets.get(slot, (None, None))
-        lp = self._margin_lp(G * (weight / w)[:, None], h / w, E, e / weight, lp_rows)
-        t = float(lp.x[-1])
-        # (14) is tried wherever the LP cannot tell it infeasible: its quadratic term moves t* by
-        # up to LP_SHIFT, and the optimizer holds t* ≤ 0 only to its tolerance
-        qp = self._energy_qp(P, c, G, h, w, E, e, qp_rows) if t <= LP_SHIFT else None
-        if slot is not None:
-            self._active_sets[slot] = (_active_rows(lp.z), None if qp is None else _active_rows(qp.z))
-        solved = qp is not None and qp.found
-        if t <= 0.0 and not solved:
-            self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
-        if not solved:  # infeasible (14): the balance alone, for a finite u
-            qp = solve_qp(P, c, None, None, E, e, backend=self.backend, **self.settings)
-            return lp, qp, np.zeros(G.shape[0], dtype=bool)
-        active = np.zeros(G.shape[0], dtype=bool)
-        active[_active_rows(qp.z)] = True
-        return lp, qp, active
-
-    def _energy_qp(self, P, c, G, h, w, E, e, rows=None) -> QPSolution:
-        """QP (14): from the balance rows alone when that solution keeps every inequality (no row
-        active: then it is the convex QP's optimum, exactly); else piqp, and on a failure at the
-        tight tolerance piqp again at 1e-8, then 1e-6, then with every row widened by each of RELAX
-        in turn (in its unit w: m g for forces). Those serve where the optimizer has driven t* to 0:
-        the feasible set is then a sliver (t* = -3e-9 at a G1 walk's touchdown) that piqp's
-        interior point does not find, and without it the forces would come from the balance
-        alone, off the cone by tens of newtons."""
-        n, ne = P.shape[0], E.shape[0]
-        K = np.zeros((n + ne, n + ne))
-        K[:n, :n], K[:n, n:], K[n:, :n] = P, E.T, E
-        try:
-            xy = np.linalg.solve(K, np.concatenate([-c, e]))
-        except np.linalg.LinAlgError:
-            xy = None
-        if xy is not None and np.all(G @ xy[:n] <= h):
-            return QPSolution(True, xy[:n], np.zeros(G.shape[0]), xy[n:])
-        if rows is not None and rows.size:
-            qp = _on_active_set(P, c, E, e, G, h, rows)
-            if qp is not None:
-                return qp
+    def _energy_qp(self, P, c, G, h, w, E, e) -> QPSolution:
+        """QP (14) by piqp where no KKT system solved it (``_solve_samples``), and on a failure at
+        the tight tolerance piqp again at 1e-8, then 1e-6, then with every row widened by each of
+        RELAX in turn (in its unit w: m g for forces). Those serve where the optimizer has driven
+        t* to 0: the feasible set is then a sliver (t* = -3e-9 at a G1 walk's touchdown) that
+        piqp's interior point does not find, and without it the forces would come from the
+        balance alone, off the cone by tens of newtons."""
         qp = self._dense("qp").solve(P, c, G, h, E, e)
         for settings in ({"eps_abs": 1e-8, "eps_rel": 1e-8}, {"eps_abs": 1e-6, "eps_rel": 1e-6}):
             if qp.found:
@@ -467,22 +478,14 @@ class ContactDynamics:
             self._lp_const = (np.asfortranarray(1e-5 * np.eye(n + 1)), q, lb, ub)
         return self._lp_const
 
-    def _margin_lp(self, G, h, A, b, rows=None) -> QPSolution:
-        """min t s.t. G x - t ≤ h, A x = b, t ≥ -1 (which bounds it), for x = f / m g.
+    def _margin_lp(self, G_lp, h, A_lp, b) -> QPSolution:
+        """min t s.t. G x - t ≤ h, A x = b, t ≥ -1 (which bounds it), for x = f / m g, given as
+        G_lp = [G, -1], A_lp = [A, 0] (``_solve_samples``).
 
         piqp takes it with a small quadratic term (it stalls on the bare, degenerate LP), raised
-        if it still fails; HiGHS (scipy) is the last resort. Duals in piqp's signs (z ≥ 0).
-        With ``rows``, the same problem is first tried on that active set (``_on_active_set``)."""
-        n = G.shape[1]
+        if it still fails; HiGHS (scipy) is the last resort. Duals in piqp's signs (z ≥ 0)."""
+        n = G_lp.shape[1] - 1
         P, q, lb, ub = self._lp_constants(n)
-        G_lp = np.empty((G.shape[0], n + 1), order="F")
-        G_lp[:, :n], G_lp[:, n] = G, -1.0
-        A_lp = np.zeros((A.shape[0], n + 1), order="F")
-        A_lp[:, :n] = A
-        if rows is not None and rows.size:
-            lp = _on_active_set(P, q, A_lp, b, G_lp, h, rows)
-            if lp is not None and lp.x[-1] > lb[-1]:  # the bound t ≥ -1 not active
-                return lp
         lp = self._dense("lp").solve(P, q, G_lp, h, A_lp, b, lb, ub)  # shifts t* by < 1e-5
         if lp.found:
             return lp
@@ -498,6 +501,44 @@ class ContactDynamics:
 def _active_rows(z: np.ndarray) -> np.ndarray:
     """The rows whose multiplier is not an interior point's residue."""
     return np.flatnonzero(z > 1e-9 * max(1.0, float(np.max(z, initial=0.0))))
+
+
+def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> list[QPSolution | None]:
+    """``_on_active_set`` for a batch of problems (leading axis; P and q may be shared), each with
+    its rows (None: not tried). Those with as many rows are solved together."""
+    g = G.shape[0]
+    P, q = np.broadcast_to(P, (g, *P.shape[-2:])), np.broadcast_to(q, (g, q.shape[-1]))
+    out: list[QPSolution | None] = [None] * g
+    sizes = {}
+    for k, r in enumerate(rows):
+        if r is not None:
+            sizes.setdefault(r.size, []).append(k)
+    n, ne = P.shape[1], A.shape[1]
+    for na, group in sizes.items():
+        idx = np.array(group)
+        R = np.array([rows[k] for k in group], dtype=int).reshape(idx.size, na)
+        G_rows = np.take_along_axis(G[idx], R[:, :, None], axis=1)  # (g, na, n)
+        M = np.concatenate([A[idx], G_rows], axis=1)
+        K = np.zeros((idx.size, n + ne + na, n + ne + na))
+        K[:, :n, :n], K[:, :n, n:], K[:, n:, :n] = P[idx], M.transpose(0, 2, 1), M
+        rhs = np.concatenate([-q[idx], b[idx], np.take_along_axis(h[idx], R, axis=1)], axis=1)
+        try:
+            sol = np.linalg.solve(K, rhs[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:  # one of them singular: each on its own
+            for k in group:
+                out[k] = _on_active_set(P[k], q[k], A[k], b[k], G[k], h[k], rows[k], tolerance)
+            continue
+        x, y, z_rows = sol[:, :n], sol[:, n : n + ne], sol[:, n + ne :]
+        slack = (G[idx] @ x[:, :, None])[:, :, 0] - h[idx]
+        np.put_along_axis(slack, R, 0.0, axis=1)
+        ok = np.all(np.isfinite(sol), axis=1) & (np.min(z_rows, axis=1, initial=0.0) >= 0.0)
+        ok &= np.max(slack, axis=1, initial=-np.inf) <= tolerance
+        for j, k in enumerate(group):
+            if ok[j]:
+                z = np.zeros(G.shape[1])
+                z[R[j]] = z_rows[j]
+                out[k] = QPSolution(True, x[j], z, y[j])
+    return out
 
 
 def _on_active_set(P, q, A, b, G, h, rows: np.ndarray, tolerance: float = 1e-11) -> QPSolution | None:

@@ -223,11 +223,17 @@ def test_the_active_set_warm_start_gives_the_interior_point_solution(biped, rng,
     warm = ContactDynamics(biped, FEET, mu=0.8, f_min=80.0)
     warm.solve(q, v, a)
     kept = []
-    exact = contact_module._on_active_set
-    monkeypatch.setattr(contact_module, "_on_active_set", lambda *args: kept.append(exact(*args)) or kept[-1])
+    exact = contact_module._on_active_sets
+
+    def spy(P, q, A, b, G, h, rows, *rest):
+        out = exact(P, q, A, b, G, h, rows, *rest)
+        kept.extend(sol for r, sol in zip(rows, out, strict=True) if r is not None and r.size)
+        return out
+
+    monkeypatch.setattr(contact_module, "_on_active_sets", spy)
     moved = q + rng.normal(0, 1e-4, q.shape)
     got = warm.solve(moved, v, a)
-    assert any(k is not None for k in kept)  # the warm start served some samples
+    assert any(k is not None for k in kept)  # the last active sets served some samples
     assert np.all(got.margin < 0)  # (14) feasible at every sample
     fresh = ContactDynamics(biped, FEET, mu=0.8, f_min=80.0).solve(moved, v, a)
     scale = biped.total_mass * GRAVITY
