@@ -1,6 +1,6 @@
 """How fast mjtraj plans and simulates, per task, in one run, with the speed targets beside.
 
-    python tools/bench_speed.py [--cases NAME,...] [--croco PYTHON] [--out docs/speed.md]
+    python tools/bench_speed.py [--cases NAME,...] [--croco PYTHON] [--baseline DIR] [--out FILE]
 
 Per case (a shipped task, some at another N or number of steps), optimized as `mjtraj run` does:
 status, iterations and evaluations (certification included), the solver's time without the
@@ -10,8 +10,11 @@ evaluation at the initial guess (best of 5), and the energy. Then the QP control
 factor on the plans of the planar and humanoid walks, and the scaling ratios (the arm at N = 40
 against N = 10, the planar walk with two steps against one). Where ``--croco`` names a Python with
 Crocoddyl (recipe: tools/peers/README.md), its own Talos-legs walk is timed in the same run and
-the ratio to mjtraj's Talos walk printed. Times are this machine's; read the ratios where it is
-noisy.
+the ratio to mjtraj's Talos walk printed. With ``--baseline DIR`` (another mjtraj source tree,
+e.g. ``git worktree add /tmp/base REV``), every case also runs on that code, at the same time as
+on this one (one process per core), and a second table compares them: iterations, solve time,
+time per evaluation, energy, and the ratios. Times are this machine's; read the ratios where it
+is noisy.
 """
 
 from __future__ import annotations
@@ -25,8 +28,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+# the mjtraj code to time: this tree's, or another's (--code, set by --baseline's subprocesses)
+CODE = Path(sys.argv[sys.argv.index("--code") + 1]).resolve() if "--code" in sys.argv[:-1] else ROOT
+sys.path.insert(0, str(CODE))
 
 from mjtraj.optimize import build_formulation, optimize  # noqa: E402
 from mjtraj.run import sim_options, trajectory_arrays  # noqa: E402
@@ -58,11 +65,15 @@ def _task(name: str, steps: int | None):
     return task
 
 
-def _best(fn, repeat: int = 5) -> float:
+def _best(fn, x0, repeat: int = 5) -> float:
+    """Best time of fn(x) at points 1e-7 (relative) around x0: each a new state, as a solver's
+    trial points are (at x0 itself the contact QPs would come from the last call's cache)."""
+    rng = np.random.default_rng(0)
     best = float("inf")
     for _ in range(repeat):
+        x = x0 * (1.0 + 1e-7 * rng.uniform(-1.0, 1.0, x0.size))
         start = time.perf_counter()
-        fn()
+        fn(x)
         best = min(best, time.perf_counter() - start)
     return best
 
@@ -72,8 +83,8 @@ def _case(label: str) -> dict:
     task = _task(name, steps)
     fm = build_formulation(task, n_phases=n)
     x0 = fm.initial_guess()
-    values = _best(lambda: fm.evaluate(x0, False))
-    jacobians = _best(lambda: fm.evaluate(x0, True))
+    values = _best(lambda x: fm.evaluate(x, False), x0)
+    jacobians = _best(lambda x: fm.evaluate(x, True), x0)
     start = time.perf_counter()
     run = optimize(task, n_phases=n)
     wall = time.perf_counter() - start  # with the certification and the 10x-grid verification
@@ -168,25 +179,81 @@ def table(rows: list[dict], croco: dict | None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _pair(label: str, baseline: Path) -> tuple[dict, dict]:
+    """One case on this code and on the baseline's, at the same time (one process each)."""
+    procs = [
+        subprocess.Popen(
+            [sys.executable, __file__, "--one", label, "--code", str(code)], stdout=subprocess.PIPE, text=True
+        )
+        for code in (ROOT, baseline)
+    ]
+    out = []
+    for proc in procs:
+        stdout, _ = proc.communicate()
+        if proc.returncode:
+            raise SystemExit(f"bench_speed: case {label} failed on {proc.args[-1]}")
+        out.append(json.loads(stdout.strip().splitlines()[-1]))
+    return out[0], out[1]
+
+
+def comparison(rows: list[dict], base: list[dict], baseline: Path) -> str:
+    """This code against the baseline's, case by case, both run at the same time."""
+    lines = [
+        f"Against the baseline {baseline} (each case on both codes at once, one per core):",
+        "",
+        "| case | iterations (baseline / this) | solve s (baseline / this) | speed-up | ms per evaluation "
+        "(baseline / this) | values / with Jacobians ms (baseline / this) | energy J (baseline / this) | change |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r, b in zip(rows, base, strict=True):
+        change = 100.0 * (r["energy"] - b["energy"]) / abs(b["energy"])
+        lines.append(
+            f"| {r['case']} | {b['iterations']} / {r['iterations']} | {b['seconds']:.2f} / {r['seconds']:.2f} "
+            f"| {b['seconds'] / r['seconds']:.2f}x | {b['per_evaluation_ms']:.1f} / {r['per_evaluation_ms']:.1f} "
+            f"| {b['values_ms']:.1f} / {b['jacobians_ms']:.1f} → {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
+            f"| {b['energy']:.4f} / {r['energy']:.4f} | {change:+.3f} % |"
+        )
+    sims = [(r, b) for r, b in zip(rows, base, strict=True) if "realtime" in r]
+    if sims:
+        lines += ["", "| simulated plan (QP controller) | real-time factor (baseline / this) |", "|---|---|"]
+        lines += [f"| {r['case']} | {b['realtime']:.1f}x / {r['realtime']:.1f}x |" for r, b in sims]
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cases", default=",".join(CASES), help="comma-separated case names")
     parser.add_argument("--croco", help="a Python interpreter with crocoddyl (tools/peers/README.md)")
     parser.add_argument("--out", type=Path, help="also write the table to this Markdown file")
+    parser.add_argument("--baseline", type=Path, help="another mjtraj source tree to run every case on as well")
+    parser.add_argument("--one", help=argparse.SUPPRESS)  # a single case, its row as JSON (for --baseline)
+    parser.add_argument("--code", help=argparse.SUPPRESS)  # the tree whose mjtraj --one times (read at import)
     args = parser.parse_args()
+    if args.one:
+        print(json.dumps(_case(args.one), default=float))
+        return
+    if args.baseline is not None and not (args.baseline / "mjtraj" / "__init__.py").is_file():
+        parser.error(f"--baseline {args.baseline}: not an mjtraj source tree (no mjtraj/__init__.py)")
     labels = [c.strip() for c in args.cases.split(",") if c.strip()]
     unknown = [c for c in labels if c not in CASES]
     if unknown:
         parser.error(f"unknown case(s) {', '.join(unknown)}; cases: {', '.join(CASES)}")
-    rows = []
+    rows, base = [], []
     for label in labels:
-        rows.append(_case(label))
+        if args.baseline is None:
+            rows.append(_case(label))
+        else:
+            mine, theirs = _pair(label, args.baseline)
+            rows.append(mine)
+            base.append(theirs)
         r = rows[-1]
         print(
             f"{label}: {r['status']}, {r['iterations']} iterations, {r['seconds']:.2f} s", file=sys.stderr, flush=True
         )
     croco = _croco(args.croco) if args.croco else None
     text = table(rows, croco)
+    if base:
+        text += "\n" + comparison(rows, base, args.baseline)
     print(text)
     if args.out:
         args.out.write_text(text, encoding="utf-8")
