@@ -341,8 +341,8 @@ class ContactDynamics:
             qps[k] = qp if qp is not None else self._energy_qp(P[k], c[k], G[k], h[k], w, E[k], e[k])
         out = []
         for k, (slot, lp, qp) in enumerate(zip(slots, lps, qps, strict=True)):
-            self._active_sets[slot] = (_active_rows(lp.z), None if qp is None else _active_rows(qp.z))
             solved = qp is not None and qp.found
+            self._active_sets[slot] = (_active_rows(lp.z), _active_rows(qp.z) if solved else None)
             if t[k] <= 0.0 and not solved:
                 self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
             active = np.zeros(G.shape[1], dtype=bool)
