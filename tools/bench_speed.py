@@ -196,19 +196,25 @@ def _pair(label: str, baseline: Path) -> tuple[dict, dict]:
     return out[0], out[1]
 
 
+def _same(a: str, b: str) -> str:
+    return a if a == b else f"{a} / {b}"
+
+
 def comparison(rows: list[dict], base: list[dict], baseline: Path) -> str:
     """This code against the baseline's, case by case, both run at the same time."""
     lines = [
-        f"Against the baseline {baseline} (each case on both codes at once, one per core):",
+        f"Against the baseline {baseline}, each case on both codes at once (one per core); every "
+        "pair of numbers is baseline / this code:",
         "",
-        "| case | iterations (baseline / this) | solve s (baseline / this) | speed-up | ms per evaluation "
-        "(baseline / this) | values / with Jacobians ms (baseline / this) | energy J (baseline / this) | change |",
-        "|---|---|---|---|---|---|---|---|",
+        "| case | status (baseline / this) | iterations | solve s | speed-up | ms per evaluation "
+        "| values / with Jacobians ms | energy J | change |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r, b in zip(rows, base, strict=True):
         change = 100.0 * (r["energy"] - b["energy"]) / abs(b["energy"])
         lines.append(
-            f"| {r['case']} | {b['iterations']} / {r['iterations']} | {b['seconds']:.2f} / {r['seconds']:.2f} "
+            f"| {r['case']} | {_same(b['status'], r['status'])} | {b['iterations']} / {r['iterations']} "
+            f"| {b['seconds']:.2f} / {r['seconds']:.2f} "
             f"| {b['seconds'] / r['seconds']:.2f}x | {b['per_evaluation_ms']:.1f} / {r['per_evaluation_ms']:.1f} "
             f"| {b['values_ms']:.1f} / {b['jacobians_ms']:.1f} → {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
             f"| {b['energy']:.4f} / {r['energy']:.4f} | {change:+.3f} % |"

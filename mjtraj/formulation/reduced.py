@@ -59,7 +59,7 @@ class ReducedFormulation(TrajectoryFormulation):
         values, grad = self.phase.domain(Z[0])
         if not jacobian:
             return values.ravel(), None
-        return values.ravel(), (grad @ dZ[0]).reshape(-1, p.size)
+        return values.ravel(), _times(grad, dZ[0]).reshape(-1, p.size)
 
     def _domain_values(self, p, grid):
         Z, _ = self._z_samples(p, grid, False)
@@ -77,7 +77,13 @@ class ReducedFormulation(TrajectoryFormulation):
         if not jacobian:
             return JointSamples(m.q, m.qd, m.qdd)
         dz, dzd, dzdd = dZ
-        dq = m.dq_dz @ dz
-        dv = m.dqd_dz @ dz + m.dq_dz @ dzd
-        da = m.dqdd_dz @ dz + m.dqdd_dzd @ dzd + m.dq_dz @ dzdd
+        dq = _times(m.dq_dz, dz)
+        dv = _times(m.dqd_dz, dz) + _times(m.dq_dz, dzd)
+        da = _times(m.dqdd_dz, dz) + _times(m.dqdd_dzd, dzd) + _times(m.dq_dz, dzdd)
         return JointSamples(m.q, m.qd, m.qdd, dq, dv, da)
+
+
+def _times(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A @ B per sample; with one task coordinate (inner dimension 1) an outer product, broadcast:
+    there matmul's per-sample loop is 3x slower than einsum, and einsum than the product."""
+    return A * B if A.shape[-1] == 1 else A @ B
