@@ -503,20 +503,32 @@ def _active_rows(z: np.ndarray) -> np.ndarray:
     return np.flatnonzero(z > 1e-9 * max(1.0, float(np.max(z, initial=0.0))))
 
 
+def _on_active_set(P, q, A, b, G, h, rows: np.ndarray, tolerance: float = 1e-11) -> QPSolution | None:
+    """min ½xᵀPx + qᵀx s.t. Ax = b, Gx ≤ h (P ≻ 0) solved as if exactly ``rows`` of G were active:
+    the KKT system P x + q + Aᵀy + G_rowsᵀz = 0, A x = b, G_rows x = h_rows. It is the optimum, and
+    returned, only if the system is solved (residual within 1e-10 of its right side), every other
+    row holds (to ``tolerance``) and every z ≥ 0 (the KKT conditions of a convex QP); else None.
+    The optimizer's trial points lie close together, so a sample's active set seldom changes
+    between calls: this is a tenth of an interior-point solve's time."""
+    return _on_active_sets(P, q, A[None], b[None], G[None], h[None], [rows], tolerance)[0]
+
+
 def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> list[QPSolution | None]:
     """``_on_active_set`` for a batch of problems (leading axis; P and q may be shared), each with
-    its rows (None: not tried). Those with as many rows are solved together."""
+    its rows (None: not tried). Those with as many rows are solved together; with more rows and
+    equalities than unknowns the system is singular and not tried."""
     g = G.shape[0]
     P, q = np.broadcast_to(P, (g, *P.shape[-2:])), np.broadcast_to(q, (g, q.shape[-1]))
-    out: list[QPSolution | None] = [None] * g
-    sizes = {}
-    for k, r in enumerate(rows):
-        if r is not None:
-            sizes.setdefault(r.size, []).append(k)
     n, ne = P.shape[1], A.shape[1]
-    for na, group in sizes.items():
-        idx = np.array(group)
-        R = np.array([rows[k] for k in group], dtype=int).reshape(idx.size, na)
+    out: list[QPSolution | None] = [None] * g
+    sizes: dict[int, list[int]] = {}
+    for k, r in enumerate(rows):
+        if r is not None and r.size + ne <= n:
+            sizes.setdefault(r.size, []).append(k)
+    pending = [(na, np.array(group)) for na, group in sizes.items()]
+    while pending:
+        na, idx = pending.pop()
+        R = np.array([rows[k] for k in idx], dtype=int).reshape(idx.size, na)
         G_rows = np.take_along_axis(G[idx], R[:, :, None], axis=1)  # (g, na, n)
         M = np.concatenate([A[idx], G_rows], axis=1)
         K = np.zeros((idx.size, n + ne + na, n + ne + na))
@@ -525,46 +537,22 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
         try:
             sol = np.linalg.solve(K, rhs[:, :, None])[:, :, 0]
         except np.linalg.LinAlgError:  # one of them singular: each on its own
-            for k in group:
-                out[k] = _on_active_set(P[k], q[k], A[k], b[k], G[k], h[k], rows[k], tolerance)
+            if idx.size > 1:
+                pending += [(na, idx[j : j + 1]) for j in range(idx.size)]
             continue
         x, y, z_rows = sol[:, :n], sol[:, n : n + ne], sol[:, n + ne :]
+        residual = np.abs((K @ sol[:, :, None])[:, :, 0] - rhs).max(axis=1)
         slack = (G[idx] @ x[:, :, None])[:, :, 0] - h[idx]
         np.put_along_axis(slack, R, 0.0, axis=1)
         ok = np.all(np.isfinite(sol), axis=1) & (np.min(z_rows, axis=1, initial=0.0) >= 0.0)
+        ok &= residual <= 1e-10 * (1.0 + np.abs(rhs).max(axis=1))
         ok &= np.max(slack, axis=1, initial=-np.inf) <= tolerance
-        for j, k in enumerate(group):
+        for j, k in enumerate(idx):
             if ok[j]:
                 z = np.zeros(G.shape[1])
                 z[R[j]] = z_rows[j]
                 out[k] = QPSolution(True, x[j], z, y[j])
     return out
-
-
-def _on_active_set(P, q, A, b, G, h, rows: np.ndarray, tolerance: float = 1e-11) -> QPSolution | None:
-    """min ½xᵀPx + qᵀx s.t. Ax = b, Gx ≤ h (P ≻ 0) solved as if exactly ``rows`` of G were active:
-    the KKT system P x + q + Aᵀy + G_rowsᵀz = 0, A x = b, G_rows x = h_rows. It is the optimum, and
-    returned, only if every other row holds (to ``tolerance``) and every z ≥ 0; else None.
-    The optimizer's trial points lie close together, so a sample's active set seldom changes
-    between calls: this is a tenth of an interior-point solve's time."""
-    n, ne, na = P.shape[0], A.shape[0], rows.size
-    M = np.vstack([A, G[rows]])
-    K = np.zeros((n + ne + na, n + ne + na))
-    K[:n, :n], K[:n, n:], K[n:, :n] = P, M.T, M
-    try:
-        sol = np.linalg.solve(K, np.concatenate([-q, b, h[rows]]))
-    except np.linalg.LinAlgError:
-        return None
-    x, y, z_rows = sol[:n], sol[n : n + ne], sol[n + ne :]
-    if not np.all(np.isfinite(sol)) or np.min(z_rows) < 0.0:
-        return None
-    slack = G @ x - h
-    slack[rows] = 0.0
-    if np.max(slack) > tolerance:
-        return None
-    z = np.zeros(G.shape[0])
-    z[rows] = z_rows
-    return QPSolution(True, x, z, y)
 
 
 def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray) -> np.ndarray:

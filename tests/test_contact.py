@@ -256,3 +256,6 @@ def test_an_active_set_that_is_not_the_optimum_is_refused():
     np.testing.assert_allclose(right.z, [0.5, 0.0])
     assert _on_active_set(P, q, A, b, G, h, np.array([0, 1])) is None
     assert _on_active_set(P, q, A, b, G, h, np.array([1])) is None
+    # more active rows than unknowns (a degenerate vertex): the KKT system is singular, not tried
+    G3, h3 = np.vstack([G, [[1.0, 1.0]]]), np.array([0.5, 1.0, 1.5])
+    assert _on_active_set(P, q, A, b, G3, h3, np.array([0, 1, 2])) is None
