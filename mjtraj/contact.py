@@ -29,8 +29,10 @@ gradient is the envelope theorem's zᵀ ∂((G f - h)/w) + yᵀ ∂(J_rootᵀ f 
 keeps t* ≤ 0 at every sample; where it fails (step 2), u comes from (14) without inequalities.
 
 ``ContactModel`` holds what a motion does not change (the points, the constant rows);
-``ContactDynamics`` solves (14) and the LP per sample and differentiates them, keeping the last
-two calls' solutions in a ``SampleCache``.
+``ContactDynamics`` solves (14) and the LP at every sample, as KKT systems for all samples at
+once where one is the optimum (``_on_active_sets``: no row active, or the sample's last active
+set) and by piqp otherwise, differentiates them, and keeps the last two calls' solutions in a
+``SampleCache``.
 """
 
 from __future__ import annotations
