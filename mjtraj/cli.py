@@ -297,12 +297,11 @@ def cmd_sweep(args) -> int:
     if args.seed is not None and not args.trials:
         raise MjtrajError("--seed is for Monte Carlo validation: give --trials N too")
     variations = [parse_vary(text) for text in args.vary]
-    sweep = Sweep(Path(args.task), variations, Path(args.output or "."), args.trials or 0, args.seed or 0)
-    base = sweep.base
-    if args.output is None:  # runs/TASK_NAME-sweep, runs/ made if need be (once the sweep is checked)
-        sweep.folder = Path("runs") / f"{base.name}-sweep"
-        sweep.folder.parent.mkdir(exist_ok=True)
-    folder = sweep.folder
+    output = Path(args.output) if args.output else None  # None: runs/TASK_NAME-sweep
+    sweep = Sweep(Path(args.task), variations, output, args.trials or 0, args.seed or 0)
+    base, folder = sweep.base, sweep.folder
+    if output is None:
+        folder.parent.mkdir(exist_ok=True)  # runs/, once the sweep is checked
 
     def say(line: str) -> None:
         if not args.quiet:

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linprog
 
-from mjtraj.dynamics import joint_damping, rnea, rnea_derivatives
+from mjtraj.dynamics import inverse_dynamics
 from mjtraj.errors import ArgumentError, SolverError, TaskError
 from mjtraj.kinematics import PlanarPoint, SpatialPoint, spatial_points
 from mjtraj.model import Robot
@@ -260,18 +260,11 @@ class ContactDynamics:
         by piqp sample by sample where not; their derivatives for all samples at once
         (``_derivatives``)."""
         model, data, spec = self.robot.pin_model, self._data, self.spec
-        S, nv = q.shape[0], model.nv  # q has nq columns (nq > nv with a free flyer)
+        S = q.shape[0]  # q has nq columns (nq > nv with a free flyer)
         _, J, dJ = self.jacobians(q, order=2 if derivatives else 1)
-        tau_all = np.zeros((S, nv))
-        dtau_all = np.zeros((S, nv, 3 * nv)) if derivatives else None
-        damping = joint_damping(model)
-        for i in range(S):
-            if derivatives:
-                tau_all[i], dtq, dtv, M = rnea_derivatives(model, data, q[i], v[i], a[i], damping)
-                dtau_all[i, :, :nv], dtau_all[i, :, nv : 2 * nv] = dtq, dtv
-                dtau_all[i, :, 2 * nv :] = np.triu(M) + np.triu(M, 1).T
-            else:
-                tau_all[i] = rnea(model, data, q[i], v[i], a[i], damping)
+        dyn = inverse_dynamics(model, data, q, v, a, derivatives)
+        tau_all = dyn.u
+        dtau_all = np.concatenate([dyn.du_dq, dyn.du_dv, dyn.du_da], axis=2) if derivatives else None
         h_force = np.tile(spec.h_force, (S, 1))
         if caps is not None:
             h_force[:, spec.cap_rows] = caps
@@ -344,14 +337,15 @@ class ContactDynamics:
         out = []
         for k, (slot, lp, qp) in enumerate(zip(slots, lps, qps, strict=True)):
             solved = qp is not None and qp.found
-            self._active_sets[slot] = (_active_rows(lp.z), _active_rows(qp.z) if solved else None)
+            rows = _active_rows(qp.z) if solved else None
+            self._active_sets[slot] = (_active_rows(lp.z), rows)
             if t[k] <= 0.0 and not solved:
                 self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
             active = np.zeros(G.shape[1], dtype=bool)
-            if not solved:  # infeasible (14): the balance alone, for a finite u
+            if solved:
+                active[rows] = True
+            else:  # infeasible (14): the balance alone, for a finite u
                 qp = solve_qp(P[k], c[k], None, None, E[k], e[k], backend=self.backend, **self.settings)
-            else:
-                active[_active_rows(qp.z)] = True
             out.append((lp, qp, active))
         return out
 
@@ -505,20 +499,16 @@ def _active_rows(z: np.ndarray) -> np.ndarray:
     return np.flatnonzero(z > 1e-9 * max(1.0, float(np.max(z, initial=0.0))))
 
 
-def _on_active_set(P, q, A, b, G, h, rows: np.ndarray, tolerance: float = 1e-11) -> QPSolution | None:
-    """min ½xᵀPx + qᵀx s.t. Ax = b, Gx ≤ h (P ≻ 0) solved as if exactly ``rows`` of G were active:
-    the KKT system P x + q + Aᵀy + G_rowsᵀz = 0, A x = b, G_rows x = h_rows. It is the optimum, and
+def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> list[QPSolution | None]:
+    """Per problem of a batch (leading axis; P and q may be shared), min ½xᵀPx + qᵀx s.t. Ax = b,
+    Gx ≤ h (P ≻ 0) solved as if exactly its ``rows`` of G were active (None: not tried): the KKT
+    system P x + q + Aᵀy + G_rowsᵀz = 0, A x = b, G_rows x = h_rows. A solution is the optimum, and
     returned, only if the system is solved (residual within 1e-10 of its right side), every other
     row holds (to ``tolerance``) and every z ≥ 0 (the KKT conditions of a convex QP); else None.
-    The optimizer's trial points lie close together, so a sample's active set seldom changes
-    between calls: this is a tenth of an interior-point solve's time."""
-    return _on_active_sets(P, q, A[None], b[None], G[None], h[None], [rows], tolerance)[0]
-
-
-def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> list[QPSolution | None]:
-    """``_on_active_set`` for a batch of problems (leading axis; P and q may be shared), each with
-    its rows (None: not tried). Those with as many rows are solved together; with more rows and
-    equalities than unknowns the system is singular and not tried."""
+    Problems with as many rows are solved together; with more rows and equalities than unknowns
+    the system is singular and not tried. The optimizer's trial points lie close together, so a
+    sample's active set seldom changes between calls: this is a tenth of an interior-point
+    solve's time."""
     g = G.shape[0]
     P, q = np.broadcast_to(P, (g, *P.shape[-2:])), np.broadcast_to(q, (g, q.shape[-1]))
     n, ne = P.shape[1], A.shape[1]

@@ -25,13 +25,13 @@ def joint_damping(model: pin.Model) -> np.ndarray | None:
     return b if b.any() else None
 
 
-def rnea(model: pin.Model, data: pin.Data, q, v, a, damping: np.ndarray | None = None) -> np.ndarray:
+def rnea(model: pin.Model, data: pin.Data, q, v, a, damping: np.ndarray | None) -> np.ndarray:
     """τ = RNEA(q, q̇, q̈) + b q̇ at one state (nv,), ``damping`` = ``joint_damping(model)``."""
     tau = pin.rnea(model, data, q, v, a)
     return tau if damping is None else tau + damping * v
 
 
-def rnea_derivatives(model: pin.Model, data: pin.Data, q, v, a, damping: np.ndarray | None = None):
+def rnea_derivatives(model: pin.Model, data: pin.Data, q, v, a, damping: np.ndarray | None):
     """``rnea`` and ∂τ/∂q, ∂τ/∂q̇, A(q) (the upper triangle filled, as pinocchio does) at one state."""
     dq, dv, mass = pin.computeRNEADerivatives(model, data, q, v, a)
     if damping is None:

@@ -163,25 +163,25 @@ def _chain_columns(model: pin.Model, chain: tuple[int, ...]):
     return np.array(index), np.array(slide), np.array(owner), np.array(local)
 
 
-_PLACEMENTS: dict[int, tuple] = {}  # per model: (the model, q's bytes, its placements), the last q asked
+_LAST_PLACEMENTS: list = [None]  # (model, q's bytes, placements) of the last call
 
 
 def joint_placements(model: pin.Model, q: np.ndarray) -> np.ndarray:
     """Every joint's world placement (S, njoints, 4, 4) at the configurations q (S, nq), one
-    forward kinematics per sample. The last q's are kept per model (read-only): the contact
-    points and the legs' chains ask for the same samples in one evaluation."""
+    forward kinematics per sample. The last call's are kept (read-only): the legs' chains and the
+    contact points ask for the same samples one after the other in an evaluation."""
     q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
     key = q.tobytes()
-    cached = _PLACEMENTS.get(id(model))
-    if cached is not None and cached[0] is model and cached[1] == key:
-        return cached[2]
+    last = _LAST_PLACEMENTS[0]
+    if last is not None and last[0] is model and last[1] == key:
+        return last[2]
     data = model.createData()
     H = np.empty((q.shape[0], model.njoints, 4, 4))
     for s in range(q.shape[0]):
         pin.forwardKinematics(model, data, q[s])
         H[s] = [M.homogeneous for M in data.oMi]
     H.flags.writeable = False
-    _PLACEMENTS[id(model)] = (model, key, H)  # holding the model: its id is not reused meanwhile
+    _LAST_PLACEMENTS[0] = (model, key, H)
     return H
 
 

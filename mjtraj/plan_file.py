@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from mjtraj.dynamics import joint_damping, rnea
+from mjtraj.dynamics import inverse_dynamics
 from mjtraj.errors import MjtrajError
 from mjtraj.model import Robot
 
@@ -317,9 +317,7 @@ def _skew(r: np.ndarray) -> np.ndarray:
 
 def _inverse_dynamics(robot: Robot, q, v, a) -> np.ndarray:
     model = robot.pin_model
-    data = model.createData()
-    damping = joint_damping(model)
-    return np.array([rnea(model, data, q[k], v[k], a[k], damping) for k in range(len(q))])
+    return inverse_dynamics(model, model.createData(), q, v, a, derivatives=False).u
 
 
 def _root_rows(robot: Robot) -> np.ndarray:

@@ -153,11 +153,12 @@ def key_problem(phase: str, key: str) -> str | None:
 
 @dataclass
 class Sweep:
-    """A sweep of ``task_file`` over ``variations`` into ``folder`` (module docstring)."""
+    """A sweep of ``task_file`` over ``variations`` into ``folder`` (module docstring; None:
+    runs/TASK_NAME-sweep)."""
 
     task_file: Path
     variations: list[Variation]
-    folder: Path
+    folder: Path | None = None
     trials: int = 0
     seed: int = 0
     points: list[Point] = field(init=False)
@@ -177,6 +178,8 @@ class Sweep:
             problem = key_problem(self.base.phase, v.key)
             if problem:
                 raise ArgumentError(f"--vary {v.key}: {problem}")
+        if self.folder is None:
+            self.folder = Path("runs") / f"{self.base.name}-sweep"
         self.points = points(self.base.name, self.variations)
         names = [p.name for p in self.points]
         if len(set(names)) != len(names):

@@ -247,7 +247,10 @@ def test_an_active_set_that_is_not_the_optimum_is_refused():
     """min ½‖x‖² - x₀ s.t. x₀ ≤ 0.5, x₁ ≤ 1: the first row is active (x₀ = 0.5, z = 0.5). With
     the second row as well its multiplier would be negative; without the first, x₀ = 1 breaks
     it: both guesses are refused, the right one gives the optimum."""
-    from mjtraj.contact import _on_active_set
+    from mjtraj.contact import _on_active_sets
+
+    def _on_active_set(P, q, A, b, G, h, rows):
+        return _on_active_sets(P, q, A[None], b[None], G[None], h[None], [rows])[0]
 
     P, q, A, b = np.eye(2), np.array([-1.0, 0.0]), np.zeros((0, 2)), np.zeros(0)
     G, h = np.eye(2), np.array([0.5, 1.0])

@@ -348,6 +348,8 @@ class SpatialFeet:
             third.append((rows, cols, a, d1, d2u))
 
         hinge = (~slide).astype(float)
+        both = hinge[:, None] * hinge[None, :] * np.triu(np.ones((12, 12)))  # (12, 12): j ≤ k, both hinges
+        off_diagonal = (1.0 - np.eye(12))[None, None, :, :, None]
 
         def F3(w: np.ndarray) -> np.ndarray:
             """F3[·, ·, ·, w] without the tensor: for j ≤ k, Σ_l d3[sort(j, k, l)] w_l splits by
@@ -355,8 +357,6 @@ class SpatialFeet:
             l ≤ j: C_j × d2[j, k];  j < l ≤ k: a_j × ((C_k - C_j) × d1[k]);  l > k: a_j × (a_k × D_k),
             with C_j = Σ_{l ≤ j} w_l a_l and D_k = Σ_{l > k} w_l d1[l] over hinges."""
             out = np.zeros((S, 18, 18, 18))
-            upper = np.triu(np.ones((12, 12), dtype=bool))
-            both = hinge[:, None] * hinge[None, :] * upper  # (12, 12): j ≤ k, both hinges
             for rows, cols, a, d1, d2u in third:
                 wh = w[:, cols] * hinge  # (S, 12)
                 C = np.cumsum(wh[:, :, None] * a, axis=1)  # (S, 12, 3)
@@ -366,7 +366,7 @@ class SpatialFeet:
                 t += cross(a[:, None, :, None], cross(C[:, None, None, :] - C[:, None, :, None], d1[:, :, None]))
                 t += cross(a[:, None, :, None], cross(a[:, None], D)[:, :, None])
                 t *= both[None, None, :, :, None]
-                t = t + t.transpose(0, 1, 3, 2, 4) * (1.0 - np.eye(12))[None, None, :, :, None]  # symmetric
+                t = t + t.transpose(0, 1, 3, 2, 4) * off_diagonal  # symmetric
                 out[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = t[
                     :, point_of, :, :, coord_of
                 ].transpose(1, 0, 2, 3)
