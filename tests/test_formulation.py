@@ -45,6 +45,26 @@ def test_gradients_match_central_differences(arm_path, cls, rng):
     assert err.max() < 1e-6, f"worst row {np.unravel_index(err.argmax(), err.shape)}: {err.max():.2e}"
 
 
+@pytest.mark.parametrize("cls", [FullFormulation, ReducedFormulation])
+def test_the_criterions_kink_terms_make_it_and_their_jacobian_matches_central_differences(arm_path, cls, rng):
+    """The terms e_k the SQP models exactly: Σ φ(e_k) is f, Σ φ'(e_k) ∇e_k is ∇f (t_f's entry but
+    for φ(P) - φ'(P) P ≤ δ/2 per term), and ∇e_k matches central differences."""
+    fm = cls(arm_path, n_phases=4, per_phase=4)
+    p = _perturbed_guess(fm, rng)
+    e = fm.evaluate(p)
+    k = e.kinks
+    assert k.values.size == fm.grid.size * 2 and k.jacobian.shape == (k.values.size, p.size)
+    assert fm.evaluate(p, jacobian=False).kinks is None
+    exact = fm._criterion_and_inequalities(p, fm.joint_samples(p, fm.grid, False), fm.grid, 0.0, False)[0]
+    assert np.maximum(k.values, 0.0).sum() == pytest.approx(exact, rel=1e-12)
+    grad = k.jacobian.T @ k.slopes
+    np.testing.assert_allclose(grad[:-1], e.df[:-1], rtol=1e-10, atol=1e-12 * np.abs(e.df).max())
+    assert abs(grad[-1] - e.df[-1]) <= fm.smoothing / 2 * k.values.size / p[-1]
+    step = 1e-6 * fm.scale() * rng.standard_normal(p.size)
+    fd = (fm.evaluate(p + step).kinks.values - fm.evaluate(p - step).kinks.values) / 2
+    np.testing.assert_allclose(fd, k.jacobian @ step, rtol=0, atol=1e-7 * np.abs(fd).max())
+
+
 def test_reduced_keeps_the_path_exactly_and_full_does_not_between_knots(arm_path, rng):
     """Reduced: the tip is on x = 0.363 m everywhere; full from a joint-space guess: only near knots."""
     red = ReducedFormulation(arm_path, n_phases=5)

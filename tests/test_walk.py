@@ -104,6 +104,11 @@ def _check_directional_derivatives(fm, rng, domain: bool = True):
     assert (plus.f - minus.f) / (2 * eps) == pytest.approx(e.df @ direction, rel=1e-5)
     dc = (plus.c - minus.c) / (2 * eps)
     assert np.abs(dc - e.dc @ direction).max() < 1e-4 * max(np.abs(dc).max(), 1.0)
+    # the criterion's kink terms (what the SQP models exactly): every segment's, in the cycle's p
+    k, kp, km = e.kinks, fm.evaluate(p + eps * direction).kinks, fm.evaluate(p - eps * direction).kinks
+    de = (kp.values - km.values) / (2 * eps)
+    assert np.abs(de - k.jacobian @ direction).max() < 1e-4 * max(np.abs(de).max(), 1e-9)
+    np.testing.assert_allclose((k.jacobian.T @ k.slopes)[:-1], e.df[:-1], rtol=1e-9, atol=1e-12)
     if domain:
         D = fm.domain(p)[1]
         dp, dm = fm.domain(p + eps * direction, False)[0], fm.domain(p - eps * direction, False)[0]

@@ -24,6 +24,18 @@ from mjtraj.spline import Grid, KnotLayout, SplineTrajectory, quintic_knots
 
 
 @dataclass(frozen=True)
+class Kinks:
+    """The criterion's terms with a kink: f = Σ_k φ(e_k) + a smooth rest, φ the smoothed max(·, 0)
+    of (28) and e_k = h w_s P_sj the energy of joint j's power at sample s (J). The solver models
+    max(e_k + ∇e_k·δ, 0) exactly in its QP instead of φ's linearization, which misleads it where a
+    power changes sign along a step."""
+
+    values: np.ndarray  # e (K,)
+    jacobian: np.ndarray  # ∇e (K, n_params)
+    slopes: np.ndarray  # φ'(e) (K,): how much of ∇f each term makes
+
+
+@dataclass(frozen=True)
 class Evaluation:
     """Values and Jacobians of a formulation at one p (robot functions evaluated once)."""
 
@@ -33,6 +45,7 @@ class Evaluation:
     dc: np.ndarray | None
     h: np.ndarray
     dh: np.ndarray | None
+    kinks: Kinks | None = None  # with the Jacobians, where the criterion has kinks
 
 
 @dataclass(frozen=True)
@@ -169,9 +182,9 @@ class TrajectoryFormulation(ABC):
         self.counters.evaluations += 1
         self.counters.gradient_evaluations += jacobian
         s = self.joint_samples(p, self.grid, jacobian=jacobian)
-        f, df, c, dc = self._criterion_and_inequalities(p, s, self.grid, self.smoothing, jacobian)
+        f, df, c, dc, kinks = self._criterion_and_inequalities(p, s, self.grid, self.smoothing, jacobian)
         h, dh = self.equalities(p, s, jacobian)
-        return Evaluation(f, df, c, dc, h, dh)
+        return Evaluation(f, df, c, dc, h, dh, kinks)
 
     def _criterion_and_inequalities(self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True):
         robot = self.robot
@@ -186,18 +199,30 @@ class TrajectoryFormulation(ABC):
         env = constraints.envelope(u, v, motors.torque_max, motors.speed_max)
         c = np.concatenate([limits.ravel(), env.ravel()] + [dyn.extra[name].ravel() for name in dyn.extra])
         if not jacobian:
-            return f, None, c, None
+            return f, None, c, None, None
         du = self._chain(dyn.du, s)
         dv = s.dv[:, va]
         df = h * np.einsum("s,si,sip->p", grid.weights, d_du, du)
         df += h * np.einsum("s,si,sip->p", grid.weights, d_dv, dv)
         df[-1] += f / p[-1]
+        kinks = self._kinks(u, v, du, dv, grid, h, delta)
         dq = s.dq[:, va]  # tangent (v) rows: with a free flyer, q has one more entry than v
         dlimits = np.concatenate([dq, -dq], axis=1)  # (S, 2nu, P)
         denv = constraints.envelope_jacobian(du, dv, motors.torque_max, motors.speed_max)
         parts = [dlimits.reshape(-1, p.size), denv.reshape(-1, p.size)]
         parts += [self._chain(dyn.dextra[name], s).reshape(-1, p.size) for name in dyn.extra]
-        return f, df, c, np.concatenate(parts)
+        return f, df, c, np.concatenate(parts), kinks
+
+    def _kinks(self, u, v, du, dv, grid: Grid, h: float, delta: float) -> Kinks:
+        """e = h w_s P_sj per (sample, joint), its Jacobian (t_f = p[-1] also through h) and φ'."""
+        motors = self.robot.motors
+        power = criteria.joint_power(u, v, motors.resistance, motors.kem)
+        dP = (2.0 * motors.resistance * u / motors.kem**2 + v)[..., None] * du + u[..., None] * dv
+        w = grid.weights[:, None]
+        de = (h * w)[..., None] * dP
+        de[..., -1] += w * power / self.n_phases
+        slopes, _ = criteria.smooth_max0_derivatives(power, delta)
+        return Kinks((h * w * power).ravel(), de.reshape(power.size, -1), slopes.ravel())
 
     def _dynamics(self, s: JointSamples, grid: Grid, jacobian: bool) -> PhaseDynamics:
         """The phase's torques and contact forces at the samples; a phase whose contact model
@@ -249,7 +274,7 @@ class TrajectoryFormulation(ABC):
             nan = float("nan")
             return Verification(nan, nan, nan, kinds["ik_existence"], kinds)
         s_opt = self.joint_samples(p, self.grid, jacobian=False)
-        smoothed, _, _, _ = self._criterion_and_inequalities(p, s_opt, self.grid, self.smoothing, jacobian=False)
+        smoothed, *_ = self._criterion_and_inequalities(p, s_opt, self.grid, self.smoothing, jacobian=False)
         return Verification(
             energy=energy,
             energy_smoothed=smoothed,
@@ -291,7 +316,7 @@ class TrajectoryFormulation(ABC):
             s = self.joint_samples(p, dense, jacobian=False)
         except OutOfDomainError:
             return excess, None
-        energy, _, c, _ = self._criterion_and_inequalities(p, s, dense, 0.0, jacobian=False)
+        energy, _, c, *_ = self._criterion_and_inequalities(p, s, dense, 0.0, jacobian=False)
         for name, sl in self._constraint_kinds(dense):
             rows = np.maximum(c[sl].reshape(dense.size, -1).max(axis=1, initial=-np.inf), 0.0)
             excess[name] = np.maximum(excess[name], rows) if name in excess else rows

@@ -36,7 +36,7 @@ import numpy as np
 
 from mjtraj.contact import GRAVITY
 from mjtraj.errors import OutOfDomainError
-from mjtraj.formulation.base import Counters, Evaluation, JointSamples, Verification
+from mjtraj.formulation.base import Counters, Evaluation, JointSamples, Kinks, Verification
 from mjtraj.formulation.reduced import ReducedFormulation
 from mjtraj.phases.walk import Walk
 from mjtraj.spline import KnotLayout, bump_knots, quintic_knots
@@ -237,7 +237,7 @@ class CycleFormulation:
     def evaluate(self, p: np.ndarray, jacobian: bool = True) -> Evaluation:
         self.counters.evaluations += 1
         self.counters.gradient_evaluations += jacobian
-        f, df, c, dc = 0.0, np.zeros(p.size), [], []
+        f, df, c, dc, kinks = 0.0, np.zeros(p.size), [], [], []
         try:
             for j, (seg, pj) in enumerate(zip(self.segments, self.local(p), strict=True)):
                 e = seg.evaluate(pj, jacobian)
@@ -246,6 +246,7 @@ class CycleFormulation:
                 if jacobian:
                     df += self._global(j, e.df)
                     dc.append(self._global(j, e.dc))
+                    kinks.append(Kinks(e.kinks.values, self._global(j, e.kinks.jacobian), e.kinks.slopes))
         except OutOfDomainError:
             self.counters.out_of_domain += 1
             raise
@@ -257,6 +258,7 @@ class CycleFormulation:
             np.concatenate(dc) if jacobian else None,
             np.zeros(0),
             empty if jacobian else None,
+            _joined(kinks) if jacobian else None,
         )
 
     def hessian_colors(self) -> tuple[np.ndarray, np.ndarray]:
@@ -438,3 +440,12 @@ class CycleFormulation:
             "period": np.array(period),
             "stride": np.array(walk.stride),
         }
+
+
+def _joined(kinks: list[Kinks]) -> Kinks:
+    """The segments' kink terms as one (their Jacobians already over the cycle's parameters)."""
+    return Kinks(
+        np.concatenate([k.values for k in kinks]),
+        np.concatenate([k.jacobian for k in kinks]),
+        np.concatenate([k.slopes for k in kinks]),
+    )

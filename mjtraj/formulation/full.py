@@ -36,14 +36,14 @@ class FullFormulation(TrajectoryFormulation):
     def _criterion_and_inequalities(self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True):
         """The base rows, and for the legged phases (23) from the joints (``phase.leg_existence``):
         the same constraint the reduced formulation keeps through its domain."""
-        f, df, c, dc = super()._criterion_and_inequalities(p, s, grid, delta, jacobian)
+        f, df, c, dc, kinks = super()._criterion_and_inequalities(p, s, grid, delta, jacobian)
         if self.phase.leg_existence is None:
-            return f, df, c, dc
+            return f, df, c, dc, kinks
         values, jac = self.phase.leg_existence(s.q)
         c = np.concatenate([c, values.ravel()])
         if jacobian:
             dc = np.vstack([dc, np.einsum("slj,sjp->slp", jac, s.dq).reshape(-1, p.size)])
-        return f, df, c, dc
+        return f, df, c, dc, kinks
 
     def _constraint_kinds(self, grid: Grid) -> list[tuple[str, slice]]:
         kinds = super()._constraint_kinds(grid)
