@@ -83,9 +83,10 @@ def _chain(first: SolverResult, then: SolverResult) -> SolverResult:
 def certify(
     formulation, result: SolverResult, resolve, tolerance: float = TOLERANCE, max_rounds: int = MAX_ROUNDS
 ) -> tuple[SolverResult, Certification]:
-    """Re-solve ``formulation`` (``resolve(x0) -> SolverResult``) with samples added where the
-    dense grid finds a constraint over ``tolerance``, until none is; returns the final result (its
-    counts include the re-solves) and the certification."""
+    """Re-solve ``formulation`` (``resolve(previous) -> SolverResult``, from the previous result's
+    point and Hessian) with samples added where the dense grid finds a constraint over
+    ``tolerance``, until none is; returns the final result (its counts include the re-solves) and
+    the certification."""
     start = time.perf_counter()
     parts = formulation.dense_excess(result.x)
     before, kinds = _worst(parts)
@@ -105,7 +106,7 @@ def certify(
         samples = formulation.extra_samples
         formulation.add_samples(instants)
         added += sum(len(t) for t in instants)
-        again = resolve(result.x)
+        again = resolve(result)
         rounds, iterations = rounds + 1, iterations + again.iterations
         if again.status != "converged":  # keep the converged solution and its samples, say what was left
             formulation.extra_samples = samples

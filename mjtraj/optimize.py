@@ -108,19 +108,33 @@ def _walk(task: Task, robot: Robot, mu: float) -> Walk:
     )
 
 
+def smoothing(task: Task, method: str, solver: str) -> float:
+    """δ of (28)'s smoothed max, W: the task's, or by default 0 (the exact max) where the SQP runs in
+    its feasible mode (the reduced formulation, walks included), whose QP models the max exactly,
+    and 0.01 W for the solvers that need a smooth criterion (SLSQP; the SQP's infeasible-start mode
+    on the full formulation)."""
+    if task.criterion.smoothing is not None:
+        return task.criterion.smoothing
+    return 0.0 if (solver == "sqp" and method == "reduced") else 0.01
+
+
 def build_formulation(
-    task: Task, method: str | None = None, n_phases: int | None = None, robot: Robot | None = None
+    task: Task,
+    method: str | None = None,
+    n_phases: int | None = None,
+    robot: Robot | None = None,
+    solver: str | None = None,
 ) -> TrajectoryFormulation:
-    """The formulation a task describes, optionally with another method or number of phases."""
+    """The formulation a task describes, optionally with another method or number of phases, for
+    the task's solver or another (which sets the default smoothing of (28))."""
     robot = robot or task_robot(task)
     phase = build_phase(task, robot)
     method = method or task.optimization.formulation
+    delta = smoothing(task, method, solver or task.optimization.solver)
     if isinstance(phase, Walk):
         if method != "reduced" or n_phases is not None:
             raise TaskError("a walk is optimized with the reduced formulation, its N given per phase in [walk]")
-        return CycleFormulation(
-            phase, per_phase=task.discretization.samples_per_phase, smoothing=task.criterion.smoothing
-        )
+        return CycleFormulation(phase, per_phase=task.discretization.samples_per_phase, smoothing=delta)
     if method not in FORMULATIONS:
         raise TaskError(f"formulation {method!r} is unknown; formulations: {', '.join(FORMULATIONS)}")
     if method == "full" and not (isinstance(phase, FullPhase) and phase.full):
@@ -132,7 +146,7 @@ def build_formulation(
         per_phase=disc.samples_per_phase,
         t_f0=disc.final_time_initial,
         t_f_bounds=disc.final_time_bounds,
-        smoothing=task.criterion.smoothing,
+        smoothing=delta,
     )
 
 
@@ -190,8 +204,8 @@ def optimize(
 ) -> Optimization:
     """Solve a task (or a variant of it), certify its constraints on the 10x denser grid where the
     task asks for it (the feasible SQP only: mjtraj.certify), and verify the result there."""
-    formulation = build_formulation(task, method, n_phases, robot)
     solver = solver or task.optimization.solver
+    formulation = build_formulation(task, method, n_phases, robot, solver)
     opt = task.optimization
     certification = None
     if solver == "sqp":
@@ -200,7 +214,9 @@ def optimize(
         )
         result = solve(formulation, "sqp", options)
         if opt.certify:
-            result, certification = certify(formulation, result, lambda x0: solve(formulation, "sqp", options, x0=x0))
+            result, certification = certify(
+                formulation, result, lambda last: solve(formulation, "sqp", options, x0=last.x, hessian=last.hessian)
+            )
     else:
         if formulation.method == "reduced":
             formulation.strict = False  # SLSQP may step outside (23): evaluated clamped, counted

@@ -216,7 +216,8 @@ class Discretization:
 @checked(frozen=True, config=_CONFIG)
 class Criterion:
     kind: Literal["energy"] = "energy"  # (28)
-    smoothing: _number(0, 1e4, unit=" W", doc="δ of the smoothed max of (28), W") = 0.01
+    # None: 0 (the exact max) where the SQP runs in its feasible mode, 0.01 W elsewhere (optimize.smoothing)
+    smoothing: _number(0, 1e4, unit=" W", doc="δ of the smoothed max of (28), W") | None = None
 
 
 @checked(frozen=True, config=_CONFIG)

@@ -1,7 +1,8 @@
 """Small nonlinear programs with published optima, in the formulation protocol the solver uses.
 
 Hock & Schittkowski, "Test Examples for Nonlinear Programming Codes" (1981): problems 35, 71,
-76 and 21, and Rosenbrock's function on a disk with a domain outside which it is undefined.
+76 and 21, and Rosenbrock's function on a disk with a domain outside which it is undefined; and
+a criterion with kinks like the energy's max(·, 0), whose optimum sits on every kink.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mjtraj.errors import OutOfDomainError
-from mjtraj.formulation.base import Counters, Evaluation
+from mjtraj.formulation.base import Counters, Evaluation, Kinks
 
 
 @dataclass
@@ -26,6 +27,7 @@ class Problem:
     inequalities: object = None
     equalities: object = None
     domain_fn: object = None  # (d, D) with d ≤ 0 where f, c, h are defined
+    kinks: object = None  # (e, ∇e, φ'(e)) of the criterion's kink terms (formulation.base.Kinks)
     lower: np.ndarray | None = None
     upper: np.ndarray | None = None
     counters: Counters = field(default_factory=Counters)
@@ -61,7 +63,8 @@ class Problem:
         f, g = self.objective(x)
         c, C = self.inequalities(x) if self.inequalities else (np.zeros(0), np.zeros((0, x.size)))
         h, H = self.equalities(x) if self.equalities else (np.zeros(0), np.zeros((0, x.size)))
-        return Evaluation(float(f), g, np.atleast_1d(c), np.atleast_2d(C), np.atleast_1d(h), np.atleast_2d(H))
+        kinks = Kinks(*self.kinks(x)) if self.kinks is not None else None
+        return Evaluation(float(f), g, np.atleast_1d(c), np.atleast_2d(C), np.atleast_1d(h), np.atleast_2d(H), kinks)
 
 
 def hs035() -> Problem:
@@ -151,6 +154,32 @@ def rosenbrock_disk(x0=(1.6, 1.6)) -> Problem:
         f,
         lambda x: (np.array([x @ x - 2]), 2 * x[None, :]),
         domain_fn=lambda x: (np.array([x @ x - 3]), 2 * x[None, :]),
+    )
+
+
+def kinked(n: int = 6) -> Problem:
+    """f(y) = Σ_i 3 max(x_i - 1, 0) + (x_i - 2)², x = R y (R a rotation, so that no coordinate
+    is separable), s.t. Σ y ≤ 10: the smooth part pulls every x_i to 2, the kinks hold it at 1.
+    Optimum x = 1 (y = Rᵀ1), f* = n, with every term on its kink and inside the slope's jump."""
+    R = np.linalg.qr(np.random.default_rng(3).standard_normal((n, n)))[0]
+
+    def terms(y):
+        e = 3.0 * (R @ y - 1.0)
+        return e, 3.0 * R, (e > 0).astype(float)
+
+    def f(y):
+        x = R @ y
+        e, de, slopes = terms(y)
+        return np.maximum(e, 0.0).sum() + ((x - 2.0) ** 2).sum(), de.T @ slopes + 2.0 * R.T @ (x - 2.0)
+
+    return Problem(
+        "kinked",
+        R.T @ np.full(n, 0.2),
+        float(n),
+        R.T @ np.ones(n),
+        f,
+        lambda y: (np.array([y.sum() - 10.0]), np.ones((1, n))),
+        kinks=terms,
     )
 
 

@@ -73,7 +73,7 @@ def test_certification_that_cannot_finish_says_why():
 
     fm = build_formulation(_arm_task())
     result = solve(fm, "sqp")
-    _, c = certify(fm, result, lambda x0: solve(fm, "sqp", x0=x0), max_rounds=0)
+    _, c = certify(fm, result, lambda last: solve(fm, "sqp", x0=last.x), max_rounds=0)
     assert not c.certified and c.residual > 1e-4 and "left after 0 re-solves" in c.reason
 
 

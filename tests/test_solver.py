@@ -48,6 +48,20 @@ def test_domain_restored_before_any_evaluation():
         assert x @ x <= 3.0
 
 
+def test_the_kinks_of_the_criterion_are_modelled_in_the_qp():
+    """A criterion whose optimum sits on six kinks at once: with the kinks in the QP (the composite
+    step) the SQP lands on every one of them in a few iterations; seeing only f and ∇f (a jump in
+    ∇f at each kink) it does not converge in ten times as many."""
+    prob = problems.kinked()
+    result = solve(prob, "sqp")
+    assert result.status == "converged", result.log_lines()[-3:]
+    assert result.objective == pytest.approx(prob.f_star, rel=1e-9)
+    np.testing.assert_allclose(result.x, prob.x_star, atol=1e-8)
+    assert result.iterations <= 10
+    blind = solve(problems.kinked(), "sqp", SQPOptions(kinks=False, max_iterations=10 * result.iterations))
+    assert blind.status != "converged" or blind.iterations > 2 * result.iterations
+
+
 def test_iteration_limit_is_reported():
     result = solve(problems.hs076(), "sqp", SQPOptions(max_iterations=1))
     assert result.status == "iteration_limit" and result.iterations == 1

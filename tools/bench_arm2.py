@@ -82,7 +82,7 @@ def main() -> None:
 
 def optimize_slsqp(task, method, n, robot, limit, x0=None):
     """SLSQP with scipy's forward differences (values-only evaluations) on the same formulation."""
-    formulation = build_formulation(task, method, n, robot)
+    formulation = build_formulation(task, method, n, robot, solver="slsqp")
     if method == "reduced":
         formulation.strict = False  # SLSQP may step outside (23): evaluated clamped, counted
     result = solve(

@@ -12,9 +12,10 @@ SOLVERS = ("sqp", "slsqp")
 
 
 def solve(problem, solver: str = "sqp", options: SQPOptions | None = None, **kwargs) -> SolverResult:
-    """Solve a formulation with the named solver (``slsqp`` takes ``gradients="fd"|"analytic"``)."""
+    """Solve a formulation with the named solver (``slsqp`` takes ``gradients="fd"|"analytic"``;
+    ``sqp`` takes ``hessian``, a B to start from: a previous result's, for a re-solve)."""
     if solver == "sqp":
-        return solve_sqp(problem, options or SQPOptions(), kwargs.get("x0"))
+        return solve_sqp(problem, options or SQPOptions(), kwargs.get("x0"), kwargs.get("hessian"))
     if solver == "slsqp":
         return solve_slsqp(problem, **kwargs)
     raise SolverError(f'solver "{solver}" is unknown; solvers: {", ".join(SOLVERS)}')

@@ -9,11 +9,19 @@ QP  min t + ½ δᵀBδ  s.t.  c + Cδ ≤ t,  d + Dδ ≤ 0;  step 3 the QP  mi
 c + Cδ ≤ -η. The margins η start at zero and are raised, constraint by constraint, by the
 linearization error seen at a rejected trial (a second-order correction), so that steps along
 active convex constraints stay feasible.
+
+Where the problem exposes its criterion's kink terms (f = Σ_k max(e_k, 0) + a smooth rest: the
+energy (28), one term per joint and sample), step 3's QP takes the terms a step may carry across 0
+exactly, with one variable each: min (∇f - Σ φ'_k ∇e_k)ᵀδ + Σ s_k + ½δᵀBδ s.t. s_k ≥ e_k + ∇e_kᵀδ,
+s_k ≥ 0 (a composite step). Linearizing the max instead, as a smooth f would be, predicts nothing
+useful where a power changes sign along the step, and ~100 of 492 do per step on the humanoid.
+B then models the Lagrangian of that QP: the kink terms count with their multipliers, not φ'.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy import sparse
 
 from mjtraj.solver.qp import QPSolution, solve_qp
 from mjtraj.solver.result import STATUSES
@@ -87,7 +95,10 @@ class FeasibleSQP(SQPCore):
                 q,
                 np.vstack(G),
                 np.concatenate(hh),
-                lb=np.append(lo, -np.inf),
+                # t no lower than -φ: a step as far inside as the point is outside, not the deepest
+                # the box allows (a certification re-solve, a few samples over by 1e-2, went from
+                # 76.0 J to 81.8 J and converged 0.6 % above where it began)
+                lb=np.append(lo, -phi),
                 ub=np.append(hi, np.inf),
                 backend=opts.qp_backend,
             )
@@ -139,18 +150,26 @@ class FeasibleSQP(SQPCore):
                 return "iteration_limit", pt
             found, failure, boxed, confirm = None, None, False, False
             B = hessian.matrix(pt)
+            kr = self._kink_rows(pt)
             for attempt in range(opts.max_corrections + 1):
                 dr = self._rows("d", pt.d, pt.D)
                 cr = self._rows("c", pt.c, pt.C)
-                sol = self._tilted_qp(B, pt, dr, cr, kappa, expected)
+                while True:  # kr grows each round: at most all the kink terms
+                    sol = self._tilted_qp(B, pt, dr, cr, kr, kappa, expected)
+                    more = self._crossed(pt, kr, sol)
+                    if not more.size:
+                        break
+                    # kinks the step crosses, unmodelled: the QP again with them (a step, or a verdict
+                    # of stationarity, from a model that misses them is wrong: seen at 1 % above the optimum)
+                    kr = np.union1d(kr, more)
                 if sol is None:
                     failure = "qp_failed"
                     break
-                delta = sol.x
-                slope = float(pt.g @ delta)
+                delta = sol.x[: pt.y.size]
+                slope = self._model_change(pt, kr, delta)
                 norm = float(np.max(np.abs(delta)))
                 if -slope <= opts.tolerance * (1.0 + abs(pt.f)) or norm <= opts.step_tolerance:
-                    if not self._trust_bound(pt.y, delta) or self._stationary_without_box(B, pt, dr, cr, kappa):
+                    if not self._trust_bound(pt.y, delta) or self._stationary_without_box(B, pt, dr, cr, kr, kappa):
                         if hessian.updated:
                             # a quasi-Newton B can make a point look stationary that is not (the
                             # planar walk stopped at 85.6 J, 11 % above the 76.8 J it then reached):
@@ -186,8 +205,10 @@ class FeasibleSQP(SQPCore):
             self._complete(trial)
             lam = {
                 "d": _full(pt.d.size, dr, sol.z[: dr.size]),
-                "c": _full(pt.c.size, cr, sol.z[dr.size :]),
+                "c": _full(pt.c.size, cr, sol.z[dr.size : dr.size + cr.size]),
                 "h": np.zeros(pt.h.size),
+                "kink_rows": kr,
+                "kink": sol.z[dr.size + cr.size :],
             }
             hessian.accept(pt, trial, lam)
             self._adapt_radius(alpha, norm)
@@ -197,21 +218,69 @@ class FeasibleSQP(SQPCore):
             pt = trial
             self._record(3, pt, pt.f, alpha * norm, alpha)
 
-    def _tilted_qp(self, B, pt: _Point, dr, cr, kappa, expected) -> QPSolution | None:
-        """min gᵀδ + ½δᵀBδ s.t. d + Dδ ≤ -η_d, c + Cδ ≤ -η_c, box.
+    def _kink_rows(self, pt: _Point) -> np.ndarray:
+        """Kink terms the QP models exactly, to begin with: those a step like the last one would
+        take across 0 (before the first step: those a step to the box's corner could); the QP's
+        own step adds those it crosses (``_crossed``)."""
+        k = pt.kinks
+        if k is None:
+            return np.zeros(0, dtype=int)
+        if self.last_delta is None:
+            change = np.minimum(np.abs(k.jacobian).sum(axis=1) * self.radius, np.abs(k.values).max() * 0.1)
+        else:
+            change = np.abs(k.jacobian @ self.last_delta)
+        return np.flatnonzero(np.abs(k.values) <= change)
+
+    @staticmethod
+    def _crossed(pt: _Point, kr: np.ndarray, sol: QPSolution | None) -> np.ndarray:
+        """Kink terms outside kr whose linearization changes sign along the QP's step."""
+        if sol is None or pt.kinks is None:
+            return np.zeros(0, dtype=int)
+        e = pt.kinks.values
+        moved = e + pt.kinks.jacobian @ sol.x[: pt.y.size]
+        crossed = (np.sign(moved) != np.sign(e)) & (np.abs(moved - e) > 0.0)
+        crossed[kr] = False
+        return np.flatnonzero(crossed)
+
+    @staticmethod
+    def _model_change(pt: _Point, kr: np.ndarray, delta: np.ndarray) -> float:
+        """The QP model's first-order change of f along δ: ∇f·δ, with the kink terms kr taken
+        as max(e + ∇e·δ, 0) - max(e, 0) instead of φ'(e) ∇e·δ (both convex in δ: Armijo's slope)."""
+        slope = float(pt.g @ delta)
+        if kr.size:
+            e, de = pt.kinks.values[kr], pt.kinks.jacobian[kr] @ delta
+            slope += float(np.sum(np.maximum(e + de, 0.0) - np.maximum(e, 0.0) - pt.kinks.slopes[kr] * de))
+        return slope
+
+    def _tilted_qp(self, B, pt: _Point, dr, cr, kr, kappa, expected) -> QPSolution | None:
+        """min gᵀδ + ½δᵀBδ s.t. d + Dδ ≤ -η_d, c + Cδ ≤ -η_c, box; with kink terms kr, over (δ, s):
+        min (g - Σ_kr φ'∇e)ᵀδ + Σ s + ½δᵀBδ s.t. also s ≥ e + ∇e·δ, s ≥ 0 (the exact max).
 
         The margins η are relaxed (to zero at the end) until the QP is consistent and its step
         descends, so they never hide a descent direction nor fake a stationary point.
         """
+        n, m = pt.y.size, kr.size
         G = np.vstack([pt.D[dr], pt.C[cr]])
-        margin = np.concatenate([kappa["d"][dr], kappa["c"][cr]]) * expected**2
+        margin = np.concatenate([kappa["d"][dr], kappa["c"][cr], np.zeros(m)]) * expected**2
         base = np.concatenate([-pt.d[dr], -pt.c[cr]])
         lo, hi = self._box(pt.y)
+        P, q = B, pt.g
+        if m:
+            k = pt.kinks
+            G = np.block([[G, np.zeros((G.shape[0], m))], [k.jacobian[kr], -np.eye(m)]])
+            base = np.concatenate([base, -k.values[kr]])
+            P = np.zeros((n + m, n + m))
+            P[:n, :n] = B
+            P[n:, n:] = np.eye(m) * 1e-10 * max(float(np.trace(B)) / n, 1e-12)
+            q = np.concatenate([pt.g - k.jacobian[kr].T @ k.slopes[kr], np.ones(m)])
+            lo, hi = np.concatenate([lo, np.zeros(m)]), np.concatenate([hi, np.full(m, np.inf)])
+            if m >= n:  # mostly the sparse kink block [∇e, -I]: piqp's sparse solver is the faster (11x at m = 3n)
+                P, G = sparse.csc_matrix(P), sparse.csc_matrix(G)
         while True:
-            sol = solve_qp(B, pt.g, G, base - margin, lb=lo, ub=hi, backend=self.options.qp_backend)
+            sol = solve_qp(P, q, G, base - margin, lb=lo, ub=hi, backend=self.options.qp_backend)
             if not margin.any():
-                return sol if sol.found else self._regularized_qp(B, pt.g, G, base, lo, hi)
-            if sol.found and float(pt.g @ sol.x) < 0.0:
+                return sol if sol.found else self._regularized_qp(P, q, G, base, lo, hi)
+            if sol.found and self._model_change(pt, kr, sol.x[:n]) < 0.0:
                 return sol
             margin *= 0.25
             if np.max(margin) < 1e-14:
@@ -219,9 +288,10 @@ class FeasibleSQP(SQPCore):
 
     def _regularized_qp(self, B, g, G, h, lo, hi) -> QPSolution | None:
         """The QP again with B + μI, μ growing: an ill-conditioned B (cond ~1e13 seen) stalls piqp."""
-        mu = 1e-8 * max(float(np.trace(B)) / B.shape[0], 1e-12)
+        mu = 1e-8 * max(float(B.diagonal().sum()) / B.shape[0], 1e-12)
+        eye = sparse.identity(B.shape[0], format="csc") if sparse.issparse(B) else np.eye(B.shape[0])
         for _ in range(4):
-            sol = solve_qp(B + mu * np.eye(B.shape[0]), g, G, h, lb=lo, ub=hi, backend=self.options.qp_backend)
+            sol = solve_qp(B + mu * eye, g, G, h, lb=lo, ub=hi, backend=self.options.qp_backend)
             if sol.found:
                 return sol
             mu *= 100.0
@@ -257,14 +327,14 @@ class FeasibleSQP(SQPCore):
             alpha *= 0.5
         return None, False
 
-    def _stationary_without_box(self, B, pt: _Point, dr, cr, kappa) -> bool:
+    def _stationary_without_box(self, B, pt: _Point, dr, cr, kr, kappa) -> bool:
         """The convergence test again with a box 100x wider: the QP's own step, not the box's."""
         radius = self.radius
         self.radius = radius * 100.0
         try:
-            sol = self._tilted_qp(B, pt, dr, cr, kappa, radius)
+            sol = self._tilted_qp(B, pt, dr, cr, kr, kappa, radius)
         finally:
             self.radius = radius
         if sol is None:
             return False
-        return -float(pt.g @ sol.x) <= self.options.tolerance * (1.0 + abs(pt.f))
+        return -self._model_change(pt, kr, sol.x[: pt.y.size]) <= self.options.tolerance * (1.0 + abs(pt.f))

@@ -8,8 +8,9 @@
 Shared here (``SQPCore``): scaled variables x / scale, evaluation with and without Jacobians,
 the working set, the box, the record of iterations, and B, the Lagrangian's Hessian model: for
 problems with knot structure the colored finite-difference Hessian (3·(parameters per knot) + 1
-gradient evaluations for any N), refreshed every ``hessian_refresh`` iterations and
-damped-BFGS-updated in between; otherwise damped BFGS from the problem's Gauss-Newton curvature.
+gradient evaluations for any N) at the start and wherever the convergence test wants B afresh
+(or every ``hessian_refresh`` iterations), damped-BFGS-updated in between; otherwise damped BFGS
+from the problem's Gauss-Newton curvature.
 After a failed QP or line search, B restarts from that curvature (``max_restarts``). The working
 set holds the rows near active, the rows a step like the last would activate, and the rows that
 blocked a trial of the current iteration. Line-search trials are evaluated without Jacobians; an
@@ -48,7 +49,10 @@ class SQPOptions:
     max_restarts: int = 5  # Hessian restarts after a failed QP or line search (step 3)
     qp_backend: str = "piqp"
     hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored if the problem has colors, else bfgs)
-    hessian_refresh: int = 10  # with a colored Hessian: recomputed every this many iterations, BFGS between
+    # with a colored Hessian: recomputed every this many iterations, BFGS between; None: only where the
+    # convergence test wants B afresh (fewer evaluations, and no slower to converge on the shipped tasks)
+    hessian_refresh: int | None = None
+    kinks: bool = True  # step 3 models the criterion's max(·, 0) terms exactly where the problem exposes them
     mode: str = "auto"  # "feasible", "infeasible" or "auto" (feasible unless there are equalities)
     callback: Callable[[Iteration], None] | None = None
 
@@ -79,22 +83,32 @@ class _BFGS:
 
 
 class _HessianModel:
-    """B for the QP: the colored finite-difference ∇²L, refreshed every ``hessian_refresh``
-    iterations and BFGS-updated in between; or plain BFGS where the problem has no colors."""
+    """B for the QP: the colored finite-difference ∇²L, computed afresh where asked (and every
+    ``hessian_refresh`` iterations if set) and BFGS-updated in between; or plain BFGS where the
+    problem has no colors."""
 
     def __init__(self, sqp: SQPCore, pt: _Point):
         self.sqp = sqp
         self.colored = sqp._uses_colored_hessian()
-        self.bfgs = _BFGS(pt.y.size, None if self.colored else sqp._curvature(pt))
         self.lam = {"d": np.zeros(pt.d.size), "c": np.zeros(pt.c.size), "h": np.zeros(pt.h.size)}
         self.age = None  # iterations since the last exact Hessian
+        warm = sqp.warm_hessian
+        if warm is not None and warm.shape == (pt.y.size, pt.y.size):
+            # a re-solve (more samples, same parameters): the last solve's B, as if BFGS-updated, so
+            # that a verdict of stationarity is still taken under B afresh
+            self.bfgs = _BFGS(pt.y.size, warm.copy())
+            self.bfgs.fresh, self.age, self.updated = False, 0, True
+        else:
+            self.bfgs = _BFGS(pt.y.size, None if self.colored else sqp._curvature(pt))
+        sqp.hessian_model = self
 
     @property
     def curvature_started(self) -> bool:
         return self.colored or not self.bfgs.fresh
 
     def matrix(self, pt: _Point) -> np.ndarray:
-        if self.colored and (self.age is None or self.age >= self.sqp.options.hessian_refresh):
+        refresh = self.sqp.options.hessian_refresh
+        if self.colored and (self.age is None or (refresh is not None and self.age >= refresh)):
             self.bfgs.B, self.bfgs.fresh, self.age = self.sqp._colored_hessian(pt, self.lam), False, 0
             self.updated = False
         return self.bfgs.B
@@ -154,6 +168,7 @@ class _Point:
     C: np.ndarray | None = None
     h: np.ndarray | None = None
     H: np.ndarray | None = None
+    kinks: object | None = None  # the criterion's kink terms (formulation.base.Kinks), ∇ in scaled variables
 
     @property
     def evaluated(self) -> bool:
@@ -168,6 +183,7 @@ class SQPCore:
 
     problem: object
     options: SQPOptions = field(default_factory=SQPOptions)
+    warm_hessian: np.ndarray | None = None  # B to start from (a previous solve's, scaled variables)
 
     def __post_init__(self):
         check_backend(self.options.qp_backend)
@@ -182,6 +198,7 @@ class SQPCore:
         self.tol_c = self.options.inequality_tolerance
         self.last_delta: np.ndarray | None = None  # the last accepted step (sets the working set's reach)
         self.forced: set[tuple[str, int]] = set()
+        self.hessian_model: _HessianModel | None = None
 
     # --- evaluation in scaled variables -----------------------------------------------------
     def _x(self, y):
@@ -197,6 +214,9 @@ class SQPCore:
         pt.f, pt.c, pt.h = e.f, e.c, e.h
         if jacobian:
             pt.g, pt.C, pt.H = e.df * self.scale, e.dc * self.scale, e.dh * self.scale
+            k = getattr(e, "kinks", None)
+            if k is not None and self.options.kinks:
+                pt.kinks = type(k)(k.values, k.jacobian * self.scale, k.slopes)
         return pt
 
     def _complete(self, pt: _Point) -> _Point:
@@ -217,8 +237,12 @@ class SQPCore:
 
     def _lagrangian_gradient(self, pt: _Point, lam: dict[str, np.ndarray]) -> np.ndarray:
         """∇f + Σ λ ∇(rows), over the rows with a multiplier only (the working set's: a few of
-        thousands)."""
+        thousands). Kink terms the QP modelled exactly (rows ``lam["kink_rows"]``) count with their
+        QP multiplier in place of φ': the Lagrangian of the model, without φ's jump."""
         grad = pt.g + pt.H.T @ lam["h"]
+        rows = lam.get("kink_rows")
+        if rows is not None and rows.size:
+            grad = grad + pt.kinks.jacobian[rows].T @ (lam["kink"] - pt.kinks.slopes[rows])
         for name, jac in (("c", pt.C), ("d", pt.D)):
             if jac is None or not jac.size:
                 continue
@@ -244,18 +268,23 @@ class SQPCore:
                 e = np.zeros(n)
                 e[members] = sign * step
                 y = np.clip(pt.y + e, self.lower, self.upper)
+                if not np.any(y[members] != pt.y[members]):
+                    continue  # held by the bounds on this side
                 trial = self._domain(y)
                 if np.max(trial.d, initial=-1.0) <= self.tol_c:
                     break
             else:
-                continue  # both sides leave the domain: this group keeps a zero block (ridge later)
+                continue  # both sides leave the domain or the bounds: a zero block (ridge later)
             self._evaluate(trial)
-            diff = (self._lagrangian_gradient(trial, lam) - base) / (y - pt.y)[members].mean()
+            diff = self._lagrangian_gradient(trial, lam) - base
+            moved = y - pt.y
             hits = near[:, members]  # (n, |members|): which member a row's entry belongs to
             single = hits.sum(axis=1) == 1
             rows = np.nonzero(single)[0]
             cols = members[np.argmax(hits[rows], axis=1)]
-            H[rows, cols] = diff[rows]
+            keep = moved[cols] != 0.0  # a member a bound held has no column from this difference
+            rows, cols = rows[keep], cols[keep]
+            H[rows, cols] = diff[rows] / moved[cols]
             known[rows, cols] = True
         fill = ~known & known.T
         H[fill] = H.T[fill]
@@ -342,6 +371,7 @@ class SQPCore:
             history=self.history,
             step_ends=self.step_ends,
             accepted=self.accepted,
+            hessian=None if self.hessian_model is None else self.hessian_model.bfgs.B,
         )
 
     def _run(self, pt: _Point) -> tuple[str, str, _Point]:
@@ -351,15 +381,18 @@ class SQPCore:
         return len(self.history) >= self.options.max_iterations
 
 
-def solve_sqp(problem, options: SQPOptions | None = None, x0: np.ndarray | None = None) -> SolverResult:
+def solve_sqp(
+    problem, options: SQPOptions | None = None, x0: np.ndarray | None = None, hessian: np.ndarray | None = None
+) -> SolverResult:
     """Our SQP on a problem: feasible mode unless ``options.mode`` says otherwise or, in "auto",
-    the problem has no domain rows and has equalities (probed at the start point)."""
+    the problem has no domain rows and has equalities (probed at the start point); from B =
+    ``hessian`` (a previous result's) where given."""
     from mjtraj.solver.feasible import FeasibleSQP
     from mjtraj.solver.infeasible import InfeasibleStartSQP
 
     started = time.perf_counter()
     options = options or SQPOptions()
-    solver = FeasibleSQP(problem, options)
+    solver = FeasibleSQP(problem, options, hessian)
     x0 = problem.initial_guess() if x0 is None else np.asarray(x0, dtype=float)
     pt = solver._domain(x0 / solver.scale)
     mode = options.mode
@@ -369,7 +402,7 @@ def solve_sqp(problem, options: SQPOptions | None = None, x0: np.ndarray | None 
             pt = solver._evaluate(_Point(pt.y, pt.d, pt.D))
             mode = "infeasible" if pt.h.size else "feasible"
     if mode != "feasible":
-        solver = InfeasibleStartSQP(problem, options)
+        solver = InfeasibleStartSQP(problem, options, hessian)
         if not pt.evaluated:
             pt = solver._evaluate(pt)
     return solver.solve(start=pt, started=started)
