@@ -11,8 +11,8 @@ factor on the plans of the planar and humanoid walks, and the scaling ratios (th
 against N = 10, the planar walk with two steps against one). Where ``--croco`` names a Python with
 Crocoddyl (recipe: tools/peers/README.md), its own Talos-legs walk is timed in the same run and
 the ratio to mjtraj's Talos walk printed. With ``--baseline DIR`` (another mjtraj source tree,
-e.g. ``git worktree add /tmp/base REV``), every case also runs on that code, at the same time as
-on this one (one process per core), and a second table compares them: iterations, solve time,
+e.g. ``git worktree add /tmp/base REV``), every case also runs on that code and its task files,
+at the same time as on this one (one process per core), and a second table compares them: iterations, solve time,
 time per evaluation, energy, and the ratios. Times are this machine's; read the ratios where it
 is noisy.
 """
@@ -59,7 +59,7 @@ RATIOS = (("arm N=40", "arm N=10", 4.4), ("planar walk 2 steps", "planar walk 1 
 
 
 def _task(name: str, steps: int | None):
-    task = load_task(ROOT / "tasks" / f"{name}.toml")
+    task = load_task(CODE / "tasks" / f"{name}.toml")  # each tree with its own task files (Hessian, smoothing)
     if steps is not None:
         task = dataclasses.replace(task, walk=dataclasses.replace(task.walk, steps=steps))
     return task
