@@ -63,6 +63,8 @@ def test_the_criterions_kink_terms_make_it_and_their_jacobian_matches_central_di
     step = 1e-6 * fm.scale() * rng.standard_normal(p.size)
     fd = (fm.evaluate(p + step).kinks.values - fm.evaluate(p - step).kinks.values) / 2
     np.testing.assert_allclose(fd, k.jacobian @ step, rtol=0, atol=1e-7 * np.abs(fd).max())
+    fm.add_samples([(0.123, 0.456)])  # constraint instants weigh nothing in (28): no kink terms
+    np.testing.assert_array_equal(fm.evaluate(p).kinks.values, k.values)
 
 
 def test_reduced_keeps_the_path_exactly_and_full_does_not_between_knots(arm_path, rng):

@@ -214,11 +214,14 @@ class TrajectoryFormulation(ABC):
         return f, df, c, np.concatenate(parts), kinks
 
     def _kinks(self, u, v, du, dv, grid: Grid, h: float, delta: float) -> Kinks:
-        """e = h w_s P_sj per (sample, joint), its Jacobian (t_f = p[-1] also through h) and φ'."""
+        """e = h w_s P_sj per (sample, joint), its Jacobian (t_f = p[-1] also through h) and φ';
+        the samples the quadrature weighs only (not the constraint instants certification adds)."""
         motors = self.robot.motors
+        weighed = grid.weights > 0.0
+        u, v, du, dv = u[weighed], v[weighed], du[weighed], dv[weighed]
         power = criteria.joint_power(u, v, motors.resistance, motors.kem)
         dP = (2.0 * motors.resistance * u / motors.kem**2 + v)[..., None] * du + u[..., None] * dv
-        w = grid.weights[:, None]
+        w = grid.weights[weighed, None]
         de = (h * w)[..., None] * dP
         de[..., -1] += w * power / self.n_phases
         slopes, _ = criteria.smooth_max0_derivatives(power, delta)
