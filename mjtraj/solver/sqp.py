@@ -8,9 +8,9 @@
 Shared here (``SQPCore``): scaled variables x / scale, evaluation with and without Jacobians,
 the working set, the box, the record of iterations, and B, the Lagrangian's Hessian model: for
 problems with knot structure the colored finite-difference Hessian (3·(parameters per knot) + 1
-gradient evaluations for any N) at the start and wherever the convergence test wants B afresh
-(or every ``hessian_refresh`` iterations), damped-BFGS-updated in between; otherwise damped BFGS
-from the problem's Gauss-Newton curvature.
+gradient evaluations for any N), recomputed after as many iterations as it costs evaluations
+(or every ``hessian_refresh``) and wherever the convergence test wants B afresh, damped-BFGS-
+updated in between; otherwise damped BFGS from the problem's Gauss-Newton curvature.
 After a failed QP or line search, B restarts from that curvature (``max_restarts``). The working
 set holds the rows near active, the rows a step like the last would activate, and the rows that
 blocked a trial of the current iteration. Line-search trials are evaluated without Jacobians; an
@@ -49,8 +49,8 @@ class SQPOptions:
     max_restarts: int = 5  # Hessian restarts after a failed QP or line search (step 3)
     qp_backend: str = "piqp"
     hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored if the problem has colors, else bfgs)
-    # with a colored Hessian: recomputed every this many iterations, BFGS between; None: only where the
-    # convergence test wants B afresh (fewer evaluations, and no slower to converge on the shipped tasks)
+    # with a colored Hessian: recomputed every this many iterations, BFGS between; None: after as many
+    # iterations as it costs evaluations (its colors: 10 on the arm, 55 on the humanoid's double support)
     hessian_refresh: int | None = None
     kinks: bool = True  # step 3 models the criterion's max(·, 0) terms exactly where the problem exposes them
     mode: str = "auto"  # "feasible", "infeasible" or "auto" (feasible unless there are equalities)
@@ -84,14 +84,17 @@ class _BFGS:
 
 class _HessianModel:
     """B for the QP: the colored finite-difference ∇²L, computed afresh where asked (and every
-    ``hessian_refresh`` iterations if set) and BFGS-updated in between; or plain BFGS where the
-    problem has no colors."""
+    ``hessian_refresh`` iterations, by default as many as it costs evaluations) and BFGS-updated
+    in between; or plain BFGS where the problem has no colors."""
 
     def __init__(self, sqp: SQPCore, pt: _Point):
         self.sqp = sqp
         self.colored = sqp._uses_colored_hessian()
         self.lam = {"d": np.zeros(pt.d.size), "c": np.zeros(pt.c.size), "h": np.zeros(pt.h.size)}
         self.age = None  # iterations since the last exact Hessian
+        self.period = sqp.options.hessian_refresh  # iterations between exact Hessians
+        if self.colored and self.period is None:
+            self.period = len(np.unique(sqp.problem.hessian_colors()[0]))  # its cost in evaluations
         warm = sqp.warm_hessian
         if warm is not None and warm.shape == (pt.y.size, pt.y.size):
             # a re-solve (more samples, same parameters): the last solve's B, as if BFGS-updated, so
@@ -107,8 +110,7 @@ class _HessianModel:
         return self.colored or not self.bfgs.fresh
 
     def matrix(self, pt: _Point) -> np.ndarray:
-        refresh = self.sqp.options.hessian_refresh
-        if self.colored and (self.age is None or (refresh is not None and self.age >= refresh)):
+        if self.colored and (self.age is None or self.age >= self.period):
             self.bfgs.B, self.bfgs.fresh, self.age = self.sqp._colored_hessian(pt, self.lam), False, 0
             self.updated = False
         return self.bfgs.B
