@@ -176,6 +176,7 @@ class Optimization:
             "seconds": r.seconds,
             "energy": v.energy,
             "energy_smoothed": v.energy_smoothed,
+            "smoothing": fm.smoothing,
             "final_time": fm.duration(r.x),
             "n_params": int(r.x.size),
             "constraint_violation": v.constraint_violation,

@@ -173,7 +173,8 @@ def report_markdown(task: Task, summary: dict) -> str:
         f"| robot evaluations (of which outside (23)) | {o['evaluations']} ({o['out_of_domain_evaluations']}) |",
         f"| time | {o['seconds']:.2f} s |",
         f"| energy (28), exact on the dense grid | {o['energy']:.6g} J |",
-        f"| energy as optimized (smoothed max, optimizer's grid) | {o['energy_smoothed']:.6g} J |",
+        f"| energy as optimized (optimizer's grid, max smoothed by δ = {o['smoothing']:g} W) "
+        f"| {o['energy_smoothed']:.6g} J |",
         f"| final time t_f | {o['final_time']:.4f} s |",
         f"| parameters | {o['n_params']} |",
         f"| constraint violation (dense grid) | {o['constraint_violation']:.3g} |",
