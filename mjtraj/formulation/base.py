@@ -216,16 +216,19 @@ class TrajectoryFormulation(ABC):
     def _kinks(self, u, v, du, dv, grid: Grid, h: float, delta: float) -> Kinks:
         """e = h w_s P_sj per (sample, joint), its Jacobian (t_f = p[-1] also through h) and φ';
         the samples the quadrature weighs only (not the constraint instants certification adds)."""
-        motors = self.robot.motors
         weighed = grid.weights > 0.0
-        u, v, du, dv = u[weighed], v[weighed], du[weighed], dv[weighed]
-        power = criteria.joint_power(u, v, motors.resistance, motors.kem)
-        dP = (2.0 * motors.resistance * u / motors.kem**2 + v)[..., None] * du + u[..., None] * dv
+        power, dP = self._power(u[weighed], v[weighed], du[weighed], dv[weighed])
         w = grid.weights[weighed, None]
         de = (h * w)[..., None] * dP
         de[..., -1] += w * power / self.n_phases
         slopes, _ = criteria.smooth_max0_derivatives(power, delta)
         return Kinks((h * w * power).ravel(), de.reshape(power.size, -1), slopes.ravel())
+
+    def _power(self, u, v, du, dv) -> tuple[np.ndarray, np.ndarray]:
+        """Each joint's electrical power P = R u²/K² + u θ̇ (S, n) and its Jacobian (S, n, n_params)."""
+        motors = self.robot.motors
+        power = criteria.joint_power(u, v, motors.resistance, motors.kem)
+        return power, (2.0 * motors.resistance * u / motors.kem**2 + v)[..., None] * du + u[..., None] * dv
 
     def _dynamics(self, s: JointSamples, grid: Grid, jacobian: bool) -> PhaseDynamics:
         """The phase's torques and contact forces at the samples; a phase whose contact model
@@ -255,9 +258,8 @@ class TrajectoryFormulation(ABC):
         dyn = self._dynamics(s, self.grid, True)
         du = self._chain(dyn.du, s)
         u, v, dv = dyn.u, s.v[:, va], s.dv[:, va]
-        power = criteria.joint_power(u, v, motors.resistance, motors.kem)
+        power, dP = self._power(u, v, du, dv)
         slope, bend = criteria.smooth_max0_derivatives(power, self.smoothing)
-        dP = (2.0 * motors.resistance * u / motors.kem**2 + v)[..., None] * du + u[..., None] * dv
         h = p[-1] / self.n_phases
         w = h * self.grid.weights[:, None]
         joule = w * slope * 2.0 * motors.resistance / motors.kem**2

@@ -141,7 +141,7 @@ class FeasibleSQP(SQPCore):
     def _descend(self, pt: _Point) -> tuple[str, _Point]:
         """Step 3: feasible descent on f keeping every inequality (domain d and c) ≤ 0."""
         opts = self.options
-        hessian = _HessianModel(self, pt)
+        hessian = self.hessian_model = _HessianModel(self, pt)
         kappa = {"d": np.zeros(pt.d.size), "c": np.zeros(pt.c.size)}  # curvature per row, per ‖δ‖∞²
         expected = self.radius  # expected step length, sets the margins η = κ expected²
         confirming = False  # pt passed the test under a BFGS B, and is being tried with B afresh

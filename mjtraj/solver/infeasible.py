@@ -23,7 +23,7 @@ class InfeasibleStartSQP(SQPCore):
 
     def _infeasible_start(self, pt: _Point):
         opts = self.options
-        hessian = _HessianModel(self, pt)
+        hessian = self.hessian_model = _HessianModel(self, pt)
         if hessian.curvature_started:
             self.radius = np.inf  # a curvature-based B makes the first steps sane: no box needed
         nu = 1.0

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
 import numpy as np
@@ -103,7 +103,6 @@ class _HessianModel:
             self.bfgs.fresh, self.age, self.updated = False, 0, True
         else:
             self.bfgs = _BFGS(pt.y.size, None if self.colored else sqp._curvature(pt))
-        sqp.hessian_model = self
 
     @property
     def curvature_started(self) -> bool:
@@ -200,7 +199,7 @@ class SQPCore:
         self.tol_c = self.options.inequality_tolerance
         self.last_delta: np.ndarray | None = None  # the last accepted step (sets the working set's reach)
         self.forced: set[tuple[str, int]] = set()
-        self.hessian_model: _HessianModel | None = None
+        self.hessian_model: _HessianModel | None = None  # step 3's (or the infeasible mode's): the result's B
 
     # --- evaluation in scaled variables -----------------------------------------------------
     def _x(self, y):
@@ -216,9 +215,8 @@ class SQPCore:
         pt.f, pt.c, pt.h = e.f, e.c, e.h
         if jacobian:
             pt.g, pt.C, pt.H = e.df * self.scale, e.dc * self.scale, e.dh * self.scale
-            k = getattr(e, "kinks", None)
-            if k is not None and self.options.kinks:
-                pt.kinks = type(k)(k.values, k.jacobian * self.scale, k.slopes)
+            if e.kinks is not None and self.options.kinks:
+                pt.kinks = replace(e.kinks, jacobian=e.kinks.jacobian * self.scale)
         return pt
 
     def _complete(self, pt: _Point) -> _Point:
