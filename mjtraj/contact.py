@@ -317,9 +317,15 @@ class ContactDynamics:
         A_lp[:, :, :n] = E
         h_lp, b_lp = h / w, e / weight
         lps = _on_active_sets(P_lp, q_lp, A_lp, b_lp, G_lp, h_lp, [p[0] for p in previous])
+        lp_rows = []
         for k, lp in enumerate(lps):
             if lp is None or lp.x[-1] <= lb[-1]:  # not the optimum, or the bound t ≥ -1 active
                 lps[k] = self._margin_lp(G_lp[k], h_lp[k], A_lp[k], b_lp[k])
+                # its vertex is degenerate (a point with no tangential load ties its four pyramid
+                # facets, three of them independent): kept as a basis, its KKT system is regular
+                lp_rows.append(_basis(A_lp[k], G_lp[k], h_lp[k], lps[k].x, lps[k].z))
+            else:
+                lp_rows.append(previous[k][0])
         t = np.array([lp.x[-1] for lp in lps])
         # (14) is tried wherever the LP cannot tell it infeasible: its quadratic term moves t* by
         # up to LP_SHIFT, and the optimizer holds t* ≤ 0 only to its tolerance
@@ -338,7 +344,7 @@ class ContactDynamics:
         for k, (slot, lp, qp) in enumerate(zip(slots, lps, qps, strict=True)):
             solved = qp is not None and qp.found
             rows = _active_rows(qp.z) if solved else None
-            self._active_sets[slot] = (_active_rows(lp.z), rows)
+            self._active_sets[slot] = (lp_rows[k], rows)
             if t[k] <= 0.0 and not solved:
                 self.failures += 1  # (14) is feasible but no backend tolerance solved it: counted, reported
             active = np.zeros(G.shape[1], dtype=bool)
@@ -499,6 +505,28 @@ def _active_rows(z: np.ndarray) -> np.ndarray:
     return np.flatnonzero(z > 1e-9 * max(1.0, float(np.max(z, initial=0.0))))
 
 
+def _basis(E: np.ndarray, G: np.ndarray, h: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The active rows of a solution x of min ½xᵀPx + qᵀx s.t. E x = b, G x ≤ h reduced to a
+    basis: the rows with a multiplier (``_active_rows``) by decreasing z, then the other rows x
+    holds with equality to an interior point's accuracy (1e-7), each kept if it is independent of
+    E and of the rows kept before it (Gram-Schmidt, relative tolerance 1e-9). On a degenerate
+    vertex more rows are active than the unknowns less the equalities (a point of the margin LP
+    with no tangential load ties its four pyramid facets, three of them independent, some with
+    z = 0): their KKT system is singular; on the basis it is regular and has the same solution."""
+    on = _active_rows(z)
+    tied = np.flatnonzero(np.abs(G @ x - h) <= 1e-7 * np.maximum(1.0, np.abs(h)))
+    rows = np.concatenate([on[np.argsort(-z[on], kind="stable")], np.setdiff1d(tied, on)])
+    Q = np.linalg.qr(E.T)[0] if E.shape[0] else np.zeros((G.shape[1], 0))
+    keep = []
+    for i in rows:
+        r = G[i] - Q @ (Q.T @ G[i])
+        norm = np.linalg.norm(r)
+        if norm > 1e-9 * np.linalg.norm(G[i]):
+            keep.append(i)
+            Q = np.column_stack([Q, r / norm])
+    return np.sort(np.array(keep, dtype=int))
+
+
 def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> list[QPSolution | None]:
     """Per problem of a batch (leading axis; P and q may be shared), min ½xᵀPx + qᵀx s.t. Ax = b,
     Gx ≤ h (P ≻ 0) solved as if exactly its ``rows`` of G were active (None: not tried): the KKT
@@ -536,7 +564,9 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
         residual = np.abs((K @ sol[:, :, None])[:, :, 0] - rhs).max(axis=1)
         slack = (G[idx] @ x[:, :, None])[:, :, 0] - h[idx]
         np.put_along_axis(slack, R, 0.0, axis=1)
-        ok = np.all(np.isfinite(sol), axis=1) & (np.min(z_rows, axis=1, initial=0.0) >= 0.0)
+        # z ≥ 0 to rounding: a basis of a degenerate vertex (``_basis``) leaves some multipliers 0
+        z_floor = -1e-12 * np.maximum(1.0, np.abs(z_rows).max(axis=1, initial=0.0))
+        ok = np.all(np.isfinite(sol), axis=1) & (np.min(z_rows, axis=1, initial=0.0) >= z_floor)
         ok &= residual <= 1e-10 * (1.0 + np.abs(rhs).max(axis=1))
         ok &= np.max(slack, axis=1, initial=-np.inf) <= tolerance
         for j, k in enumerate(idx):

@@ -163,6 +163,45 @@ def _pelvis_motion(t):
     return base + amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w * w * np.sin(w * t)
 
 
+def test_the_margin_lp_on_a_degenerate_vertex_is_warm_started(humanoid, rng, monkeypatch):
+    """With 3D corners the margin LP's optimum is a degenerate vertex: a corner that carries no
+    tangential force ties its four pyramid facets (three independent), more rows than the LP has
+    free unknowns. Kept as a basis, that active set solves the LP at nearby states as a KKT
+    system: the second call runs no interior point for it, and its margins and their gradients
+    equal a fresh model's (every LP by piqp)."""
+    import pinocchio as pin
+
+    model, nv = humanoid.pin_model, humanoid.pin_model.nv
+    q0 = humanoid.to_pinocchio(humanoid.mj_model.key("stand").qpos)
+    q = np.array([pin.integrate(model, q0, rng.normal(0, 0.01, nv)) for _ in range(4)])
+    v, a = rng.normal(0, 0.2, (4, nv)), rng.normal(0, 0.5, (4, nv))
+    warm = ContactDynamics(humanoid, CORNERS, mu=0.8, f_min=5.0, dim=3)
+    solved = []
+    exact = ContactDynamics._margin_lp
+
+    def spy(self, *args):
+        solved.append(args)
+        return exact(self, *args)
+
+    monkeypatch.setattr(ContactDynamics, "_margin_lp", spy)
+    warm.solve(q, v, a)
+    assert len(solved) == 4  # the first call: every LP by piqp
+    G_lp, _, A_lp, _ = solved[0]
+    lp = exact(warm, *solved[0])
+    active = np.flatnonzero(lp.z > 1e-9 * lp.z.max())
+    assert active.size + A_lp.shape[0] > G_lp.shape[1]  # degenerate: more rows than unknowns
+    moved = np.array([pin.integrate(model, qi, rng.normal(0, 1e-7, nv)) for qi in q])
+    got = warm.solve(moved, v, a)
+    assert len(solved) == 4  # the second: none
+    monkeypatch.setattr(ContactDynamics, "_margin_lp", exact)
+    fresh = ContactDynamics(humanoid, CORNERS, mu=0.8, f_min=5.0, dim=3).solve(moved, v, a)
+    assert np.all(got.margin < 0)
+    np.testing.assert_allclose(got.margin, fresh.margin, atol=1e-7)
+    np.testing.assert_allclose(got.dmargin, fresh.dmargin, atol=1e-5)
+    weight = humanoid.total_mass * GRAVITY
+    np.testing.assert_allclose(got.f, fresh.f, atol=1e-7 * weight)
+
+
 def test_fixed_feet_forward_model_and_its_derivative_tensors(fixed_feet):
     """y = F(θ) holds the feet where they were put, and F1, F2, F3 (nested cross products; F3
     read along each axis) equal central differences of y, F1, F2."""
