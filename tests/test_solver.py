@@ -91,3 +91,42 @@ def test_slsqp_baseline_solves_hs_problems():
         prob = make()
         result = solve(prob, "slsqp", gradients="analytic")
         assert result.objective == pytest.approx(prob.f_star, rel=1e-5)
+
+
+def test_a_verdict_is_confirmed_under_a_fresh_hessian_unless_one_step_old():
+    """Stationarity seen under a BFGS-updated B is checked again under B computed afresh; a B one
+    step from this solve's colored Hessian counts as afresh (a second Hessian there repeated the
+    verdict for 55 evaluations), a B warm-started from another solve does not."""
+    from types import SimpleNamespace
+
+    from mjtraj.solver.sqp import _HessianModel, _Point
+
+    n = 3
+    computed = []
+
+    def sqp(warm=None):
+        return SimpleNamespace(
+            _uses_colored_hessian=lambda: True,
+            options=SimpleNamespace(hessian_refresh=None),
+            problem=SimpleNamespace(hessian_colors=lambda: (np.arange(n), np.eye(n, dtype=bool))),
+            warm_hessian=warm,
+            _colored_hessian=lambda pt, lam: computed.append(pt) or np.eye(n),
+            _lagrangian_gradient=lambda pt, lam: pt.y.copy(),
+        )
+
+    def point(y):
+        return _Point(np.full(n, y), np.zeros(0), None, c=np.zeros(0), h=np.zeros(0))
+
+    model = _HessianModel(sqp(), point(0.0))
+    model.matrix(point(0.0))
+    assert len(computed) == 1 and not model.to_confirm
+    model.accept(point(0.0), point(1.0), model.lam)
+    assert model.updated and not model.to_confirm  # one step from the colored Hessian
+    model.accept(point(1.0), point(2.0), model.lam)
+    assert model.to_confirm  # two
+    model.refresh(point(2.0))
+    model.matrix(point(2.0))
+    assert len(computed) == 2 and not model.to_confirm
+    warm = _HessianModel(sqp(np.eye(n)), point(0.0))
+    warm.accept(point(0.0), point(1.0), warm.lam)
+    assert warm.to_confirm  # another solve's B, updated: not afresh

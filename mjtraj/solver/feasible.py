@@ -170,7 +170,7 @@ class FeasibleSQP(SQPCore):
                 norm = float(np.max(np.abs(delta)))
                 if -slope <= opts.tolerance * (1.0 + abs(pt.f)) or norm <= opts.step_tolerance:
                     if not self._trust_bound(pt.y, delta) or self._stationary_without_box(B, pt, dr, cr, kr, kappa):
-                        if hessian.updated:
+                        if hessian.to_confirm:
                             # a quasi-Newton B can make a point look stationary that is not (the
                             # planar walk stopped at 85.6 J, 11 % above the 76.8 J it then reached):
                             # the verdict is taken again with B computed afresh

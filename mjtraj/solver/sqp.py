@@ -111,13 +111,13 @@ class _HessianModel:
     def matrix(self, pt: _Point) -> np.ndarray:
         if self.colored and (self.age is None or self.age >= self.period):
             self.bfgs.B, self.bfgs.fresh, self.age = self.sqp._colored_hessian(pt, self.lam), False, 0
-            self.updated = False
+            self.updated, self.since_exact = False, 0
         return self.bfgs.B
 
     def restart(self, pt: _Point) -> None:
         """Forget the quasi-Newton updates: back to the problem's curvature (or the identity)."""
         self.bfgs = _BFGS(pt.y.size, self.sqp._curvature(pt))
-        self.colored, self.age, self.updated = False, None, False
+        self.colored, self.age, self.updated, self.since_exact = False, None, False, None
         self.restarts += 1
 
     def refresh(self, pt: _Point) -> None:
@@ -131,6 +131,15 @@ class _HessianModel:
 
     restarts = 0
     updated = False  # B has quasi-Newton updates since it was last computed afresh
+    since_exact: int | None = None  # quasi-Newton updates since this solve's last colored Hessian
+
+    @property
+    def to_confirm(self) -> bool:
+        """Whether a verdict of stationarity under B must be taken again under B afresh: B has
+        quasi-Newton updates, more than the one step taken from a colored Hessian of this solve
+        (the humanoid's double support: a confirmation's Hessian, one short step, then another
+        Hessian at a point where f agreed to 1e-7, 55 evaluations for the same verdict)."""
+        return self.updated and not (self.since_exact is not None and self.since_exact <= 1)
 
     def accept(self, old: _Point, new: _Point, lam: dict[str, np.ndarray]) -> None:
         """Take the QP's multipliers (full-length per kind) and move to the new iterate."""
@@ -138,6 +147,8 @@ class _HessianModel:
         self.updated = True
         if self.age is not None:
             self.age += 1
+        if self.since_exact is not None:
+            self.since_exact += 1
         grad_old = self.sqp._lagrangian_gradient(old, lam)
         self.bfgs.update(new.y - old.y, self.sqp._lagrangian_gradient(new, lam) - grad_old)
 
