@@ -235,6 +235,33 @@ class KnotLayout:
 
 
 @dataclass(frozen=True)
+class Columns:
+    """The parameters each sample depends on: its phase's two knots and t_f (the banded structure
+    of the reduced problem, a fifth of the columns at N = 10). A per-sample Jacobian is kept in
+    those columns only, (S, ..., W), and spread over all n_params at the end; ``index`` (S, W)
+    names them, padded with n_params (a column that is dropped)."""
+
+    index: np.ndarray
+    n_params: int
+
+    def dense(self, local: np.ndarray) -> np.ndarray:
+        """(S, ..., W) -> (S, ..., n_params)."""
+        shape = local.shape
+        out = np.zeros(shape[:-1] + (self.n_params + 1,))
+        index = self.index.reshape(shape[:1] + (1,) * (len(shape) - 2) + shape[-1:])
+        np.put_along_axis(out, np.broadcast_to(index, shape), local, axis=-1)
+        return out[..., :-1]
+
+    def rows(self, local: np.ndarray) -> np.ndarray:
+        """(S, R, W) -> the Jacobian of R rows per sample, sample-major: (S·R, n_params)."""
+        return self.dense(local).reshape(-1, self.n_params)
+
+    def total(self, local: np.ndarray) -> np.ndarray:
+        """Σ over samples of (S, W): the gradient of a sum of per-sample terms (n_params,)."""
+        return np.bincount(self.index.ravel(), local.ravel(), minlength=self.n_params + 1)[:-1]
+
+
+@dataclass(frozen=True)
 class SplineTrajectory:
     """A KnotLayout sampled on a grid: samples and their Jacobian with respect to p."""
 
@@ -247,24 +274,37 @@ class SplineTrajectory:
             raise ArgumentError("grid and knot layout disagree on the number of phases")
         return HermiteSampler(self.grid)
 
-    def evaluate(self, p: np.ndarray, jacobian: bool = True):
-        """Samples X (3, S, n_coord) and, if asked, dX/dp (3, S, n_coord, n_params).
+    @cached_property
+    def _local(self):
+        """Per sample: its columns (knot k, k + 1 of its phase, each (r, coord), then t_f), the
+        rows 3k + r of the sampling matrices they read, which are parameters, and each slot's
+        coordinate as a one-hot (n_coord, 6 n_coord)."""
+        lay, g = self.layout, self.grid
+        nc, n_params = lay.n_coord, lay.n_params
+        param = np.full(lay.fixed.shape, n_params)  # (N+1, 3, n_coord): parameter index, or the pad
+        param[lay.free] = np.arange(n_params - 1)
+        j, r, c = (a.ravel() for a in np.meshgrid(np.arange(2), np.arange(3), np.arange(nc), indexing="ij"))
+        knot = g.phase[:, None] + j[None, :]  # (S, 6 n_coord)
+        index = np.concatenate([param[knot, r[None, :], c[None, :]], np.full((g.size, 1), n_params - 1)], axis=1)
+        free = index[:, :-1] < n_params
+        return Columns(index, n_params), 3 * knot + r[None, :], free, np.arange(nc)[:, None] == c[None, :]
 
-        The Jacobian is dense here (a sample's row is zero outside its phase's 6 knots and t_f).
-        """
+    def evaluate(self, p: np.ndarray, jacobian: bool = True):
+        """Samples X (3, S, n_coord) and, if asked, dX/dp in each sample's columns: (3, S,
+        n_coord, W) and the Columns that name them."""
         t_f = p[-1]
         n = self.layout.n_phases
         S, dS = self.sampler.matrices(t_f / n)
         knots = self.layout.knots(p)
         X = S @ knots
         if not jacobian:
-            return X, None
-        rows, coord = self.layout._free_index
-        J = np.zeros(X.shape + (p.size,))
-        cols = np.arange(p.size - 1)
-        J[:, :, coord, cols] = S[:, :, rows]
+            return X, None, None
+        columns, rows, free, onehot = self._local
+        weights = np.take_along_axis(S, rows[None], axis=2) * free  # (3, S, 6 n_coord)
+        J = np.empty(X.shape + (rows.shape[1] + 1,))
+        J[..., :-1] = weights[:, :, None, :] * onehot
         J[..., -1] = (dS @ knots) / n
-        return X, J
+        return X, J, columns
 
 
 def bump_knots(n_phases: int, t_f: float) -> np.ndarray:

@@ -62,7 +62,9 @@ def test_parameter_jacobian_matches_central_differences(rng):
     layout = KnotLayout.rest_to_rest(np.array([0.1, -0.2]), np.array([0.5, 0.3]), 4)
     traj = SplineTrajectory(layout, Grid(4, 5))
     p = np.append(rng.standard_normal(layout.n_params - 1), 0.8)
-    X, J = traj.evaluate(p)
+    X, local, columns = traj.evaluate(p)
+    J = np.moveaxis(columns.dense(np.moveaxis(local, 0, 1)), 0, 1)  # (3, S, n_coord, n_params)
+    assert local.shape[-1] == 6 * 2 + 1  # each sample: its phase's two knots and t_f
     step = 1e-6
     for i in range(p.size):
         e = np.zeros(p.size)

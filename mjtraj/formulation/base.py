@@ -20,7 +20,7 @@ from mjtraj import constraints, criteria
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import OutOfDomainError
 from mjtraj.phases.protocol import Phase
-from mjtraj.spline import Grid, KnotLayout, SplineTrajectory, quintic_knots
+from mjtraj.spline import Columns, Grid, KnotLayout, SplineTrajectory, quintic_knots
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,8 @@ class Evaluation:
 
 @dataclass(frozen=True)
 class JointSamples:
-    """(q, q̇, q̈) on a grid (S, n) each, and their Jacobians with respect to p (S, n, n_params)."""
+    """(q, q̇, q̈) on a grid (S, n) each, and their Jacobians with respect to p in each sample's
+    own columns (S, n, W), which ``columns`` names (mjtraj.spline.Columns)."""
 
     q: np.ndarray
     v: np.ndarray
@@ -58,6 +59,7 @@ class JointSamples:
     dq: np.ndarray | None = None
     dv: np.ndarray | None = None
     da: np.ndarray | None = None
+    columns: Columns | None = None
 
 
 @dataclass(frozen=True)
@@ -200,29 +202,32 @@ class TrajectoryFormulation(ABC):
         c = np.concatenate([limits.ravel(), env.ravel()] + [dyn.extra[name].ravel() for name in dyn.extra])
         if not jacobian:
             return f, None, c, None, None
+        # per sample in its own columns (mjtraj.spline.Columns), spread over p at the end
+        cols = s.columns
         du = self._chain(dyn.du, s)
         dv = s.dv[:, va]
-        df = h * np.einsum("s,si,sip->p", grid.weights, d_du, du)
-        df += h * np.einsum("s,si,sip->p", grid.weights, d_dv, dv)
+        per_sample = np.einsum("si,siw->sw", d_du, du) + np.einsum("si,siw->sw", d_dv, dv)
+        df = cols.total(h * grid.weights[:, None] * per_sample)
         df[-1] += f / p[-1]
-        kinks = self._kinks(u, v, du, dv, grid, h, delta)
+        kinks = self._kinks(u, v, du, dv, grid, h, delta, cols)
         dq = s.dq[:, va]  # tangent (v) rows: with a free flyer, q has one more entry than v
-        dlimits = np.concatenate([dq, -dq], axis=1)  # (S, 2nu, P)
+        dlimits = np.concatenate([dq, -dq], axis=1)  # (S, 2nu, W)
         denv = constraints.envelope_jacobian(du, dv, motors.torque_max, motors.speed_max)
-        parts = [dlimits.reshape(-1, p.size), denv.reshape(-1, p.size)]
-        parts += [self._chain(dyn.dextra[name], s).reshape(-1, p.size) for name in dyn.extra]
+        parts = [cols.rows(dlimits), cols.rows(denv.reshape(len(du), -1, du.shape[-1]))]
+        parts += [cols.rows(self._chain(dyn.dextra[name], s).reshape(len(du), -1, du.shape[-1])) for name in dyn.extra]
         return f, df, c, np.concatenate(parts), kinks
 
-    def _kinks(self, u, v, du, dv, grid: Grid, h: float, delta: float) -> Kinks:
+    def _kinks(self, u, v, du, dv, grid: Grid, h: float, delta: float, columns: Columns) -> Kinks:
         """e = h w_s P_sj per (sample, joint), its Jacobian (t_f = p[-1] also through h) and φ';
         the samples the quadrature weighs only (not the constraint instants certification adds)."""
         weighed = grid.weights > 0.0
         power, dP = self._power(u[weighed], v[weighed], du[weighed], dv[weighed])
         w = grid.weights[weighed, None]
         de = (h * w)[..., None] * dP
-        de[..., -1] += w * power / self.n_phases
+        de[..., -1] += w * power / self.n_phases  # t_f: the samples' last column
         slopes, _ = criteria.smooth_max0_derivatives(power, delta)
-        return Kinks((h * w * power).ravel(), de.reshape(power.size, -1), slopes.ravel())
+        jacobian = Columns(columns.index[weighed], columns.n_params).rows(de)
+        return Kinks((h * w * power).ravel(), jacobian, slopes.ravel())
 
     def _power(self, u, v, du, dv) -> tuple[np.ndarray, np.ndarray]:
         """Each joint's electrical power P = R u²/K² + u θ̇ (S, n) and its Jacobian (S, n, n_params)."""
@@ -258,6 +263,7 @@ class TrajectoryFormulation(ABC):
         dyn = self._dynamics(s, self.grid, True)
         du = self._chain(dyn.du, s)
         u, v, dv = dyn.u, s.v[:, va], s.dv[:, va]
+        du, dv = s.columns.dense(du), s.columns.dense(dv)
         power, dP = self._power(u, v, du, dv)
         slope, bend = criteria.smooth_max0_derivatives(power, self.smoothing)
         h = p[-1] / self.n_phases

@@ -16,7 +16,7 @@ from functools import cached_property
 import numpy as np
 
 from mjtraj.formulation.base import JointSamples, TrajectoryFormulation
-from mjtraj.spline import Grid, KnotLayout
+from mjtraj.spline import Columns, Grid, KnotLayout
 
 
 @dataclass
@@ -28,10 +28,10 @@ class FullFormulation(TrajectoryFormulation):
         return KnotLayout.rest_to_rest(self.phase.q_start, self.phase.q_end, self.n_phases)
 
     def joint_samples(self, p: np.ndarray, grid: Grid, jacobian: bool) -> JointSamples:
-        X, J = self.spline(grid).evaluate(p, jacobian)
+        X, J, columns = self.spline(grid).evaluate(p, jacobian)
         if J is None:
             return JointSamples(*X)
-        return JointSamples(*X, *J)
+        return JointSamples(*X, *J, columns)
 
     def _criterion_and_inequalities(self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True):
         """The base rows, and for the legged phases (23) from the joints (``phase.leg_existence``):
@@ -42,7 +42,7 @@ class FullFormulation(TrajectoryFormulation):
         values, jac = self.phase.leg_existence(s.q)
         c = np.concatenate([c, values.ravel()])
         if jacobian:
-            dc = np.vstack([dc, np.einsum("slj,sjp->slp", jac, s.dq).reshape(-1, p.size)])
+            dc = np.vstack([dc, s.columns.rows(np.einsum("slj,sjw->slw", jac, s.dq))])
         return f, df, c, dc, kinks
 
     def _constraint_kinds(self, grid: Grid) -> list[tuple[str, slice]]:
@@ -67,5 +67,6 @@ class FullFormulation(TrajectoryFormulation):
         values = (values * units).ravel()
         if not jacobian:
             return values, None
-        dqva = np.concatenate([s.dq[k], s.dv[k], s.da[k]], axis=1)  # (K, 3n, P)
-        return values, np.einsum("kij,kjp->kip", jac * units[:, None], dqva).reshape(-1, p.size)
+        dqva = np.concatenate([s.dq[k], s.dv[k], s.da[k]], axis=1)  # (K, 3n, W): the samples' own columns
+        local = np.einsum("kij,kjw->kiw", jac * units[:, None], dqva)
+        return values, Columns(s.columns.index[k], p.size).rows(local)

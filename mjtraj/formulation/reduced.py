@@ -55,18 +55,18 @@ class ReducedFormulation(TrajectoryFormulation):
 
     def domain(self, p: np.ndarray, jacobian: bool = True):
         self.counters.domain_evaluations += 1
-        Z, dZ = self._z_samples(p, self.grid, jacobian)
+        Z, dZ, columns = self._z_samples(p, self.grid, jacobian)
         values, grad = self.phase.domain(Z[0])
         if not jacobian:
             return values.ravel(), None
-        return values.ravel(), _times(grad, dZ[0]).reshape(-1, p.size)
+        return values.ravel(), columns.rows(_times(grad, dZ[0]))
 
     def _domain_values(self, p, grid):
-        Z, _ = self._z_samples(p, grid, False)
+        Z, _, _ = self._z_samples(p, grid, False)
         return self.phase.domain(Z[0])[0].ravel()
 
     def joint_samples(self, p: np.ndarray, grid: Grid, jacobian: bool) -> JointSamples:
-        Z, dZ = self._z_samples(p, grid, jacobian)
+        Z, dZ, columns = self._z_samples(p, grid, jacobian)
         z, zd, zdd = Z
         if grid is self.grid and np.max(self.phase.domain(z)[0]) > DOMAIN_TOLERANCE:
             self.counters.out_of_domain += 1
@@ -80,7 +80,7 @@ class ReducedFormulation(TrajectoryFormulation):
         dq = _times(m.dq_dz, dz)
         dv = _times(m.dqd_dz, dz) + _times(m.dq_dz, dzd)
         da = _times(m.dqdd_dz, dz) + _times(m.dqdd_dzd, dzd) + _times(m.dq_dz, dzdd)
-        return JointSamples(m.q, m.qd, m.qdd, dq, dv, da)
+        return JointSamples(m.q, m.qd, m.qdd, dq, dv, da, columns)
 
 
 def _times(A: np.ndarray, B: np.ndarray) -> np.ndarray:
