@@ -96,7 +96,8 @@ def test_slsqp_baseline_solves_hs_problems():
 def test_a_verdict_is_confirmed_under_a_fresh_hessian_unless_one_step_old():
     """Stationarity seen under a BFGS-updated B is checked again under B computed afresh; a B one
     step from this solve's colored Hessian counts as afresh (a second Hessian there repeated the
-    verdict for 55 evaluations), a B warm-started from another solve does not."""
+    verdict for 55 evaluations), and so does the colored B a certification re-solve starts from;
+    a BFGS B from another solve does not."""
     from types import SimpleNamespace
 
     from mjtraj.solver.sqp import _HessianModel, _Point
@@ -128,5 +129,11 @@ def test_a_verdict_is_confirmed_under_a_fresh_hessian_unless_one_step_old():
     model.matrix(point(2.0))
     assert len(computed) == 2 and not model.to_confirm
     warm = _HessianModel(sqp(np.eye(n)), point(0.0))
-    warm.accept(point(0.0), point(1.0), warm.lam)
-    assert warm.to_confirm  # another solve's B, updated: not afresh
+    for k in range(5):
+        warm.accept(point(k), point(k + 1.0), warm.lam)
+    assert not warm.to_confirm  # the re-solved solve's colored Hessian stands for one of this solve
+    quasi_newton = sqp(np.eye(n))
+    quasi_newton._uses_colored_hessian = lambda: False
+    quasi_newton._curvature = lambda pt: None
+    warm = _HessianModel(quasi_newton, point(0.0))
+    assert warm.to_confirm  # another solve's BFGS B: not afresh

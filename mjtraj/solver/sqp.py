@@ -98,9 +98,13 @@ class _HessianModel:
         warm = sqp.warm_hessian
         if warm is not None and warm.shape == (pt.y.size, pt.y.size):
             # a re-solve (more samples, same parameters): the last solve's B, as if BFGS-updated, so
-            # that a verdict of stationarity is still taken under B afresh
+            # that a verdict of stationarity is taken again under B afresh, unless B came from a
+            # colored Hessian: that one (confirmed where the last solve stopped, a few samples ago)
+            # stands for one of this solve (the humanoid's single support spent 100 s of its 122 s of
+            # certification on a Hessian per round; without them its energy is within 0.01 %)
             self.bfgs = _BFGS(pt.y.size, warm.copy())
             self.bfgs.fresh, self.age, self.updated = False, 0, True
+            self.inherited = self.colored
         else:
             self.bfgs = _BFGS(pt.y.size, None if self.colored else sqp._curvature(pt))
 
@@ -117,7 +121,7 @@ class _HessianModel:
     def restart(self, pt: _Point) -> None:
         """Forget the quasi-Newton updates: back to the problem's curvature (or the identity)."""
         self.bfgs = _BFGS(pt.y.size, self.sqp._curvature(pt))
-        self.colored, self.age, self.updated, self.since_exact = False, None, False, None
+        self.colored, self.age, self.updated, self.since_exact, self.inherited = False, None, False, None, False
         self.restarts += 1
 
     def refresh(self, pt: _Point) -> None:
@@ -133,13 +137,18 @@ class _HessianModel:
     updated = False  # B has quasi-Newton updates since it was last computed afresh
     since_exact: int | None = None  # quasi-Newton updates since this solve's last colored Hessian
 
+    inherited = False  # B is a colored Hessian's from the solve this one re-solves (certification)
+
     @property
     def to_confirm(self) -> bool:
         """Whether a verdict of stationarity under B must be taken again under B afresh: B has
         quasi-Newton updates, more than the one step taken from a colored Hessian of this solve
         (the humanoid's double support: a confirmation's Hessian, one short step, then another
-        Hessian at a point where f agreed to 1e-7, 55 evaluations for the same verdict)."""
-        return self.updated and not (self.since_exact is not None and self.since_exact <= 1)
+        Hessian at a point where f agreed to 1e-7, 55 evaluations for the same verdict), and is not
+        a colored Hessian inherited from the solve this one re-solves."""
+        if not self.updated or self.inherited:
+            return False
+        return not (self.since_exact is not None and self.since_exact <= 1)
 
     def accept(self, old: _Point, new: _Point, lam: dict[str, np.ndarray]) -> None:
         """Take the QP's multipliers (full-length per kind) and move to the new iterate."""
