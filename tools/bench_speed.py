@@ -12,9 +12,9 @@ against N = 10, the planar walk with two steps against one). Where ``--croco`` n
 Crocoddyl (recipe: tools/peers/README.md), its own Talos-legs walk is timed in the same run and
 the ratio to mjtraj's Talos walk printed. With ``--baseline DIR`` (another mjtraj source tree,
 e.g. ``git worktree add /tmp/base REV``), every case also runs on that code and its task files,
-at the same time as on this one (one process per core), and a second table compares them: iterations, solve time,
-time per evaluation, energy, and the ratios. Times are this machine's; read the ratios where it
-is noisy.
+at the same time as on this one (one process per core), and a second table compares them:
+iterations, solve time, certification and all-in time, time per evaluation, energy, and the
+ratios. Times are this machine's; read the ratios where it is noisy.
 """
 
 from __future__ import annotations
@@ -206,16 +206,18 @@ def comparison(rows: list[dict], base: list[dict], baseline: Path) -> str:
         f"Against the baseline {baseline}, each case on both codes at once (one per core); every "
         "pair of numbers is baseline / this code:",
         "",
-        "| case | status (baseline / this) | iterations | solve s | speed-up | ms per evaluation "
-        "| values / with Jacobians ms | energy J | change |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| case | status (baseline / this) | iterations | solve s | speed-up | certification s | all s | speed-up "
+        "| ms per evaluation | values / with Jacobians ms | energy J | change |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r, b in zip(rows, base, strict=True):
         change = 100.0 * (r["energy"] - b["energy"]) / abs(b["energy"])
         lines.append(
             f"| {r['case']} | {_same(b['status'], r['status'])} | {b['iterations']} / {r['iterations']} "
-            f"| {b['seconds']:.2f} / {r['seconds']:.2f} "
-            f"| {b['seconds'] / r['seconds']:.2f}x | {b['per_evaluation_ms']:.1f} / {r['per_evaluation_ms']:.1f} "
+            f"| {b['seconds']:.2f} / {r['seconds']:.2f} | {b['seconds'] / r['seconds']:.2f}x "
+            f"| {b['certification_seconds']:.2f} / {r['certification_seconds']:.2f} "
+            f"| {b['wall']:.2f} / {r['wall']:.2f} | {b['wall'] / r['wall']:.2f}x "
+            f"| {b['per_evaluation_ms']:.1f} / {r['per_evaluation_ms']:.1f} "
             f"| {b['values_ms']:.1f} / {b['jacobians_ms']:.1f} → {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
             f"| {b['energy']:.4f} / {r['energy']:.4f} | {change:+.3f} % |"
         )
