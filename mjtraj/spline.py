@@ -12,7 +12,7 @@ touches the knots of its own phase only (the banded structure the solver exploit
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -243,14 +243,20 @@ class Columns:
 
     index: np.ndarray
     n_params: int
+    _flat: dict = field(default_factory=dict, compare=False, repr=False)  # R -> flat targets of (S, R, W)
 
     def dense(self, local: np.ndarray) -> np.ndarray:
         """(S, ..., W) -> (S, ..., n_params)."""
         shape = local.shape
-        out = np.zeros(shape[:-1] + (self.n_params + 1,))
-        index = self.index.reshape(shape[:1] + (1,) * (len(shape) - 2) + shape[-1:])
-        np.put_along_axis(out, np.broadcast_to(index, shape), local, axis=-1)
-        return out[..., :-1]
+        S, W, width = shape[0], shape[-1], self.n_params + 1
+        R = local.size // (S * W)
+        flat = self._flat.get(R)
+        if flat is None:  # row s·R + r of the (S·R, width) result takes sample s's columns
+            flat = (np.arange(S * R)[:, None] * width + np.repeat(self.index, R, axis=0)).ravel()
+            self._flat[R] = flat
+        out = np.zeros(S * R * width)
+        out[flat] = local.ravel()
+        return out.reshape(shape[:-1] + (width,))[..., :-1]
 
     def rows(self, local: np.ndarray) -> np.ndarray:
         """(S, R, W) -> the Jacobian of R rows per sample, sample-major: (S·R, n_params)."""
