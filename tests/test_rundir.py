@@ -148,9 +148,10 @@ def test_force_replaces_a_run_directory_mjtraj_made(tree, capsys):
 
 
 def test_a_second_run_to_the_same_directory_is_refused_while_the_first_runs(tmp_path):
-    """Two runs 0.3 s apart to one -o: the second is refused with one line (it replaced the
-    first before); the first finishes, its directory whole."""
-    task = write_task(tmp_path, "planar_double_support", name="ds")
+    """A second run to the -o of one under way is refused with one line, with --force too (it
+    replaced the first before); the first finishes, its directory whole. The first is a task of
+    ~10 s: a shorter one (the planar double support) can end before the second attempt."""
+    task = write_task(tmp_path, "planar_single_support", name="ds")
     out = tmp_path / "ds"
     first = start_mjtraj("run", task, "-o", out)
     for force in ([], ["--force"]):
@@ -163,6 +164,7 @@ def test_a_second_run_to_the_same_directory_is_refused_while_the_first_runs(tmp_
         assert second.returncode == 2, second.stderr
         assert "another mjtraj run is writing run directory" in second.stderr
         assert len(second.stderr.strip().splitlines()) == 1 and "Traceback" not in second.stderr
+        assert first.poll() is None  # the first was still running: the refusal was its lock's
     first.stderr.read()
     assert first.wait(timeout=300) == 0
     assert json.loads((out / "report.json").read_text())["validation"]["passed"]

@@ -201,7 +201,7 @@ def test_an_interrupted_batch_says_which_run_directories_it_kept(tmp_path):
     """Ctrl-C after one task of a batch finished: the message names the run directory kept (it
     said 'left no run directory'), and the unfinished task left nothing."""
     arm = write_task(tmp_path, "arm2_vertical_line", filename="arm.toml", name="arm")
-    # the planar walk: about a minute with its certification, long after the arm is done
+    # the planar walk: about 15 s with its certification, long after the arm is done
     slow = write_task(tmp_path, "planar_walk", filename="slow.toml", name="slow")
     out = tmp_path / "runs"
     proc = start_mjtraj("run", arm, slow, "-o", out, "-j", "2", until="ok: arm")
