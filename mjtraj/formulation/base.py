@@ -230,7 +230,7 @@ class TrajectoryFormulation(ABC):
         return Kinks((h * w * power).ravel(), jacobian, slopes.ravel())
 
     def _power(self, u, v, du, dv) -> tuple[np.ndarray, np.ndarray]:
-        """Each joint's electrical power P = R u²/K² + u θ̇ (S, n) and its Jacobian (S, n, n_params)."""
+        """Each joint's electrical power P = R u²/K² + u θ̇ (S, n) and its Jacobian (S, n, columns of du)."""
         motors = self.robot.motors
         power = criteria.joint_power(u, v, motors.resistance, motors.kem)
         return power, (2.0 * motors.resistance * u / motors.kem**2 + v)[..., None] * du + u[..., None] * dv
