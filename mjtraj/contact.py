@@ -507,24 +507,14 @@ def _active_rows(z: np.ndarray) -> np.ndarray:
 
 def _basis(E: np.ndarray, G: np.ndarray, h: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarray:
     """The active rows of a solution x of min ½xᵀPx + qᵀx s.t. E x = b, G x ≤ h reduced to a
-    basis: the rows with a multiplier (``_active_rows``) by decreasing z, then the other rows x
-    holds with equality to an interior point's accuracy (1e-7), each kept if it is independent of
-    E and of the rows kept before it (Gram-Schmidt, relative tolerance 1e-9). On a degenerate
-    vertex more rows are active than the unknowns less the equalities (a point of the margin LP
-    with no tangential load ties its four pyramid facets, three of them independent, some with
-    z = 0): their KKT system is singular; on the basis it is regular and has the same solution."""
-    on = _active_rows(z)
-    tied = np.flatnonzero(np.abs(G @ x - h) <= 1e-7 * np.maximum(1.0, np.abs(h)))
-    rows = np.concatenate([on[np.argsort(-z[on], kind="stable")], np.setdiff1d(tied, on)])
-    Q = np.linalg.qr(E.T)[0] if E.shape[0] else np.zeros((G.shape[1], 0))
-    keep = []
-    for i in rows:
-        r = G[i] - Q @ (Q.T @ G[i])
-        norm = np.linalg.norm(r)
-        if norm > 1e-9 * np.linalg.norm(G[i]):
-            keep.append(i)
-            Q = np.column_stack([Q, r / norm])
-    return np.sort(np.array(keep, dtype=int))
+    basis (``_independent``): the rows with a multiplier (``_active_rows``) and those x holds with
+    equality to an interior point's accuracy (1e-7). On a degenerate vertex more rows are active
+    than the unknowns less the equalities (a point of the margin LP with no tangential load ties
+    its four pyramid facets, three of them independent, some with z = 0): their KKT system is
+    singular; on the basis it is regular and has the same solution."""
+    active = np.abs(G @ x - h) <= 1e-7 * np.maximum(1.0, np.abs(h))
+    active[_active_rows(z)] = True
+    return np.flatnonzero(_independent(E, G, z, active))
 
 
 def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> list[QPSolution | None]:
@@ -578,11 +568,12 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
 
 
 def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """The active rows to differentiate through: a largest set independent of each other and of
-    the balance rows E, taken by decreasing multiplier. Where (14) is barely feasible (t* = 0,
-    a vertex: e.g. a foot at its load cap with both points at f_min and a cone edge), more rows
-    are active than f has unknowns; with all of them the KKT matrix is singular and its solve
-    returned derivatives of 1e17. Without the dependent ones it gives a one-sided derivative."""
+    """A largest set of the active rows independent of each other and of the balance rows E, taken
+    by decreasing multiplier: the rows to differentiate through, or a basis (``_basis``). Where
+    (14) is barely feasible (t* = 0, a vertex: e.g. a foot at its load cap with both points at
+    f_min and a cone edge), more rows are active than f has unknowns; with all of them the KKT
+    matrix is singular and its solve returned derivatives of 1e17. Without the dependent ones it
+    gives a one-sided derivative."""
     rows = np.flatnonzero(active)
     stack = np.vstack([E, G[rows]])
     if stack.shape[0] <= stack.shape[1]:
