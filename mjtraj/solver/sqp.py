@@ -115,13 +115,13 @@ class _HessianModel:
     def matrix(self, pt: _Point) -> np.ndarray:
         if self.colored and (self.age is None or self.age >= self.period):
             self.bfgs.B, self.bfgs.fresh, self.age = self.sqp._colored_hessian(pt, self.lam), False, 0
-            self.updated, self.since_exact = False, 0
+            self.updated = False
         return self.bfgs.B
 
     def restart(self, pt: _Point) -> None:
         """Forget the quasi-Newton updates: back to the problem's curvature (or the identity)."""
         self.bfgs = _BFGS(pt.y.size, self.sqp._curvature(pt))
-        self.colored, self.age, self.updated, self.since_exact, self.inherited = False, None, False, None, False
+        self.colored, self.age, self.updated, self.inherited = False, None, False, False
         self.restarts += 1
 
     def refresh(self, pt: _Point) -> None:
@@ -135,8 +135,6 @@ class _HessianModel:
 
     restarts = 0
     updated = False  # B has quasi-Newton updates since it was last computed afresh
-    since_exact: int | None = None  # quasi-Newton updates since this solve's last colored Hessian
-
     inherited = False  # B is a colored Hessian's from the solve this one re-solves (certification)
 
     @property
@@ -148,7 +146,7 @@ class _HessianModel:
         a colored Hessian inherited from the solve this one re-solves."""
         if not self.updated or self.inherited:
             return False
-        return not (self.since_exact is not None and self.since_exact <= 1)
+        return not (self.colored and self.age is not None and self.age <= 1)
 
     def accept(self, old: _Point, new: _Point, lam: dict[str, np.ndarray]) -> None:
         """Take the QP's multipliers (full-length per kind) and move to the new iterate."""
@@ -156,8 +154,6 @@ class _HessianModel:
         self.updated = True
         if self.age is not None:
             self.age += 1
-        if self.since_exact is not None:
-            self.since_exact += 1
         grad_old = self.sqp._lagrangian_gradient(old, lam)
         self.bfgs.update(new.y - old.y, self.sqp._lagrangian_gradient(new, lam) - grad_old)
 
