@@ -259,7 +259,7 @@ class Columns:
         return out.reshape(shape[:-1] + (width,))[..., :-1]
 
     def rows(self, local: np.ndarray) -> np.ndarray:
-        """(S, R, W) -> the Jacobian of R rows per sample, sample-major: (S·R, n_params)."""
+        """(S, ..., W) -> the Jacobian of the rows of every sample, sample-major: (rows, n_params)."""
         return self.dense(local).reshape(-1, self.n_params)
 
     def total(self, local: np.ndarray) -> np.ndarray:

@@ -213,8 +213,7 @@ class TrajectoryFormulation(ABC):
         dq = s.dq[:, va]  # tangent (v) rows: with a free flyer, q has one more entry than v
         dlimits = np.concatenate([dq, -dq], axis=1)  # (S, 2nu, W)
         denv = constraints.envelope_jacobian(du, dv, motors.torque_max, motors.speed_max)
-        parts = [cols.rows(dlimits), cols.rows(denv.reshape(len(du), -1, du.shape[-1]))]
-        parts += [cols.rows(self._chain(dyn.dextra[name], s).reshape(len(du), -1, du.shape[-1])) for name in dyn.extra]
+        parts = [cols.rows(dlimits), cols.rows(denv)] + [cols.rows(self._chain(dyn.dextra[n], s)) for n in dyn.extra]
         return f, df, c, np.concatenate(parts), kinks
 
     def _kinks(self, u, v, du, dv, grid: Grid, h: float, delta: float, columns: Columns) -> Kinks:
