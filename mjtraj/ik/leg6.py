@@ -23,22 +23,27 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def rot_x(a):
+def _rotation(a, axis: int) -> np.ndarray:
+    """Rotations (..., 3, 3) by the angles a (...) about the coordinate axis 0, 1 or 2."""
     c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    R = np.zeros(np.shape(c) + (3, 3))
+    R[..., axis, axis] = 1.0
+    R[..., i, i], R[..., i, j] = c, -s
+    R[..., j, i], R[..., j, j] = s, c
+    return R
+
+
+def rot_x(a):
+    return _rotation(a, 0)
 
 
 def rot_y(a):
-    c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
+    return _rotation(a, 1)
 
 
 def rot_z(a):
-    c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+    return _rotation(a, 2)
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ import pinocchio as pin
 
 from mjtraj.errors import ModelError
 from mjtraj.ik.leg6 import Leg6
+from mjtraj.kinematics import cross
 
 NEWTON_ITERATIONS = 30
 NEWTON_TOLERANCE = 1e-12  # m and rad on the foot pose
@@ -51,11 +52,20 @@ def leg_chains(robot, epsilon: float) -> dict:
     return {s: LegChain.from_model(model, robot.legs[s], robot.feet[s].body, epsilon) for s in robot.legs}
 
 
-def rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rodrigues: rotations (S, 3, 3) by ``angle`` (S,) about the unit ``axis`` (3,)."""
-    K = np.cross(axis, -np.eye(3))  # [axis]×
+def rotation(axis: np.ndarray, angle: np.ndarray, hats: tuple | None = None) -> np.ndarray:
+    """Rodrigues: rotations (S, 3, 3) by ``angle`` (S,) about the unit ``axis`` (3,); ``hats``:
+    ([axis]×, [axis]×²) if already at hand (``LegChain.hats``)."""
+    K, K2 = hats if hats is not None else _hats(axis)
     s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    return np.eye(3) + s * K + (1 - c) * (K @ K)
+    return _EYE + s * K + (1 - c) * K2
+
+
+_EYE = np.eye(3)
+
+
+def _hats(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    K = np.cross(axis, -_EYE)  # [axis]×
+    return K, K @ K
 
 
 def log3(R: np.ndarray) -> np.ndarray:
@@ -127,7 +137,7 @@ class LegChain:
             p = p + R @ pk
             R = R @ Rk
             origins[:, k], axes[:, k] = p, R @ self.axes[k]
-            R = R @ rotation(self.axes[k], q[:, k])
+            R = R @ rotation(self.axes[k], q[:, k], self.hats[k])
         Rf, pf = self.foot
         return origins, axes, p + R @ pf, R @ Rf
 
@@ -135,6 +145,11 @@ class LegChain:
         """The foot's origin (S, 3) and orientation (S, 3, 3)."""
         _, _, p, R = self.frames(p_base, R_base, q)
         return p, R
+
+    @cached_property
+    def hats(self) -> tuple:
+        """Per hinge, [axis]× and its square (Rodrigues' matrices, made once)."""
+        return tuple(_hats(a) for a in self.axes)
 
     @cached_property
     def hip(self) -> np.ndarray:
@@ -195,7 +210,7 @@ class LegChain:
     def jacobian(origins, axes, p_foot) -> np.ndarray:
         """The foot's geometric Jacobian (S, 6, 6) in the world: rows (linear, angular)."""
         J = np.empty((origins.shape[0], 6, 6))
-        J[:, :3] = np.swapaxes(np.cross(axes, p_foot[:, None] - origins), 1, 2)
+        J[:, :3] = np.swapaxes(cross(axes, p_foot[:, None] - origins), 1, 2)
         J[:, 3:] = np.swapaxes(axes, 1, 2)
         return J
 
