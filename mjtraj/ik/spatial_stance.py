@@ -181,9 +181,27 @@ class SpatialFeet:
                 (G1, G2, G3)[len(indices) - 1][(slice(None), row, *indices)] = value
         return G, G1, G2, G3
 
+    @cached_property
+    def _solved(self) -> dict:
+        """θ of the last two calls of ``theta`` (z's bytes → θ, read-only): an evaluation asks for
+        the same samples' angles for the domain (23) and for the motion."""
+        return {}
+
     def theta(self, z: np.ndarray) -> np.ndarray:
         """Joint coordinates θ (S, 18) for task coordinates z (S, 6 or 12); NaN legs where out of reach."""
-        z = np.atleast_2d(z)
+        z = np.ascontiguousarray(np.atleast_2d(z), dtype=float)
+        key = (z.shape, z.tobytes())
+        solved = self._solved
+        if key in solved:
+            return solved[key]
+        theta = self._theta(z)
+        theta.flags.writeable = False
+        if len(solved) >= 2:
+            del solved[next(iter(solved))]
+        solved[key] = theta
+        return theta
+
+    def _theta(self, z: np.ndarray) -> np.ndarray:
         R = pelvis_rotation(z[:, 3], z[:, 4], z[:, 5])
         theta = np.zeros((z.shape[0], 18))
         theta[:, :6] = z[:, TASK_TO_BASE]
