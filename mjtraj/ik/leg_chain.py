@@ -133,11 +133,15 @@ class LegChain:
         R = np.broadcast_to(R_base, (S, 3, 3))
         p = np.broadcast_to(p_base, (S, 3))
         origins, axes = np.empty((S, 6, 3)), np.empty((S, 6, 3))
+        # every hinge's rotation at once (Rodrigues, ``rotation``'s arithmetic), hinge-major
+        angles = np.ascontiguousarray(q.T)[:, :, None, None]  # (6, S, 1, 1)
+        K, K2 = self.hats_stacked
+        turns = _EYE + np.sin(angles) * K + (1 - np.cos(angles)) * K2  # (6, S, 3, 3)
         for k, (Rk, pk) in enumerate(self.placements):
             p = p + R @ pk
             R = R @ Rk
             origins[:, k], axes[:, k] = p, R @ self.axes[k]
-            R = R @ rotation(self.axes[k], q[:, k], self.hats[k])
+            R = R @ turns[k]
         Rf, pf = self.foot
         return origins, axes, p + R @ pf, R @ Rf
 
@@ -150,6 +154,11 @@ class LegChain:
     def hats(self) -> tuple:
         """Per hinge, [axis]× and its square (Rodrigues' matrices, made once)."""
         return tuple(_hats(a) for a in self.axes)
+
+    @cached_property
+    def hats_stacked(self) -> tuple[np.ndarray, np.ndarray]:
+        """``hats`` as two (6, 1, 3, 3) arrays, broadcast over the samples."""
+        return tuple(np.array([h[i] for h in self.hats])[:, None] for i in range(2))
 
     @cached_property
     def hip(self) -> np.ndarray:
@@ -201,7 +210,8 @@ class LegChain:
                 step = np.linalg.solve(J + 1e-12 * np.eye(6), e[:, :, None])[:, :, 0]
             big = np.abs(step).max(axis=1, keepdims=True)
             q = q + step * np.minimum(1.0, 0.5 / np.maximum(big, 1e-300))  # at most 0.5 rad a step
-        origins, axes, p, _ = self.frames(p_base, R_base, q)
+        else:  # not converged: the frames at the last step's angles (else the last iteration's are)
+            origins, axes, p, _ = self.frames(p_base, R_base, q)
         sigma = np.linalg.svd(self.jacobian(origins, axes, p), compute_uv=False)[:, -1]
         ok = (error < 1e-10) & (np.sign(q[:, KNEE]) == np.sign(self.seed[KNEE])) & (sigma > SINGULAR_FLOOR)
         return np.where(ok[:, None], q, np.nan)
