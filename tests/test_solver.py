@@ -137,3 +137,25 @@ def test_a_verdict_is_confirmed_under_a_fresh_hessian_unless_one_step_old():
     quasi_newton._curvature = lambda pt: None
     warm = _HessianModel(quasi_newton, point(0.0))
     assert warm.to_confirm  # another solve's BFGS B: not afresh
+
+
+def test_an_accepted_trial_point_is_evaluated_once(arm_path):
+    """A line search whose first trial points have mostly been kept evaluates its first with
+    Jacobians: kept, it is not evaluated again. No point is evaluated with Jacobians twice, and
+    on the arm some accepted points are evaluated once only."""
+    fm = ReducedFormulation(arm_path, n_phases=6)
+    calls = []
+    evaluate = fm.evaluate
+
+    def recording(p, jacobian=True):
+        calls.append((np.asarray(p).tobytes(), jacobian))
+        return evaluate(p, jacobian)
+
+    fm.evaluate = recording
+    result = solve(fm, "sqp")
+    assert result.converged
+    with_jacobians = [key for key, jacobian in calls if jacobian]
+    assert len(with_jacobians) == len(set(with_jacobians))
+    accepted = {np.asarray(x).tobytes() for x in result.accepted}
+    once = [key for key in accepted if sum(k == key for k, _ in calls) == 1]
+    assert len(once) >= 3, (len(once), result.iterations)

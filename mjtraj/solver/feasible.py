@@ -182,7 +182,7 @@ class FeasibleSQP(SQPCore):
                     failure, boxed = "line_search_failed", True
                     break
                 may_correct = attempt < opts.max_corrections
-                found, blocked = self._line_search_feasible(pt, delta, slope, kappa, may_correct)
+                found, blocked = self._line_search_feasible(pt, delta, slope, kappa, may_correct, attempt > 0)
                 if found is not None or not blocked:
                     break
                 expected = norm  # blocked by curvature: retry with the margins just learnt
@@ -297,32 +297,49 @@ class FeasibleSQP(SQPCore):
             mu *= 100.0
         return None
 
-    def _line_search_feasible(self, pt: _Point, delta, slope, kappa, may_correct: bool):
+    def _line_search_feasible(self, pt: _Point, delta, slope, kappa, may_correct: bool, corrected: bool = False):
         """Backtrack until feasible and Armijo, learning the curvature of the rows that block.
 
         Returns ((alpha, point), False) on success; (None, True) when the full step broke a
         constraint and ``may_correct`` (retry the QP with the margins learnt); (None, False) when
         backtracking found nothing.
+
+        A trial point needs values only, the accepted one Jacobians too. Where the first point
+        evaluated is likely kept, it is evaluated with them, so that the accepted point is not
+        evaluated twice: likely is a kept rate above one half among the last first points of
+        steps of the same kind (a QP's first step, or one after a ``corrected`` QP), an average
+        that forgets (the walks keep ~80 % of them, a humanoid's single support ~20 %).
         """
         opts = self.options
         norm2 = float(np.max(np.abs(delta))) ** 2
         alpha = 1.0
+        evaluated = 0  # trial points evaluated (the domain let them through)
+
+        def first_kept(kept: bool) -> None:
+            if evaluated == 1:
+                self.kept_rate[corrected] = 0.75 * self.kept_rate[corrected] + 0.25 * kept
+
         for _ in range(opts.max_backtracks):
             trial = self._domain(pt.y + alpha * delta)
             values, base, jac, name = trial.d, pt.d, pt.D, "d"
             if np.max(values, initial=-1.0) <= self.tol_c:
-                self._evaluate(trial, jacobian=False)
+                self._evaluate(trial, jacobian=evaluated == 0 and self.kept_rate[corrected] > 0.5)
+                evaluated += 1
                 values, base, jac, name = trial.c, pt.c, pt.C, "c"
             bad = np.nonzero(values > self.tol_c)[0]
             if bad.size:
                 err = values[bad] - base[bad] - alpha * (jac[bad] @ delta)
                 kappa[name][bad] = np.maximum(kappa[name][bad], np.maximum(err, 0.0) / (alpha**2 * norm2))
                 self.forced.update((name, int(i)) for i in bad)
+                if name == "c":
+                    first_kept(False)
                 if alpha == 1.0 and may_correct:
                     return None, True
                 alpha *= 0.5
                 continue
-            if trial.f <= pt.f + opts.armijo * alpha * slope:
+            kept = trial.f <= pt.f + opts.armijo * alpha * slope
+            first_kept(kept)
+            if kept:
                 return (alpha, trial), False
             alpha *= 0.5
         return None, False
