@@ -52,20 +52,7 @@ def leg_chains(robot, epsilon: float) -> dict:
     return {s: LegChain.from_model(model, robot.legs[s], robot.feet[s].body, epsilon) for s in robot.legs}
 
 
-def rotation(axis: np.ndarray, angle: np.ndarray, hats: tuple | None = None) -> np.ndarray:
-    """Rodrigues: rotations (S, 3, 3) by ``angle`` (S,) about the unit ``axis`` (3,); ``hats``:
-    ([axis]×, [axis]×²) if already at hand (``LegChain.hats``)."""
-    K, K2 = hats if hats is not None else _hats(axis)
-    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    return _EYE + s * K + (1 - c) * K2
-
-
 _EYE = np.eye(3)
-
-
-def _hats(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    K = np.cross(axis, -_EYE)  # [axis]×
-    return K, K @ K
 
 
 def log3(R: np.ndarray) -> np.ndarray:
@@ -133,9 +120,9 @@ class LegChain:
         R = np.broadcast_to(R_base, (S, 3, 3))
         p = np.broadcast_to(p_base, (S, 3))
         origins, axes = np.empty((S, 6, 3)), np.empty((S, 6, 3))
-        # every hinge's rotation at once (Rodrigues, ``rotation``'s arithmetic), hinge-major
+        # every hinge's rotation at once (Rodrigues: I + sin θ [a]x + (1 - cos θ) [a]x²), hinge-major
         angles = np.ascontiguousarray(q.T)[:, :, None, None]  # (6, S, 1, 1)
-        K, K2 = self.hats_stacked
+        K, K2 = self.hats
         turns = _EYE + np.sin(angles) * K + (1 - np.cos(angles)) * K2  # (6, S, 3, 3)
         for k, (Rk, pk) in enumerate(self.placements):
             p = p + R @ pk
@@ -151,14 +138,10 @@ class LegChain:
         return p, R
 
     @cached_property
-    def hats(self) -> tuple:
-        """Per hinge, [axis]× and its square (Rodrigues' matrices, made once)."""
-        return tuple(_hats(a) for a in self.axes)
-
-    @cached_property
-    def hats_stacked(self) -> tuple[np.ndarray, np.ndarray]:
-        """``hats`` as two (6, 1, 3, 3) arrays, broadcast over the samples."""
-        return tuple(np.array([h[i] for h in self.hats])[:, None] for i in range(2))
+    def hats(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every hinge's [axis]x and its square, (6, 1, 3, 3) each (Rodrigues' matrices, made once)."""
+        K = np.array([np.cross(a, -_EYE) for a in self.axes])
+        return K[:, None], (K @ K)[:, None]
 
     @cached_property
     def hip(self) -> np.ndarray:
