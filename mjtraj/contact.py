@@ -195,7 +195,7 @@ class ContactModel:
 
 class SampleCache:
     """QP (14)'s per-sample solutions of the last two ``solve`` calls, by state (q, q̇, q̈, caps):
-    a line search evaluates a trial point without Jacobians, and the Jacobians at the point it
+    where a line search evaluated a trial point without Jacobians, the Jacobians at the point it
     accepts then reuse the QPs solved there. ``next_call`` forgets the older call's."""
 
     def __init__(self):

@@ -33,6 +33,12 @@ class FeasibleSQP(SQPCore):
 
     mode = "feasible"
 
+    def __post_init__(self):
+        super().__post_init__()
+        # how often a line search kept the first trial point it evaluated, by whether its QP was a
+        # correction (``_line_search_feasible``): a forgetting average
+        self.kept_rate = {False: 0.5, True: 0.5}
+
     def _run(self, pt: _Point):
         return self._feasible(pt)
 

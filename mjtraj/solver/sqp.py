@@ -215,9 +215,6 @@ class SQPCore:
         self.tol_c = self.options.inequality_tolerance
         self.last_delta: np.ndarray | None = None  # the last accepted step (sets the working set's reach)
         self.forced: set[tuple[str, int]] = set()
-        # how often a line search kept the first trial point it evaluated, by whether its QP was a
-        # correction (``FeasibleSQP._line_search_feasible``): a forgetting average
-        self.kept_rate = {False: 0.5, True: 0.5}
         self.hessian_model: _HessianModel | None = None  # step 3's (or the infeasible mode's): the result's B
 
     # --- evaluation in scaled variables -----------------------------------------------------
