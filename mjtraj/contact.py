@@ -279,13 +279,16 @@ class ContactDynamics:
             solved = self._solve_samples(todo, S, J_r, J_a, v_a, tau_r, tau_a, G, h, w)
             for i, sol in zip(todo, solved, strict=True):
                 found[i] = sol
-        solutions = []
         for i in range(S):
             self.cache.put(keys[i], found[i])
-            lp, qp, active = found[i]
-            if derivatives and active.any():
-                active = _independent(J_r[i].T, G[i], qp.z, active)
-            solutions.append((lp, qp, active, G[i]))
+        actives = [active for _, _, active in found]
+        on = [i for i in range(S) if derivatives and actives[i].any()]
+        if on:
+            z = np.array([found[i][1].z for i in on])
+            kept = _independent(J_r[on].transpose(0, 2, 1), G[on], z, np.array([actives[i] for i in on]))
+            for i, active in zip(on, kept, strict=True):
+                actives[i] = active
+        solutions = [(lp, qp, actives[i], G[i]) for i, (lp, qp, _) in enumerate(found)]
         self.cache.next_call()
         f_all = np.array([sol[1].x for sol in solutions])
         u_all = tau_a - (J_a.transpose(0, 2, 1) @ f_all[:, :, None])[:, :, 0]
@@ -317,15 +320,17 @@ class ContactDynamics:
         A_lp[:, :, :n] = E
         h_lp, b_lp = h / w, e / weight
         lps = _on_active_sets(P_lp, q_lp, A_lp, b_lp, G_lp, h_lp, [p[0] for p in previous])
-        lp_rows = []
-        for k, lp in enumerate(lps):
-            if lp is None or lp.x[-1] <= lb[-1]:  # not the optimum, or the bound t ≥ -1 active
-                lps[k] = self._margin_lp(G_lp[k], h_lp[k], A_lp[k], b_lp[k])
-                # its vertex is degenerate (a point with no tangential load ties its four pyramid
-                # facets, three of them independent): kept as a basis, its KKT system is regular
-                lp_rows.append(_basis(A_lp[k], G_lp[k], h_lp[k], lps[k].x, lps[k].z))
-            else:
-                lp_rows.append(previous[k][0])
+        lp_rows = [p[0] for p in previous]
+        # not the optimum, or the bound t ≥ -1 active: piqp
+        redo = [k for k, lp in enumerate(lps) if lp is None or lp.x[-1] <= lb[-1]]
+        for k in redo:
+            lps[k] = self._margin_lp(G_lp[k], h_lp[k], A_lp[k], b_lp[k])
+        if redo:
+            # its vertex is degenerate (a point with no tangential load ties its four pyramid
+            # facets, three of them independent): kept as a basis, its KKT system is regular
+            x, z = np.array([lps[k].x for k in redo]), np.array([lps[k].z for k in redo])
+            for k, rows in zip(redo, _basis(A_lp[redo], G_lp[redo], h_lp[redo], x, z), strict=True):
+                lp_rows[k] = rows
         t = np.array([lp.x[-1] for lp in lps])
         # (14) is tried wherever the LP cannot tell it infeasible: its quadratic term moves t* by
         # up to LP_SHIFT, and the optimizer holds t* ≤ 0 only to its tolerance
@@ -505,16 +510,18 @@ def _active_rows(z: np.ndarray) -> np.ndarray:
     return np.flatnonzero(z > 1e-9 * max(1.0, float(np.max(z, initial=0.0))))
 
 
-def _basis(E: np.ndarray, G: np.ndarray, h: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """The active rows of a solution x of min ½xᵀPx + qᵀx s.t. E x = b, G x ≤ h reduced to a
-    basis (``_independent``): the rows with a multiplier (``_active_rows``) and those x holds with
-    equality to an interior point's accuracy (1e-7). On a degenerate vertex more rows are active
-    than the unknowns less the equalities (a point of the margin LP with no tangential load ties
-    its four pyramid facets, three of them independent, some with z = 0): their KKT system is
-    singular; on the basis it is regular and has the same solution."""
-    active = np.abs(G @ x - h) <= 1e-7 * np.maximum(1.0, np.abs(h))
-    active[_active_rows(z)] = True
-    return np.flatnonzero(_independent(E, G, z, active))
+def _basis(E: np.ndarray, G: np.ndarray, h: np.ndarray, x: np.ndarray, z: np.ndarray) -> list[np.ndarray]:
+    """Per problem of a batch (leading axis), the active rows of a solution x of
+    min ½xᵀPx + qᵀx s.t. E x = b, G x ≤ h reduced to a basis (``_independent``): the rows with a
+    multiplier (``_active_rows``) and those x holds with equality to an interior point's accuracy
+    (1e-7). On a degenerate vertex more rows are active than the unknowns less the equalities (a
+    point of the margin LP with no tangential load ties its four pyramid facets, three of them
+    independent, some with z = 0): their KKT system is singular; on the basis it is regular and
+    has the same solution."""
+    active = np.abs((G @ x[:, :, None])[:, :, 0] - h) <= 1e-7 * np.maximum(1.0, np.abs(h))
+    for b in range(active.shape[0]):
+        active[b, _active_rows(z[b])] = True
+    return [np.flatnonzero(keep) for keep in _independent(E, G, z, active)]
 
 
 def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> list[QPSolution | None]:
@@ -568,27 +575,48 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
 
 
 def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """A largest set of the active rows independent of each other and of the balance rows E, taken
-    by decreasing multiplier: the rows to differentiate through, or a basis (``_basis``). Where
-    (14) is barely feasible (t* = 0, a vertex: e.g. a foot at its load cap with both points at
-    f_min and a cone edge), more rows are active than f has unknowns; with all of them the KKT
-    matrix is singular and its solve returned derivatives of 1e17. Without the dependent ones it
-    gives a one-sided derivative."""
-    rows = np.flatnonzero(active)
-    stack = np.vstack([E, G[rows]])
-    if stack.shape[0] <= stack.shape[1]:
-        # the usual case in one SVD: if E and every active row are independent, each subset the
-        # loop below would try is too (its singular values are no smaller, its scale no larger)
-        scale = np.linalg.norm(stack, axis=1).max()
-        if np.linalg.matrix_rank(stack, tol=1e-9 * scale) == stack.shape[0]:
-            return active.copy()
-    rows = rows[np.argsort(-z[rows])]
-    basis = E
-    rank = np.linalg.matrix_rank(basis)
+    """Per problem of a batch (leading axis), a largest set of the active rows independent of each
+    other and of the balance rows E, taken by decreasing multiplier: the rows to differentiate
+    through, or a basis (``_basis``). Where (14) is barely feasible (t* = 0, a vertex: e.g. a foot
+    at its load cap with both points at f_min and a cone edge), more rows are active than f has
+    unknowns; with all of them the KKT matrix is singular and its solve returned derivatives of
+    1e17. Without the dependent ones it gives a one-sided derivative.
+
+    Greedy Gram-Schmidt (projected out twice) for the whole batch at once, one row position at a
+    time: a row is kept where its distance to the span of E and the rows kept before it exceeds
+    1e-9 times the largest of their lengths and its own."""
+    B, ne, n = E.shape
+    order = np.zeros(active.shape, dtype=int)  # each problem's active rows by decreasing z, first
+    counts = active.sum(axis=1)
+    for b in range(B):
+        rows = np.flatnonzero(active[b])
+        order[b, : rows.size] = rows[np.argsort(-z[b, rows])]
+    Q = np.zeros((B, n, n))  # orthonormal columns of the span so far, zero columns beyond it
+    k = np.zeros(B, dtype=int)
+    batch = np.arange(B)
     keep = np.zeros_like(active)
-    for i in rows:
-        trial = np.vstack([basis, G[i]])
-        scale = np.linalg.norm(trial, axis=1).max()
-        if np.linalg.matrix_rank(trial, tol=1e-9 * scale) > rank:
-            basis, rank, keep[i] = trial, rank + 1, True
+    norms_E = np.linalg.norm(E, axis=2)
+    scale = norms_E.max(axis=1, initial=0.0)
+    tol_E = scale * max(ne, n) * np.finfo(float).eps  # E's rank as numpy's matrix_rank counts it
+
+    def residual(g):
+        r = g - np.einsum("bnk,bk->bn", Q, np.einsum("bnk,bn->bk", Q, g))
+        r -= np.einsum("bnk,bk->bn", Q, np.einsum("bnk,bn->bk", Q, r))
+        return r, np.linalg.norm(r, axis=1)
+
+    def extend(r, length, on):
+        Q[batch[on], :, k[on]] = r[on] / length[on, None]
+        k[on] += 1
+
+    for j in range(ne):
+        r, length = residual(E[:, j])
+        extend(r, length, (length > tol_E) & (k < n))
+    for j in range(counts.max(initial=0)):
+        g = G[batch, order[:, j]]
+        size = np.linalg.norm(g, axis=1)
+        r, length = residual(g)
+        on = (j < counts) & (k < n) & (length > 1e-9 * np.maximum(scale, size))
+        extend(r, length, on)
+        keep[batch[on], order[on, j]] = True
+        scale = np.where(on, np.maximum(scale, size), scale)
     return keep

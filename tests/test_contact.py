@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from mjtraj.contact import GRAVITY, ContactDynamics
+from mjtraj.contact import GRAVITY, ContactDynamics, _independent
 from mjtraj.ik.planar_leg import PlanarLeg
 from mjtraj.model import load_robot
 
@@ -181,6 +181,33 @@ def test_a_vertex_of_the_feasible_set_gives_finite_derivatives(biped):
     sol = contact.solve(q[None], v[None], a[None], caps=caps)
     assert -1e-4 < sol.margin[0] < 0
     assert np.all(np.isfinite(sol.du)) and np.abs(sol.du).max() < 1e4
+
+
+def test_the_rows_kept_are_a_largest_independent_set_taken_by_decreasing_multiplier(rng):
+    """_independent on a batch: rows in general position kept whole; a row that repeats a
+    larger multiplier's row, or a combination of such rows and the balance rows, dropped; a
+    vertex with more active rows than unknowns keeps as many as the unknowns allow."""
+    n, ne = 6, 2
+    E = rng.normal(size=(3, ne, n))
+    G = rng.normal(size=(3, 9, n))
+    z = rng.uniform(1.0, 2.0, size=(3, 9))
+    active = np.zeros((3, 9), dtype=bool)
+    active[0, [0, 2, 5]] = True  # independent
+    active[1, [1, 3, 4, 6]] = True
+    G[1, 4] = 2.0 * G[1, 1] - 3.0 * E[1, 0]  # dependent on a larger multiplier's row and E
+    z[1, 1], z[1, 4] = 5.0, 0.5
+    G[1, 6] = -G[1, 3]  # the same facet reversed; its multiplier larger: 3 is the one dropped
+    z[1, 6], z[1, 3] = 4.0, 1.5
+    active[2] = True  # nine rows and two balance rows for six unknowns
+    keep = _independent(E, G, z, active)
+    assert keep[0].tolist() == active[0].tolist()
+    assert np.flatnonzero(keep[1]).tolist() == [1, 6]
+    assert keep[2].sum() == n - ne and not (keep & ~active).any()
+    first = np.argsort(-z[2])[: n - ne]  # in general position the largest multipliers' rows
+    assert np.flatnonzero(keep[2]).tolist() == sorted(first.tolist())
+    for b in range(3):
+        stack = np.vstack([E[b], G[b, keep[b]]])
+        assert np.linalg.matrix_rank(stack) == stack.shape[0]
 
 
 def test_derivatives_where_the_envelope_binds_match_central_differences(biped, rng):
