@@ -1,10 +1,14 @@
 """Both formulations: parameter counts, every gradient and Jacobian against finite differences."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from mjtraj.errors import OutOfDomainError
 from mjtraj.formulation import FullFormulation, ReducedFormulation
+from mjtraj.optimize import build_formulation
+from mjtraj.task import load_task
 
 
 def _perturbed_guess(formulation, rng, size=0.02):
@@ -110,3 +114,44 @@ def test_verification_outside_the_domain_reports_undefined_not_a_crash(arm_path)
     v = fm.verify(p)
     assert np.isnan(v.energy) and np.isnan(v.path_violation)
     assert v.constraint_violation_by_kind["ik_existence"] > 0.015
+
+
+TASKS = Path(__file__).resolve().parents[1] / "tasks"
+
+
+@pytest.mark.parametrize("task", ["arm2_vertical_line", "planar_single_support", "humanoid_double_support"])
+def test_the_sample_hessian_matches_differences_of_the_lagrangian_gradient(task, rng):
+    """sample_hessian (each sample's ∇²ℓ from its own (z, ż, z̈), 3 n_z + 1 evaluations) against
+    forward differences of ∇L = ∇f + λ_cᵀ∇c + λ_dᵀ∇d + the kink terms, one per parameter, with
+    multipliers on the rows nearest to active and on some kink terms: the knots' block agrees; the
+    t_f column is left to the solver."""
+    fm = build_formulation(load_task(TASKS / f"{task}.toml"), n_phases=3)
+    scale = fm.scale()
+    p = fm.initial_guess() + 1e-3 * scale * rng.uniform(-1, 1, scale.size) * (np.arange(scale.size) < scale.size - 1)
+    e, (d, _) = fm.evaluate(p), fm.domain(p)
+    lam = {"c": np.zeros(e.c.size), "d": np.zeros(d.size), "h": np.zeros(0)}
+    for key, values in (("c", e.c), ("d", d)):
+        if values.size:
+            lam[key][np.argsort(-values)[:10]] = rng.uniform(0.1, 1.0, min(10, values.size))
+    lam["kink_rows"] = rng.choice(e.kinks.values.size, 5, replace=False)
+    lam["kink"] = rng.uniform(0.0, 1.0, 5)
+
+    def gradient(x):
+        ev, (_, D) = fm.evaluate(x), fm.domain(x)
+        rows, k = lam["kink_rows"], ev.kinks
+        return ev.df + ev.dc.T @ lam["c"] + D.T @ lam["d"] + k.jacobian[rows].T @ (lam["kink"] - k.slopes[rows])
+
+    g0, n = gradient(p), p.size
+    reference = np.zeros((n, n))
+    for i in range(n):
+        x = p.copy()
+        x[i] += 1e-6 * scale[i]
+        reference[:, i] = (gradient(x) - g0) / (x[i] - p[i])
+    reference = 0.5 * (reference + reference.T) * np.outer(scale, scale)
+    H, rest = fm.sample_hessian(p, lam)
+    assert rest.tolist() == [n - 1]
+    knots = np.arange(n - 1)
+    H = H * np.outer(scale, scale)
+    error = np.abs(H[np.ix_(knots, knots)] - reference[np.ix_(knots, knots)]).max()
+    assert error <= 1e-5 * np.abs(reference).max()
+    assert not H[rest].any()

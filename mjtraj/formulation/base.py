@@ -354,9 +354,14 @@ def _knot_scale(layout: KnotLayout, t_f: float, typical=None) -> np.ndarray:
 
     The span is the distance between the rest states, at least ``typical`` (a magnitude per
     coordinate for those that do not move between them; 1 where none is given)."""
+    scale = slot_scale(layout, t_f, typical)[None] * np.ones(layout.fixed.shape)
+    return np.append(scale[layout.free], t_f)
+
+
+def slot_scale(layout: KnotLayout, t_f: float, typical=None) -> np.ndarray:
+    """``_knot_scale`` of one knot's slots (order r, coordinate): (3, n_coord)."""
     span = np.abs(layout.fixed[-1, 0] - layout.fixed[0, 0])
     floor = np.ones_like(span) if typical is None else np.asarray(typical, dtype=float)
     span = np.maximum(span, floor) if typical is not None else np.where(span > 1e-9, span, 1.0)
     per_order = (layout.n_phases / t_f) ** np.arange(3)
-    scale = span[None, None, :] * per_order[None, :, None] * np.ones(layout.fixed.shape)
-    return np.append(scale[layout.free], t_f)
+    return per_order[:, None] * span[None, :]

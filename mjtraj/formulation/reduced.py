@@ -13,8 +13,8 @@ from functools import cached_property
 import numpy as np
 
 from mjtraj.errors import OutOfDomainError
-from mjtraj.formulation.base import JointSamples, TrajectoryFormulation
-from mjtraj.spline import Grid, KnotLayout, bump_knots
+from mjtraj.formulation.base import JointSamples, TrajectoryFormulation, slot_scale
+from mjtraj.spline import Columns, Grid, KnotLayout, bump_knots
 
 # (23) counts as holding up to this (the solver's inequality tolerance); the inverse model itself
 # exists up to ε = 1e-3 m beyond
@@ -81,6 +81,77 @@ class ReducedFormulation(TrajectoryFormulation):
         dv = _times(m.dqd_dz, dz) + _times(m.dq_dz, dzd)
         da = _times(m.dqdd_dz, dz) + _times(m.dqdd_dzd, dzd) + _times(m.dq_dz, dzdd)
         return JointSamples(m.q, m.qd, m.qdd, dq, dv, da, columns)
+
+    # --- ∇²L from the samples' own states --------------------------------------------------
+    @property
+    def sample_hessian_evaluations(self) -> int:
+        """What ``sample_hessian`` costs, with the solver's difference along t_f: one gradient
+        at the samples' states, one per slot (order, coordinate) of a sample, one along t_f."""
+        return 3 * self.layout.n_coord + 2
+
+    def sample_hessian(self, p: np.ndarray, lam: dict, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+        """∇²L over the knot parameters, and the parameters whose columns it leaves to the solver
+        (t_f). L = f + λ_cᵀc + λ_dᵀd + the QP's kink terms (the solver's ``_lagrangian_gradient``)
+        is a sum over samples of terms ℓ_s(Z_s, t_f) of the sample's own state Z_s = (z, ż, z̈),
+        and Z_s is linear in the knots: ∇²_KK L = Σ_s J_sᵀ ∇²ℓ_s J_s. Each ∇²ℓ_s (3 n_z square) comes
+        from differences of the samples' gradients, all samples moved at once along one slot of
+        Z: 3 n_z + 1 evaluations for any N, against 9 n_z + 1 for the knots' colors; a sample whose
+        moved z would leave (23) is moved the other way, or not at all (its column then zero)."""
+        Z, dZ, columns = self._z_samples(p, self.grid, True)
+        t_f, (_, S, nz) = float(p[-1]), Z.shape
+        base = self._sample_gradients(Z, t_f, lam)
+        scale = slot_scale(self.layout, self.t_f0, self.typical)
+        local = np.zeros((S, 3 * nz, 3 * nz))
+        for r in range(3):
+            for c in range(nz):
+                moved = np.full(S, step * scale[r, c])
+                if r == 0:  # (23) depends on z alone
+                    for sign in (-1.0, 0.0):
+                        trial = Z[0].copy()
+                        trial[:, c] += moved
+                        outside = np.max(self.phase.domain(trial)[0], axis=1) > DOMAIN_TOLERANCE
+                        moved[outside] *= sign
+                trial = Z.copy()
+                trial[r, :, c] += moved
+                gradient = self._sample_gradients(trial, t_f, lam)
+                on = moved != 0.0
+                local[on, :, r * nz + c] = (gradient[on] - base[on]) / moved[on, None]
+        local = 0.5 * (local + local.transpose(0, 2, 1))
+        J = dZ[..., :-1].transpose(1, 0, 2, 3).reshape(S, 3 * nz, -1)  # the knots' columns of each sample
+        blocks = J.transpose(0, 2, 1) @ local @ J
+        n = self.n_params
+        index = columns.index[:, :-1]  # padded with n: a column that is dropped
+        H = np.zeros((n + 1, n + 1))
+        np.add.at(H, (index[:, :, None], index[:, None, :]), blocks)
+        return H[:n, :n], np.array([n - 1])
+
+    def _sample_gradients(self, Z: np.ndarray, t_f: float, lam: dict) -> np.ndarray:
+        """∇ℓ_s with respect to each sample's own (z, ż, z̈) (slot r·n_z + coordinate): (S, 3 n_z).
+        The criterion and rows as ``evaluate`` makes them, with each sample's columns its own."""
+        self.counters.evaluations += 1
+        self.counters.gradient_evaluations += 1
+        z, zd, zdd = Z
+        S, nz = z.shape
+        W = 3 * nz
+        m = self.phase.task_motion(z, zd, zdd, jacobian=True)
+        nv = m.dq_dz.shape[1]
+        dq, dv, da = (np.zeros((S, nv, W + 1)) for _ in range(3))
+        dq[:, :, :nz] = m.dq_dz
+        dv[:, :, :nz], dv[:, :, nz : 2 * nz] = m.dqd_dz, m.dq_dz
+        da[:, :, :nz], da[:, :, nz : 2 * nz], da[:, :, 2 * nz : W] = m.dqdd_dz, m.dqdd_dzd, m.dq_dz
+        index = np.concatenate([np.arange(S * W).reshape(S, W), np.full((S, 1), S * W)], axis=1)
+        samples = JointSamples(m.q, m.qd, m.qdd, dq, dv, da, Columns(index, S * W + 1))
+        duration = np.array([t_f])  # what the criterion reads of p
+        _, df, _, dc, kinks = self._criterion_and_inequalities(duration, samples, self.grid, self.smoothing, True)
+        rows = np.flatnonzero(lam["c"])
+        gradient = df + dc[rows].T @ lam["c"][rows]
+        kink_rows = lam.get("kink_rows")
+        if kink_rows is not None and kink_rows.size:
+            gradient += kinks.jacobian[kink_rows].T @ (lam["kink"] - kinks.slopes[kink_rows])
+        out = gradient[:-1].reshape(S, W)
+        values, grad = self.phase.domain(z)
+        out[:, :nz] += np.einsum("sr,src->sc", lam["d"].reshape(values.shape), grad)
+        return out
 
 
 def _times(A: np.ndarray, B: np.ndarray) -> np.ndarray:

@@ -7,10 +7,11 @@
 
 Shared here (``SQPCore``): scaled variables x / scale, evaluation with and without Jacobians,
 the working set, the box, the record of iterations, and B, the Lagrangian's Hessian model: for
-problems with knot structure the colored finite-difference Hessian (3·(parameters per knot) + 1
-gradient evaluations for any N), recomputed after as many iterations as it costs evaluations
-(or every ``hessian_refresh``) and wherever the convergence test wants B afresh, damped-BFGS-
-updated in between; otherwise damped BFGS from the problem's Gauss-Newton curvature.
+problems with knot structure a finite-difference Hessian, from each sample's own state where the
+problem offers it (``sample_hessian``: 3·(coordinates) + 2 gradient evaluations for any N), from
+colored knot parameters otherwise (3·(parameters per knot) + 1), recomputed after as many
+iterations as it costs evaluations (or every ``hessian_refresh``) and wherever the convergence
+test wants B afresh, damped-BFGS-updated in between; otherwise damped BFGS from the problem's Gauss-Newton curvature.
 After a failed QP or line search, B restarts from that curvature (``max_restarts``). The working
 set holds the rows near active, the rows a step like the last would activate, and the rows that
 blocked a trial of the current iteration. Line-search trials are evaluated without Jacobians; an
@@ -50,7 +51,8 @@ class SQPOptions:
     qp_backend: str = "piqp"
     hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored if the problem has colors, else bfgs)
     # with a colored Hessian: recomputed every this many iterations, BFGS between; None: after as many
-    # iterations as it costs evaluations (its colors: 10 on the arm, 55 on the humanoid's double support)
+    # iterations as it costs evaluations (from the samples' states: 5 on the arm, 20 on the humanoid's
+    # double support; colored over the knots: 10 and 55)
     hessian_refresh: int | None = None
     kinks: bool = True  # step 3 models the criterion's max(·, 0) terms exactly where the problem exposes them
     mode: str = "auto"  # "feasible", "infeasible" or "auto" (feasible unless there are equalities)
@@ -93,8 +95,10 @@ class _HessianModel:
         self.lam = {"d": np.zeros(pt.d.size), "c": np.zeros(pt.c.size), "h": np.zeros(pt.h.size)}
         self.age = None  # iterations since the last exact Hessian
         self.period = sqp.options.hessian_refresh  # iterations between exact Hessians
-        if self.colored and self.period is None:
-            self.period = len(np.unique(sqp.problem.hessian_colors()[0]))  # its cost in evaluations
+        if self.colored and self.period is None:  # its cost in evaluations
+            problem = sqp.problem
+            cost = getattr(problem, "sample_hessian_evaluations", None)
+            self.period = cost if cost is not None else len(np.unique(problem.hessian_colors()[0]))
         warm = sqp.warm_hessian
         if warm is not None and warm.shape == (pt.y.size, pt.y.size):
             # a re-solve (more samples, same parameters): the last solve's B, as if BFGS-updated, so
@@ -268,11 +272,15 @@ class SQPCore:
         return grad
 
     def _colored_hessian(self, pt: _Point, lam: dict[str, np.ndarray], step: float = 1e-6) -> np.ndarray:
-        """∇²L by forward differences of ∇L, one evaluation per column group (colors).
+        """∇²L by forward differences of ∇L (``hessian = "colored"``): from the samples' own states
+        where the problem offers it (``_sample_hessian``), else one evaluation per column group
+        (colors).
 
         Perturbed points are checked against the domain (23) first and mirrored if they leave it,
         so no robot function is evaluated outside it.
         """
+        if hasattr(self.problem, "sample_hessian"):
+            return self._sample_hessian(pt, lam, step)
         colors, near = self.problem.hessian_colors()
         base = self._lagrangian_gradient(pt, lam)
         n = pt.y.size
@@ -304,6 +312,29 @@ class SQPCore:
             known[rows, cols] = True
         fill = ~known & known.T
         H[fill] = H.T[fill]
+        return _convexify(H)
+
+    def _sample_hessian(self, pt: _Point, lam: dict[str, np.ndarray], step: float) -> np.ndarray:
+        """∇²L from the problem's per-sample second derivatives (``sample_hessian``), and the
+        columns it leaves to the solver (t_f, which moves every sample) by forward differences of
+        ∇L, each a group of its own as in ``_colored_hessian``."""
+        H, rest = self.problem.sample_hessian(self._x(pt.y), lam)
+        H = H * np.outer(self.scale, self.scale)
+        base = self._lagrangian_gradient(pt, lam)
+        for i in rest:
+            for sign in (1.0, -1.0):
+                y = pt.y.copy()
+                y[i] = np.clip(y[i] + sign * step, self.lower[i], self.upper[i])
+                if y[i] == pt.y[i]:
+                    continue  # held by the bounds on this side
+                trial = self._domain(y)
+                if np.max(trial.d, initial=-1.0) <= self.tol_c:
+                    break
+            else:
+                continue  # both sides leave the domain or the bounds: a zero column (ridge later)
+            self._evaluate(trial)
+            column = (self._lagrangian_gradient(trial, lam) - base) / (y[i] - pt.y[i])
+            H[:, i] = H[i, :] = column
         return _convexify(H)
 
     @staticmethod
