@@ -288,20 +288,11 @@ class SQPCore:
         known = np.zeros((n, n), dtype=bool)
         for color in np.unique(colors):
             members = np.nonzero(colors == color)[0]
-            for sign in (1.0, -1.0):
-                e = np.zeros(n)
-                e[members] = sign * step
-                y = np.clip(pt.y + e, self.lower, self.upper)
-                if not np.any(y[members] != pt.y[members]):
-                    continue  # held by the bounds on this side
-                trial = self._domain(y)
-                if np.max(trial.d, initial=-1.0) <= self.tol_c:
-                    break
-            else:
-                continue  # both sides leave the domain or the bounds: a zero block (ridge later)
-            self._evaluate(trial)
+            trial = self._difference_point(pt, members, step)
+            if trial is None:
+                continue  # a zero block (ridge later)
             diff = self._lagrangian_gradient(trial, lam) - base
-            moved = y - pt.y
+            moved = trial.y - pt.y
             hits = near[:, members]  # (n, |members|): which member a row's entry belongs to
             single = hits.sum(axis=1) == 1
             rows = np.nonzero(single)[0]
@@ -322,20 +313,24 @@ class SQPCore:
         H = H * np.outer(self.scale, self.scale)
         base = self._lagrangian_gradient(pt, lam)
         for i in rest:
-            for sign in (1.0, -1.0):
-                y = pt.y.copy()
-                y[i] = np.clip(y[i] + sign * step, self.lower[i], self.upper[i])
-                if y[i] == pt.y[i]:
-                    continue  # held by the bounds on this side
-                trial = self._domain(y)
-                if np.max(trial.d, initial=-1.0) <= self.tol_c:
-                    break
-            else:
-                continue  # both sides leave the domain or the bounds: a zero column (ridge later)
-            self._evaluate(trial)
-            column = (self._lagrangian_gradient(trial, lam) - base) / (y[i] - pt.y[i])
-            H[:, i] = H[i, :] = column
+            trial = self._difference_point(pt, np.array([i]), step)
+            if trial is not None:  # else a zero column (ridge later)
+                column = (self._lagrangian_gradient(trial, lam) - base) / (trial.y[i] - pt.y[i])
+                H[:, i] = H[i, :] = column
         return _convexify(H)
+
+    def _difference_point(self, pt: _Point, members: np.ndarray, step: float) -> _Point | None:
+        """pt with its ``members`` moved by +step, evaluated with Jacobians; by -step where that
+        leaves the domain (23) or the bounds hold them; None where both sides do."""
+        for sign in (1.0, -1.0):
+            y = pt.y.copy()
+            y[members] = np.clip(y[members] + sign * step, self.lower[members], self.upper[members])
+            if not np.any(y[members] != pt.y[members]):
+                continue  # held by the bounds on this side
+            trial = self._domain(y)
+            if np.max(trial.d, initial=-1.0) <= self.tol_c:
+                return self._evaluate(trial)
+        return None
 
     @staticmethod
     def _violation(pt: _Point) -> float:
