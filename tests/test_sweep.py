@@ -98,8 +98,10 @@ def test_a_sweep_runs_every_point_and_a_failing_point_is_a_row_with_its_reason(t
 @pytest.mark.parametrize("executor", [(), ("--ray", "local")], ids=["local", "ray"])
 def test_a_sweep_killed_half_way_finishes_only_the_missing_points_when_run_again(tmp_path, executor):
     """SIGKILL of the sweep after the first of three points, on local processes or a local Ray
-    instance: the re-run keeps that point's run directory as it was and runs the two others (the
-    killed worker's partial directory is cleaned up)."""
+    instance: the re-run keeps the finished points' run directories as they were and runs the
+    others (the killed worker's partial directory is cleaned up). A local worker dies with the
+    sweep; a Ray worker may still finish the point it holds (a double support of 3 phases takes
+    about a second), so on Ray one or two points are done when it is gone."""
     task = write_task(tmp_path, name="ds", phases=3)
     out = tmp_path / "sweep"
     args = ("sweep", task, "--vary", "contacts.f_min=10,15,20", "-o", out, "-j", "1", *executor)
@@ -107,13 +109,16 @@ def test_a_sweep_killed_half_way_finishes_only_the_missing_points_when_run_again
     proc.kill()  # the sweep's parent: local workers die with it (PR_SET_PDEATHSIG), Ray's are left to Ray
     proc.wait(timeout=30)
     time.sleep(1.0)  # the worker notices its parent is gone
+    deadline = time.time() + 120
+    while _ray_workers("_ray_one") and time.time() < deadline:
+        time.sleep(0.2)  # a Ray worker finishing or dropping the point it held
     done = [p for p in (out / "points").iterdir() if (p / "report.json").is_file()]
-    assert len(done) == 1, list((out / "points").iterdir())
-    stamp = (done[0] / "report.json").stat().st_mtime_ns
+    assert len(done) == 1 or (executor and len(done) == 2), list((out / "points").iterdir())
+    stamps = {p: (p / "report.json").stat().st_mtime_ns for p in done}
     again = _mjtraj(*args)
     assert again.returncode == 0, again.stderr
-    assert "2 to run" in again.stderr
-    assert (done[0] / "report.json").stat().st_mtime_ns == stamp
+    assert f"{3 - len(done)} to run" in again.stderr
+    assert {p: (p / "report.json").stat().st_mtime_ns for p in done} == stamps
     assert all(r["status"] == "converged" and r["validation"] == "passed" for r in _rows(out))
     assert sorted(p.name for p in (out / "points").iterdir()) == sorted(
         f"ds-contacts.f_min_{v}" for v in ("10", "15", "20")
