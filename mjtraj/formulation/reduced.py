@@ -109,7 +109,7 @@ class ReducedFormulation(TrajectoryFormulation):
                     for sign in (-1.0, 0.0):
                         trial = Z[0].copy()
                         trial[:, c] += moved
-                        outside = np.max(self.phase.domain(trial)[0], axis=1) > DOMAIN_TOLERANCE
+                        outside = np.max(self.phase.domain(trial)[0], axis=1, initial=-np.inf) > DOMAIN_TOLERANCE
                         moved[outside] *= sign
                 trial = Z.copy()
                 trial[r, :, c] += moved
