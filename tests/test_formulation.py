@@ -1,5 +1,6 @@
 """Both formulations: parameter counts, every gradient and Jacobian against finite differences."""
 
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 from mjtraj.errors import OutOfDomainError
 from mjtraj.formulation import FullFormulation, ReducedFormulation
 from mjtraj.optimize import build_formulation
+from mjtraj.solver.sqp import lagrangian_gradient
 from mjtraj.task import load_task
 
 
@@ -148,7 +150,7 @@ def test_the_sample_hessian_matches_differences_of_the_lagrangian_gradient(task,
         x[i] += 1e-6 * scale[i]
         reference[:, i] = (gradient(x) - g0) / (x[i] - p[i])
     reference = 0.5 * (reference + reference.T) * np.outer(scale, scale)
-    H, rest = fm.sample_hessian(p, lam)
+    H, rest = fm.sample_hessian(p, partial(lagrangian_gradient, lam))
     assert rest.tolist() == [n - 1]
     knots = np.arange(n - 1)
     H = H * np.outer(scale, scale)

@@ -73,7 +73,12 @@ class ReducedFormulation(TrajectoryFormulation):
             if self.strict:
                 raise OutOfDomainError("robot function evaluated outside the existence domain (23)")
             z = self.phase.clamp(z)
-        m = self.phase.task_motion(z, zd, zdd, jacobian=jacobian)
+        return self._joint_samples_at((z, zd, zdd), dZ, columns, jacobian)
+
+    def _joint_samples_at(self, Z, dZ, columns, jacobian: bool) -> JointSamples:
+        """(q, q̇, q̈) at the task samples Z = (z, ż, z̈) and, if asked, their Jacobians (21)-(22)
+        through dZ (3, S, n_z, W), the task samples' Jacobian in the columns ``columns`` names."""
+        m = self.phase.task_motion(*Z, jacobian=jacobian)
         if not jacobian:
             return JointSamples(m.q, m.qd, m.qdd)
         dz, dzd, dzdd = dZ
@@ -89,17 +94,18 @@ class ReducedFormulation(TrajectoryFormulation):
         at the samples' states, one per slot (order, coordinate) of a sample, one along t_f."""
         return 3 * self.layout.n_coord + 2
 
-    def sample_hessian(self, p: np.ndarray, lam: dict, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    def sample_hessian(self, p: np.ndarray, lagrangian, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
         """∇²L over the knot parameters, and the parameters whose columns it leaves to the solver
-        (t_f). L = f + λ_cᵀc + λ_dᵀd + the QP's kink terms (the solver's ``_lagrangian_gradient``)
-        is a sum over samples of terms ℓ_s(Z_s, t_f) of the sample's own state Z_s = (z, ż, z̈),
-        and Z_s is linear in the knots: ∇²_KK L = Σ_s J_sᵀ ∇²ℓ_s J_s. Each ∇²ℓ_s (3 n_z square) comes
-        from differences of the samples' gradients, all samples moved at once along one slot of
-        Z: 3 n_z + 1 evaluations for any N, against 9 n_z + 1 for the knots' colors; a sample whose
-        moved z would leave (23) is moved the other way, or not at all (its column then zero)."""
+        (t_f). ``lagrangian(df, dc, dh, dd, kinks)`` is the solver's ∇L from the criterion's,
+        the rows' and the kink terms' Jacobians in any columns. L is a sum over samples of terms
+        ℓ_s(Z_s, t_f) of the sample's own state Z_s = (z, ż, z̈), and Z_s is linear in the knots:
+        ∇²_KK L = Σ_s J_sᵀ ∇²ℓ_s J_s. Each ∇²ℓ_s (3 n_z square) comes from differences of the
+        samples' gradients, all samples moved at once along one slot of Z: 3 n_z + 1 evaluations
+        for any N, against 9 n_z + 1 for the knots' colors; a sample whose moved z would leave
+        (23) is moved the other way, or not at all (its column then zero)."""
         Z, dZ, columns = self._z_samples(p, self.grid, True)
         t_f, (_, S, nz) = float(p[-1]), Z.shape
-        base = self._sample_gradients(Z, t_f, lam)
+        base = self._sample_gradients(Z, t_f, lagrangian)
         scale = slot_scale(self.layout, self.t_f0, self.typical)
         local = np.zeros((S, 3 * nz, 3 * nz))
         for r in range(3):
@@ -113,7 +119,7 @@ class ReducedFormulation(TrajectoryFormulation):
                         moved[outside] *= sign
                 trial = Z.copy()
                 trial[r, :, c] += moved
-                gradient = self._sample_gradients(trial, t_f, lam)
+                gradient = self._sample_gradients(trial, t_f, lagrangian)
                 on = moved != 0.0
                 local[on, :, r * nz + c] = (gradient[on] - base[on]) / moved[on, None]
         local = 0.5 * (local + local.transpose(0, 2, 1))
@@ -125,33 +131,26 @@ class ReducedFormulation(TrajectoryFormulation):
         np.add.at(H, (index[:, :, None], index[:, None, :]), blocks)
         return H[:n, :n], np.array([n - 1])
 
-    def _sample_gradients(self, Z: np.ndarray, t_f: float, lam: dict) -> np.ndarray:
+    def _sample_gradients(self, Z: np.ndarray, t_f: float, lagrangian) -> np.ndarray:
         """∇ℓ_s with respect to each sample's own (z, ż, z̈) (slot r·n_z + coordinate): (S, 3 n_z).
-        The criterion and rows as ``evaluate`` makes them, with each sample's columns its own."""
+        The criterion, rows and domain as ``evaluate`` and ``domain`` make them, with each sample's
+        columns its own (and t_f's last, dropped)."""
         self.counters.evaluations += 1
         self.counters.gradient_evaluations += 1
-        z, zd, zdd = Z
-        S, nz = z.shape
+        _, S, nz = Z.shape
         W = 3 * nz
-        m = self.phase.task_motion(z, zd, zdd, jacobian=True)
-        nv = m.dq_dz.shape[1]
-        dq, dv, da = (np.zeros((S, nv, W + 1)) for _ in range(3))
-        dq[:, :, :nz] = m.dq_dz
-        dv[:, :, :nz], dv[:, :, nz : 2 * nz] = m.dqd_dz, m.dq_dz
-        da[:, :, :nz], da[:, :, nz : 2 * nz], da[:, :, 2 * nz : W] = m.dqdd_dz, m.dqdd_dzd, m.dq_dz
+        dZ = np.zeros((3, S, nz, W + 1))  # each sample's Z in its own columns: identity blocks
+        for r in range(3):
+            dZ[r, :, np.arange(nz), r * nz + np.arange(nz)] = 1.0
         index = np.concatenate([np.arange(S * W).reshape(S, W), np.full((S, 1), S * W)], axis=1)
-        samples = JointSamples(m.q, m.qd, m.qdd, dq, dv, da, Columns(index, S * W + 1))
+        columns = Columns(index, S * W + 1)
+        samples = self._joint_samples_at(Z, dZ, columns, True)
         duration = np.array([t_f])  # what the criterion reads of p
         _, df, _, dc, kinks = self._criterion_and_inequalities(duration, samples, self.grid, self.smoothing, True)
-        rows = np.flatnonzero(lam["c"])
-        gradient = df + dc[rows].T @ lam["c"][rows]
-        kink_rows = lam.get("kink_rows")
-        if kink_rows is not None and kink_rows.size:
-            gradient += kinks.jacobian[kink_rows].T @ (lam["kink"] - kinks.slopes[kink_rows])
-        out = gradient[:-1].reshape(S, W)
-        values, grad = self.phase.domain(z)
-        out[:, :nz] += np.einsum("sr,src->sc", lam["d"].reshape(values.shape), grad)
-        return out
+        _, grad = self.phase.domain(Z[0])
+        dd = columns.rows(_times(grad, dZ[0]))
+        gradient = lagrangian(df, dc, np.zeros((0, df.size)), dd, kinks)
+        return gradient[:-1].reshape(S, W)
 
 
 def _times(A: np.ndarray, B: np.ndarray) -> np.ndarray:

@@ -11,7 +11,8 @@ problems with knot structure a finite-difference Hessian, from each sample's own
 problem offers it (``sample_hessian``: 3·(coordinates) + 2 gradient evaluations for any N), from
 colored knot parameters otherwise (3·(parameters per knot) + 1), recomputed after as many
 iterations as it costs evaluations (or every ``hessian_refresh``) and wherever the convergence
-test wants B afresh, damped-BFGS-updated in between; otherwise damped BFGS from the problem's Gauss-Newton curvature.
+test wants B afresh, damped-BFGS-updated in between; otherwise damped BFGS from the problem's
+Gauss-Newton curvature.
 After a failed QP or line search, B restarts from that curvature (``max_restarts``). The working
 set holds the rows near active, the rows a step like the last would activate, and the rows that
 blocked a trial of the current iteration. Line-search trials are evaluated without Jacobians; an
@@ -23,6 +24,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import ClassVar
 
 import numpy as np
@@ -168,6 +170,24 @@ def _full(size: int, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
     return out
 
 
+def lagrangian_gradient(lam: dict[str, np.ndarray], g, C, H, D, kinks) -> np.ndarray:
+    """∇f + Σ λ ∇(rows) from the Jacobians g (∇f), C, H, D (rows c, h, d) and the kink terms',
+    in whichever columns they share, over the rows with a multiplier only (the working set's: a
+    few of thousands). Kink terms the QP modelled exactly (rows ``lam["kink_rows"]``) count with
+    their QP multiplier in place of φ': the Lagrangian of the model, without φ's jump."""
+    grad = g + H.T @ lam["h"]
+    rows = lam.get("kink_rows")
+    if rows is not None and rows.size:
+        grad = grad + kinks.jacobian[rows].T @ (lam["kink"] - kinks.slopes[rows])
+    for name, jac in (("c", C), ("d", D)):
+        if jac is None or not jac.size:
+            continue
+        rows = np.flatnonzero(lam[name])
+        if rows.size:
+            grad = grad + jac[rows].T @ lam[name][rows]
+    return grad
+
+
 def _convexify(H: np.ndarray) -> np.ndarray:
     """The QP needs B ≻ 0: eigenvalues replaced by their modulus, floored."""
     w, V = np.linalg.eigh(0.5 * (H + H.T))
@@ -256,20 +276,8 @@ class SQPCore:
         return mode == "colored" or (mode == "auto" and hasattr(self.problem, "hessian_colors"))
 
     def _lagrangian_gradient(self, pt: _Point, lam: dict[str, np.ndarray]) -> np.ndarray:
-        """∇f + Σ λ ∇(rows), over the rows with a multiplier only (the working set's: a few of
-        thousands). Kink terms the QP modelled exactly (rows ``lam["kink_rows"]``) count with their
-        QP multiplier in place of φ': the Lagrangian of the model, without φ's jump."""
-        grad = pt.g + pt.H.T @ lam["h"]
-        rows = lam.get("kink_rows")
-        if rows is not None and rows.size:
-            grad = grad + pt.kinks.jacobian[rows].T @ (lam["kink"] - pt.kinks.slopes[rows])
-        for name, jac in (("c", pt.C), ("d", pt.D)):
-            if jac is None or not jac.size:
-                continue
-            rows = np.flatnonzero(lam[name])
-            if rows.size:
-                grad = grad + jac[rows].T @ lam[name][rows]
-        return grad
+        """∇L at pt (``lagrangian_gradient``)."""
+        return lagrangian_gradient(lam, pt.g, pt.C, pt.H, pt.D, pt.kinks)
 
     def _colored_hessian(self, pt: _Point, lam: dict[str, np.ndarray], step: float = 1e-6) -> np.ndarray:
         """∇²L by forward differences of ∇L (``hessian = "colored"``): from the samples' own states
@@ -309,7 +317,7 @@ class SQPCore:
         """∇²L from the problem's per-sample second derivatives (``sample_hessian``), and the
         columns it leaves to the solver (t_f, which moves every sample) by forward differences of
         ∇L, each a group of its own as in ``_colored_hessian``."""
-        H, rest = self.problem.sample_hessian(self._x(pt.y), lam)
+        H, rest = self.problem.sample_hessian(self._x(pt.y), partial(lagrangian_gradient, lam))
         H = H * np.outer(self.scale, self.scale)
         base = self._lagrangian_gradient(pt, lam)
         for i in rest:
