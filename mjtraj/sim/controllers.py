@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 import piqp
+from scipy.linalg.lapack import dposv as _posv
 from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotrs as _potrs
 
@@ -149,7 +150,7 @@ class WholeBodyQP:
         self._Jc = np.zeros((n_f, nv))
         self._jacp = np.zeros((3, nv))
         self._jac6 = np.zeros((6, nv))
-        self._jacdot6 = np.zeros((6, nv))
+        self._foot_jac = np.zeros((12, nv))  # a stance foot's J̇ (rows 0-5) and J (rows 6-11)
         self._dq = np.zeros(nv)
         self._P = np.asfortranarray(np.diag(np.concatenate([np.ones(nv), np.full(n_f, self.force_weight)])))
         # A x = b: root rows [M_root, -J_rootᵀ], foot rows [J_foot, 0]; G x in [h_l, h_u]: torque
@@ -216,8 +217,10 @@ class WholeBodyQP:
             mujoco.mju_subQuat(err[3:], quat[step], d.xquat[body])  # in the foot's frame
             err[3:] = d.xmat[body].reshape(3, 3) @ err[3:]
             task = (self.swing_kp * err + self.swing_kd * (twist[step] - jac @ d.qvel))[rows]
-            J = jac[rows][:, leg]
-            a_des[leg] = self._ref.a[step, leg] + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(len(task)), task)
+            J = jac[rows, leg]
+            JJ = J @ J.T
+            JJ.flat[:: len(task) + 1] += 1e-6
+            a_des[leg] = self._ref.a[step, leg] + J.T @ _posv(JJ, task, lower=True, overwrite_a=True)[1]
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData, step: int) -> np.ndarray:
         nv, va, root, k, ref = m.nv, self._va_s, self._root_s, self._k, self._ref
@@ -226,17 +229,18 @@ class WholeBodyQP:
         mujoco.mj_fullM(m, d, M)
         h = d.qfrc_bias - d.qfrc_passive
         v = d.qvel
-        jacp, jac6, jacdot6, axes, rows = self._jacp, self._jac6, self._jacdot6, self._axes, self._stance_rows
+        jacp, fj, axes, rows = self._jacp, self._foot_jac, self._axes, self._stance_rows
+        foot = rows + 6
         for i, sid in enumerate(self._sites):
             mujoco.mj_jacSite(m, d, jacp, None, sid)
             Jc[i * k : (i + 1) * k] = jacp[axes]
         r, dim = n_root, self._foot_dim
         for bid in self._feet:
-            mujoco.mj_jacBody(m, d, jac6[:3], jac6[3:], bid)
-            mujoco.mj_jacDot(m, d, jacdot6[:3], jacdot6[3:], d.xpos[bid], bid)
-            J = jac6[rows]
-            A[r : r + dim, :nv] = J
-            b[r : r + dim] = -(jacdot6[rows] @ v) - self.foot_damping * (J @ v)
+            mujoco.mj_jacDot(m, d, fj[0:3], fj[3:6], d.xpos[bid], bid)
+            mujoco.mj_jacBody(m, d, fj[6:9], fj[9:12], bid)
+            A[r : r + dim, :nv] = fj[foot]
+            rates = fj @ v  # J̇ q̇, J q̇
+            b[r : r + dim] = -(rates[:6] + self.foot_damping * rates[6:])[rows]
             r += dim
         A[:n_root, :nv] = M[root]
         A[:n_root, nv:] = -Jc[:, root].T
