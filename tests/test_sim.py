@@ -144,9 +144,12 @@ def test_a_floor_more_slippery_than_planned_fails(shipped_run, biped):
     assert validate(biped, plan, SimOptions(mu=0.8), THRESHOLDS).passed
 
 
-def test_qp_controller_equality_solve_is_piqps_optimum(shipped_run, biped):
-    """Where no inequality is active, the controller's KKT shortcut gives the QP's solution: the
-    same as piqp's on the same problem, at states along the single-support plan."""
+@pytest.mark.parametrize("torque_scale", [1.0, 0.2])
+def test_qp_controller_active_set_solve_is_piqps_optimum(shipped_run, biped, torque_scale):
+    """Where the controller's active-set KKT solves settle a step, they give the QP's solution:
+    the same as piqp's on the same problem, at states along the single-support plan. With the
+    motors' peak torque at a fifth, torque rows are active at half the states (the working set
+    is not empty), and each solve starts from the last state's active set, as in a simulation."""
     from mjtraj.sim.controllers import WholeBodyQP
 
     plan = Plan.from_arrays(trajectory_arrays(shipped_run("planar_single_support")))
@@ -154,19 +157,25 @@ def test_qp_controller_equality_solve_is_piqps_optimum(shipped_run, biped):
     d = mujoco.MjData(m)
     times = plan.t[::40]
     controller = WholeBodyQP(settings={"eps_abs": 1e-10, "eps_rel": 1e-10})
-    controller.reset(biped, m, d, plan, times)
-    compared = 0
+    weak = dataclasses.replace(
+        biped, motors=dataclasses.replace(biped.motors, torque_max=torque_scale * biped.motors.torque_max)
+    )
+    controller.reset(weak, m, d, plan, times)
+    compared = active = 0
     for k in range(len(times)):
         d.qpos[:], d.qvel[:] = plan.q[40 * k] + 1e-3, plan.v[40 * k]  # a little off the plan
         mujoco.mj_step1(m, d)
-        controller(m, d, k)  # fills the QP's matrices for this state
-        shortcut = controller._equality_only()
+        controller(m, d, k)  # fills the QP's matrices for this state, sets the working set
+        shortcut = controller._active_set()
         if shortcut is None:
             continue
         # the forces' weight w_f = 1e-5 is weak, so piqp's 1e-10 tolerance leaves f uncertain by ~1e-5 N
         np.testing.assert_allclose(shortcut, controller._piqp(), atol=1e-4, rtol=1e-6)
         compared += 1
+        active += controller._working.size > 0
     assert compared >= len(times) // 2
+    if torque_scale < 1.0:
+        assert active >= len(times) // 3
 
 
 def test_the_velocity_product_is_each_contact_points_jdot_qdot(biped, rng):

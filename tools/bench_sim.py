@@ -1,12 +1,15 @@
 """Real-time factor of each controller on each shipped task, side by side in one run.
 
-    python tools/bench_sim.py [--tasks arm2_vertical_line,planar_double_support,planar_single_support] [--repeat 3]
+    python tools/bench_sim.py [--tasks arm2_vertical_line,planar_double_support,...] [--repeat 3]
 
-Each task is optimized once (as shipped); its plan is then simulated at 1 ms steps with the
-whole-body QP controller and with feedforward + PD, ``--repeat`` times each, interleaved so that
-both see the same machine load. The table gives the best real-time factor (simulated seconds
-per wall second, recording included), the QP/PD ratio, and the validation verdict of each.
-Target (issue 4): ≥ 10x real time with the QP controller, ≥ 50x with feedforward + PD.
+Each task is optimized once (as shipped); its plan (a walk's over the cycles ``mjtraj run``
+validates) is then simulated at 1 ms steps with the whole-body QP controller and with
+feedforward + PD, ``--repeat`` times each, interleaved so that both see the same machine load.
+The table gives the best real-time factor (simulated seconds per wall second, recording
+included), the QP/PD ratio, and the validation verdict of each. Targets (issue 18): the QP
+controller ≥ 50x real time on the planar biped, ≥ 20x on the humanoid. The PD column is what
+the loop costs with a controller that does next to nothing: MuJoCo's step, the contacts'
+velocity product and the recording.
 A last row holds the humanoid's standing keyframe for 1 s (18 dofs, 8 corners with 3D forces,
 QP (14)'s forces at rest as the plan): how the QP controller scales to the humanoid.
 """
@@ -29,7 +32,7 @@ from mjtraj.contact import ContactDynamics  # noqa: E402
 from mjtraj.description import CORNERS  # noqa: E402
 from mjtraj.model import load_robot  # noqa: E402
 from mjtraj.optimize import optimize  # noqa: E402
-from mjtraj.run import sim_options, trajectory_arrays  # noqa: E402
+from mjtraj.run import plan_arrays, sim_options  # noqa: E402
 from mjtraj.sim.plan import Plan  # noqa: E402
 from mjtraj.sim.validation import validate  # noqa: E402
 from mjtraj.task import load_task  # noqa: E402
@@ -39,7 +42,10 @@ CONTROLLERS = ("qp", "pd")
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", default="arm2_vertical_line,planar_double_support,planar_single_support")
+    parser.add_argument(
+        "--tasks",
+        default="arm2_vertical_line,planar_double_support,planar_single_support,planar_walk,humanoid_double_support,humanoid_walk",
+    )
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     print(
@@ -60,7 +66,7 @@ def main() -> None:
         else:
             task = load_task(ROOT / "tasks" / f"{name}.toml")
             robot = load_robot(task.model)
-            plan = Plan.from_arrays(trajectory_arrays(optimize(task, robot=robot)))
+            plan = Plan.from_arrays(plan_arrays(task, optimize(task, robot=robot)))
         best = dict.fromkeys(CONTROLLERS, 0.0)
         last = {}
         for _ in range(args.repeat):

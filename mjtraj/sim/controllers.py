@@ -28,10 +28,13 @@ it asks for, in actuator order; the simulation clips them to u_max and counts ev
   world pose mapped through the leg's Jacobian, in place of the joint PD, so the foot lands where
   and as flat as planned where the base is a fraction of a mm off (with the joint PD it met the
   floor 10 ms early, bounced, and tipped onto its toe). μ and f_min are the planner's, not the
-  floor's: a floor more slippery than the plan assumed shows up as slip. The usual step has no inequality
-  active and is solved by the equalities' KKT system alone (3x faster than piqp); piqp solves
-  the others. Where the QP is not solved, the step falls
-  back to controller (a) and the failure is counted.
+  floor's: a floor more slippery than the plan assumed shows up as slip.
+
+  Each step is solved by an active-set method on the QP's KKT system, warm-started from the
+  inequalities active at the last step (usually none): it keeps a solution only where every KKT
+  condition holds, so it is the optimum (WholeBodyQP._active_set: ~20 µs a solve on the humanoid,
+  piqp 300-400 µs); piqp solves the steps it does not settle in a few rounds. Where the QP is
+  not solved, the step falls back to controller (a) and the failure is counted.
 """
 
 from __future__ import annotations
@@ -116,6 +119,7 @@ class WholeBodyQP:
     swing_kp: float = 2500.0  # 1/s², their world-pose PD
     swing_kd: float = 100.0  # 1/s
     failures: int = 0
+    active_set_rounds: int = 4  # KKT solves a step tries before piqp (_active_set)
     settings: dict = field(default_factory=dict)  # piqp settings
     _solver: piqp.DenseSolver | None = field(default=None, repr=False)
 
@@ -154,31 +158,32 @@ class WholeBodyQP:
         self._dq = np.zeros(nv)
         self._P = np.asfortranarray(np.diag(np.concatenate([np.ones(nv), np.full(n_f, self.force_weight)])))
         # A x = b: root rows [M_root, -J_rootᵀ], foot rows [J_foot, 0]; G x in [h_l, h_u]: torque
-        # rows [M_act, -J_actᵀ], then friction rows ±f_t - μ f_z ≤ 0 per tangential axis and point
+        # rows [M_act, -J_actᵀ] (set per step), friction rows ±f_t - μ f_z ≤ 0 per tangential
+        # axis and point, then f_z ≥ f_min (as planned) per point
         self._A = np.zeros((n_root + n_foot, n), order="F")
         self._b = np.zeros(n_root + n_foot)
-        friction = []
+        rows = []
         for i in range(len(self._sites)):
             for t in range(k - 1):
                 for sign in (1.0, -1.0):
                     row = np.zeros(n)
                     row[nv + i * k + t] = sign
                     row[nv + i * k + k - 1] = -self._mu
-                    friction.append(row)
-        n_fr = len(friction)
-        self._G = np.zeros((n_act + n_fr, n), order="F")
-        if n_fr:
-            self._G[n_act:] = friction
-        self._h_l = np.concatenate([np.zeros(n_act), np.full(n_fr, -np.inf)])
-        self._h_u = np.zeros(n_act + n_fr)
+                    rows.append(row)
+        n_fr = len(rows)
+        rows += list(np.eye(n)[nv + k - 1 :: k])
+        self._G = np.zeros((n_act + len(rows), n), order="F")
+        if rows:
+            self._G[n_act:] = rows
+        self._h_l = np.concatenate([np.zeros(n_act), np.full(n_fr, -np.inf), np.full(len(rows) - n_fr, plan.f_min)])
+        self._h_u = np.concatenate([np.zeros(n_act + n_fr), np.full(len(rows) - n_fr, np.inf)])
         self._c = np.zeros(n)
-        self._x_l = np.full(n, -np.inf)
-        self._x_l[nv + k - 1 :: k] = plan.f_min  # f_z ≥ f_min, as planned
-        self._x_u = np.full(n, np.inf)
         self._P_inv = 1.0 / np.diag(self._P)
         self._n_root, self._n_act = n_root, n_act
         self._root_s, self._va_s = _as_slice(self._root), _as_slice(self._va)
-        self.equality_steps = 0  # steps solved without piqp: no inequality active
+        self._working = np.zeros(0, dtype=int)  # rows of G active at the last step
+        self._upper = np.zeros(len(self._h_u), dtype=bool)  # at h_u (else at h_l), where active
+        self.kkt_steps = 0  # steps solved without piqp (_active_set)
         self._solver = None
         self.failures = 0
         self._fallback = FeedforwardPD()
@@ -259,7 +264,7 @@ class WholeBodyQP:
         c[:nv] = -a_des
         if ref.f is not None:
             c[nv:] = -self.force_weight * ref.f[step].ravel()
-        x = self._equality_only()
+        x = self._active_set()
         if x is None:
             x = self._piqp()
             if x is None:
@@ -267,26 +272,51 @@ class WholeBodyQP:
                 return self._fallback(m, d, step)
         return G[:n_act] @ x + h_act
 
-    def _equality_only(self) -> np.ndarray | None:
-        """The QP's solution when no inequality is active, kept if it satisfies every inequality
-        (the QP is convex, so it is then the optimum). P is diagonal: with the multipliers y of
-        A x = b, x = P⁻¹(Aᵀy - c) and (A P⁻¹ Aᵀ) y = b + A P⁻¹ c, a small SPD system."""
-        A, p_inv = self._A, self._P_inv
-        if A.shape[0]:
-            AP = A * p_inv
-            chol, info = _potrf(AP @ A.T, lower=True, overwrite_a=True, clean=False)
-            if info:
-                return None
-            y, info = _potrs(chol, self._b + AP @ self._c, lower=True)
-            x = p_inv * (A.T @ y - self._c)
-        else:
-            x = -p_inv * self._c
-        g = self._G @ x
-        slack = max((g - self._h_u).max(), (self._h_l - g).max(), (self._x_l - x).max())
-        if slack <= 1e-9:
-            self.equality_steps += 1
-            return x
+    def _active_set(self) -> np.ndarray | None:
+        """The QP's solution by its KKT system on a working set W of rows of G held at one of
+        their limits, W first the set active at the last step (usually empty), then grown by the
+        rows its solution breaks and shrunk by those whose multiplier has the wrong sign, for
+        ``active_set_rounds`` rounds. A solution is kept only where it satisfies every inequality
+        and every multiplier of W is ≥ 0: the KKT conditions of the convex QP, so it is the
+        optimum. None where no round gets there (piqp then solves it)."""
+        G, lower, upper, at_upper = self._G, self._h_l, self._h_u, self._upper
+        working = self._working
+        for _ in range(self.active_set_rounds):
+            solution = self._kkt(working)
+            if solution is None:
+                break
+            x, y = solution
+            g = G @ x
+            excess = np.maximum(g - upper, lower - g)
+            # multipliers ≥ 0 of the rows of W: -y at an upper limit, y at a lower one
+            wrong = np.where(at_upper[working], -y, y) < -1e-9 if working.size else None
+            if excess.max() <= 1e-9 and (wrong is None or not wrong.any()):
+                self._working = working
+                self.kkt_steps += 1
+                return x
+            broken = np.flatnonzero(excess > 1e-9)
+            at_upper[broken] = g[broken] > upper[broken]
+            working = np.union1d(working[~wrong] if wrong is not None else working, broken)
+        self._working = np.zeros(0, dtype=int)
         return None
+
+    def _kkt(self, working: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """x, and the multipliers y of the rows ``working`` of G, where the QP is solved with
+        A x = b and those rows at their limits as equalities (y of E x = r: P x + c = Eᵀ y). P is
+        diagonal: x = P⁻¹(Eᵀy - c) and (E P⁻¹ Eᵀ) y = r + E P⁻¹ c, a small SPD system (None where
+        it is singular: rows of W that depend on the others)."""
+        E, r, p_inv = self._A, self._b, self._P_inv
+        if working.size:
+            limits = np.where(self._upper[working], self._h_u[working], self._h_l[working])
+            E, r = np.vstack([E, self._G[working]]), np.concatenate([r, limits])
+        if not E.shape[0]:
+            return -p_inv * self._c, np.zeros(0)
+        EP = E * p_inv
+        chol, info = _potrf(EP @ E.T, lower=True, overwrite_a=True, clean=False)
+        if info:
+            return None
+        y, info = _potrs(chol, r + EP @ self._c, lower=True)
+        return p_inv * (E.T @ y - self._c), y[self._A.shape[0] :]
 
     def _piqp(self) -> np.ndarray | None:
         A, G = self._A, self._G
@@ -297,7 +327,7 @@ class WholeBodyQP:
             self._solver = piqp.DenseSolver()
             for key, value in self.settings.items():
                 setattr(self._solver.settings, key, value)
-            self._solver.setup(self._P, self._c, A, b, G, self._h_l, self._h_u, self._x_l, self._x_u)
+            self._solver.setup(self._P, self._c, A, b, G, self._h_l, self._h_u, None, None)
         else:
             self._solver.update(None, self._c, A, b, G, self._h_l, self._h_u, None, None)
         if self._solver.solve() != piqp.PIQP_SOLVED:
@@ -341,6 +371,6 @@ class Scheduled:
         return sum(c.failures for c in self._controllers)
 
     @property
-    def equality_steps(self) -> int | None:
-        steps = [getattr(c, "equality_steps", None) for c in self._controllers]
+    def kkt_steps(self) -> int | None:
+        steps = [getattr(c, "kkt_steps", None) for c in self._controllers]
         return None if None in steps else sum(steps)

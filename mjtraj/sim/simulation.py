@@ -113,7 +113,7 @@ class SimResult:
     controller: str
     controller_failures: int
     timestep: float
-    kkt_steps: int | None = None  # QP controller: steps its equality-only KKT solve settled (no piqp)
+    kkt_steps: int | None = None  # QP controller: steps its active-set KKT solves settled (no piqp)
     preload_shift: float = 0.0  # largest change of a coordinate by ``preload`` at the start
 
     def slip(self, site: str, planned: np.ndarray | None = None, loaded: np.ndarray | None = None) -> float:
@@ -400,6 +400,6 @@ def simulate(
         options.controller,
         controller.failures,
         options.timestep,
-        getattr(controller, "equality_steps", None),
+        getattr(controller, "kkt_steps", None),
         shift,
     )
