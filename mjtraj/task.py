@@ -226,7 +226,7 @@ class OptimizationSpec:
     solver: Literal[SOLVERS] = "sqp"
     max_iterations: _count(100_000) = 300
     tolerance: _number(above=0, high=1.0, doc="stationarity tolerance of the SQP") = 1e-9
-    hessian: Literal["auto", "colored", "bfgs"] = "auto"  # "auto": colored where the problem has knot colors
+    hessian: Literal["auto", "colored", "bfgs"] = "auto"  # "auto": colored where the problem offers it
     certify: bool = True  # re-solve with samples added until every constraint holds on the 10x grid (mjtraj.certify)
 
 

@@ -1,5 +1,6 @@
 """Both formulations: parameter counts, every gradient and Jacobian against finite differences."""
 
+import dataclasses
 from functools import partial
 from pathlib import Path
 
@@ -121,13 +122,20 @@ def test_verification_outside_the_domain_reports_undefined_not_a_crash(arm_path)
 TASKS = Path(__file__).resolve().parents[1] / "tasks"
 
 
-@pytest.mark.parametrize("task", ["arm2_vertical_line", "planar_single_support", "humanoid_double_support"])
+@pytest.mark.parametrize(
+    "task", ["arm2_vertical_line", "planar_single_support", "humanoid_double_support", "planar_walk", "humanoid_walk"]
+)
 def test_the_sample_hessian_matches_differences_of_the_lagrangian_gradient(task, rng):
     """sample_hessian (each sample's ∇²ℓ from its own (z, ż, z̈), 3 n_z + 1 evaluations) against
     forward differences of ∇L = ∇f + λ_cᵀ∇c + λ_dᵀ∇d + the kink terms, one per parameter, with
     multipliers on the rows nearest to active and on some kink terms: the knots' block agrees; the
     t_f column is left to the solver."""
-    fm = build_formulation(load_task(TASKS / f"{task}.toml"), n_phases=3)
+    task = load_task(TASKS / f"{task}.toml")
+    if task.walk is None:
+        fm = build_formulation(task, n_phases=3)
+    else:  # a cycle: its segments' Hessians through their maps A_j
+        walk = dataclasses.replace(task.walk, double_support_phases=2, single_support_phases=3)
+        fm = build_formulation(dataclasses.replace(task, walk=walk))
     scale = fm.scale()
     p = fm.initial_guess() + 1e-3 * scale * rng.uniform(-1, 1, scale.size) * (np.arange(scale.size) < scale.size - 1)
     e, (d, _) = fm.evaluate(p), fm.domain(p)

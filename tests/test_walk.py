@@ -119,34 +119,6 @@ def test_cycle_derivatives_match_central_differences(cycle, rng):
     _check_directional_derivatives(cycle, rng)
 
 
-def test_the_cycles_hessian_groups_read_every_entry_of_its_sparsity(cycle, rng):
-    """∇²f by one difference per parameter against one per group of hessian_colors: the same on
-    the sparsity, and no entry outside it. (f, not f + λᵀc: the margins' gradients have kinks
-    where QP (14)'s active set changes, and a difference across one is no second derivative.)"""
-    p = _perturbed(cycle, rng, 0.02)
-
-    def gradient(x):
-        return cycle.evaluate(x).df
-
-    g0, n = gradient(p), p.size
-    step = 1e-6 * cycle.scale()
-    # column i: the difference along parameter i alone
-    H = np.stack([(gradient(p + step[i] * np.eye(n)[i]) - g0) / step[i] for i in range(n)], axis=1)
-    colors, near = cycle.hessian_colors()
-    assert np.array_equal(near, near.T) and np.sum(colors == colors[-1]) == 1  # t_ds has its own group
-    assert np.abs(H[~near]).max() <= 1e-6 * np.abs(H).max()
-    grouped, known = np.zeros((n, n)), np.zeros((n, n), dtype=bool)
-    for color in np.unique(colors):
-        members = np.flatnonzero(colors == color)
-        diff = gradient(p + np.isin(np.arange(n), members) * step) - g0
-        hits = near[:, members]
-        rows = np.flatnonzero(hits.sum(axis=1) == 1)
-        cols = members[np.argmax(hits[rows], axis=1)]
-        grouped[rows, cols], known[rows, cols] = diff[rows] / step[cols], True
-    assert (known | known.T)[near].all()  # every entry of the sparsity is read, (r, c) or (c, r)
-    np.testing.assert_allclose(grouped[known], H[known], rtol=1e-4, atol=1e-6 * np.abs(H).max())
-
-
 def test_the_weight_moves_between_feet_without_a_jump_at_the_switches(walked):
     """QP (14)'s load caps on the optimized walk: the foot that lands takes over from ~2 f_min,
     the one that lifts off is down to it (where (14) is feasible, as it is at a solution)."""

@@ -2,7 +2,7 @@
 
     python tools/bench_speed.py [--cases NAME,...] [--croco PYTHON] [--baseline DIR] [--out FILE]
 
-Per case (a shipped task, some at another N or number of steps), optimized as `mjtraj run` does:
+Per case (a shipped task, some at another N, number of steps or Hessian), as `mjtraj run` does it:
 status, iterations and evaluations (certification included), the solver's time without the
 certification's re-solves, the certification's, all of it (with the 10x-grid verification), the
 solver's time per evaluation, a values-only and a with-Jacobians
@@ -41,27 +41,31 @@ from mjtraj.sim.plan import Plan  # noqa: E402
 from mjtraj.sim.simulation import simulate  # noqa: E402
 from mjtraj.task import load_task  # noqa: E402
 
-# name: (task, N or None, walk steps or None, target seconds or None)
+# name: (task, N or None, walk steps or None, target seconds or None, Hessian or None: the task's)
 CASES = {
-    "arm N=10": ("arm2_vertical_line", 10, None, 0.13),
-    "arm N=40": ("arm2_vertical_line", 40, None, None),
-    "planar single support N=10": ("planar_single_support", 10, None, 2.0),
-    "planar walk 1 step": ("planar_walk", None, 1, None),
-    "planar walk 2 steps": ("planar_walk", None, 2, None),
-    "humanoid double support N=10": ("humanoid_double_support", 10, None, 5.0),
-    "humanoid single support N=10": ("humanoid_single_support", 10, None, 5.0),
-    "humanoid walk": ("humanoid_walk", None, None, 10.0),
-    "talos walk": ("talos_walk", None, None, 15.0),
-    "g1 walk": ("g1_walk", None, None, 15.0),
+    "arm N=10": ("arm2_vertical_line", 10, None, 0.13, None),
+    "arm N=40": ("arm2_vertical_line", 40, None, None, None),
+    "planar single support N=10": ("planar_single_support", 10, None, 2.0, None),
+    "planar walk 1 step": ("planar_walk", None, 1, None, None),
+    "planar walk 1 step (hessian colored)": ("planar_walk", None, 1, None, "colored"),
+    "planar walk 2 steps": ("planar_walk", None, 2, None, None),
+    "humanoid double support N=10": ("humanoid_double_support", 10, None, 5.0, None),
+    "humanoid single support N=10": ("humanoid_single_support", 10, None, 5.0, None),
+    "humanoid walk": ("humanoid_walk", None, None, 10.0, None),
+    "humanoid walk (hessian colored)": ("humanoid_walk", None, None, None, "colored"),
+    "talos walk": ("talos_walk", None, None, 15.0, None),
+    "g1 walk": ("g1_walk", None, None, 15.0, None),
 }
 SIMULATED = {"planar walk 1 step": 50.0, "humanoid walk": 20.0}  # real-time factor targets (QP controller)
 RATIOS = (("arm N=40", "arm N=10", 4.4), ("planar walk 2 steps", "planar walk 1 step", 2.2))
 
 
-def _task(name: str, steps: int | None):
+def _task(name: str, steps: int | None, hessian: str | None):
     task = load_task(CODE / "tasks" / f"{name}.toml")  # each tree with its own task files (Hessian, smoothing)
     if steps is not None:
         task = dataclasses.replace(task, walk=dataclasses.replace(task.walk, steps=steps))
+    if hessian is not None:
+        task = dataclasses.replace(task, optimization=dataclasses.replace(task.optimization, hessian=hessian))
     return task
 
 
@@ -79,8 +83,8 @@ def _best(fn, x0, repeat: int = 5) -> float:
 
 
 def _case(label: str) -> dict:
-    name, n, steps, target = CASES[label]
-    task = _task(name, steps)
+    name, n, steps, target, hessian = CASES[label]
+    task = _task(name, steps, hessian)
     fm = build_formulation(task, n_phases=n)
     x0 = fm.initial_guess()
     values = _best(lambda x: fm.evaluate(x, False), x0)

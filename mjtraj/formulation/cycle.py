@@ -261,28 +261,41 @@ class CycleFormulation:
             _joined(kinks) if jacobian else None,
         )
 
-    def hessian_colors(self) -> tuple[np.ndarray, np.ndarray]:
-        """Column groups and sparsity of ∇²L over p, for the solver's finite-difference Hessian.
+    # --- ∇²L from the samples' own states --------------------------------------------------
+    @property
+    def sample_hessian_evaluations(self) -> int:
+        """What ``sample_hessian`` costs in evaluations of the cycle, with the solver's difference
+        along t_ds: each segment's samples' Hessian (3 n_z + 1 of its own gradients, at most
+        3 n_z + 1 of the cycle's, which evaluate every segment once), the rows' sizes and t_ds."""
+        return 3 * max(seg.layout.n_coord for seg in self.segments) + 3
 
-        Two cycle parameters interact where some segment's parameters they map to interact
-        (its KnotLayout's sparsity, through A_j); the groups are a greedy coloring in which no
-        two members share a row of that sparsity but t_ds's, which interacts with every parameter:
-        t_ds has a group of its own, so its column is read whole and its row by symmetry; every
-        other entry is read off one difference."""
-        n = self.n_params
-        near = np.zeros((n, n), dtype=bool)
-        for seg, (A, _) in zip(self.segments, self.maps, strict=True):
-            _, local = seg.layout.hessian_colors()
-            S = (A != 0).astype(float)  # (segment parameters, cycle parameters)
-            near |= (S.T @ local.astype(float) @ S) > 0
-        knots = near[:-1].astype(float)  # the rows but t_ds's
-        shares = (knots.T @ knots) > 0  # columns with a common row
-        shares[-1, :] = shares[:, -1] = True
-        colors = np.full(n, -1)
-        for i in range(n):
-            taken = set(colors[shares[i] & (colors >= 0)])
-            colors[i] = next(c for c in range(n) if c not in taken)
-        return colors, near
+    def sample_hessian(self, p: np.ndarray, lagrangian, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+        """∇²L over the cycle's parameters, and the parameter whose column it leaves to the solver
+        (t_ds). L is the sum of the segments' Lagrangians, each over its own parameters
+        p_j = A_j p + b_j, so ∇²L = Σ_j A_jᵀ ∇²L_j A_j with ∇²L_j the segment's samples' Hessian
+        (ReducedFormulation.sample_hessian). Segment j's rows are its block of the cycle's stack:
+        the Jacobians it hands to ``lagrangian`` get zero rows for the other segments' rows."""
+        self.counters.evaluations += 1  # the rows' sizes (domain values)
+        local = self.local(p)
+        counts = np.array([seg.row_counts(pj) for seg, pj in zip(self.segments, local, strict=True)])
+        offsets = np.vstack([np.zeros(3, dtype=int), np.cumsum(counts, axis=0)])
+        H = np.zeros((self.n_params, self.n_params))
+        for j, (seg, pj, (A, _)) in enumerate(zip(self.segments, local, self.maps, strict=True)):
+            before, total = offsets[j], offsets[-1]
+
+            def padded(df, dc, dh, dd, kinks, before=before, total=total):
+                def rows(block, k):
+                    out = np.zeros((total[k],) + block.shape[1:])
+                    out[before[k] : before[k] + block.shape[0]] = block
+                    return out
+
+                kinks = Kinks(rows(kinks.values, 2), rows(kinks.jacobian, 2), rows(kinks.slopes, 2))
+                return lagrangian(df, rows(dc, 0), dh, rows(dd, 1), kinks)
+
+            Hj, _ = seg.sample_hessian(pj, padded, step)
+            H += A.T @ Hj @ A
+        self.counters.evaluations += 3 * max(seg.layout.n_coord for seg in self.segments) + 1
+        return H, np.array([self.n_params - 1])
 
     def curvature(self, p: np.ndarray) -> np.ndarray:
         """Σ_j A_jᵀ B_j A_j of the segments' Gauss-Newton matrices of (28)."""

@@ -131,6 +131,13 @@ class ReducedFormulation(TrajectoryFormulation):
         np.add.at(H, (index[:, :, None], index[:, None, :]), blocks)
         return H[:n, :n], np.array([n - 1])
 
+    def row_counts(self, p: np.ndarray) -> tuple[int, int, int]:
+        """How many inequality rows c, domain rows d and kink terms an evaluation at p has (the
+        sizes of ``evaluate``'s and ``domain``'s outputs)."""
+        c = self._constraint_kinds(self.grid)[-1][1].stop
+        kinks = int(np.count_nonzero(self.grid.weights > 0.0)) * self.robot.actuated_v_index.size
+        return c, self.domain(p, jacobian=False)[0].size, kinks
+
     def _sample_gradients(self, Z: np.ndarray, t_f: float, lagrangian) -> np.ndarray:
         """∇ℓ_s with respect to each sample's own (z, ż, z̈) (slot r·n_z + coordinate): (S, 3 n_z).
         The criterion, rows and domain as ``evaluate`` and ``domain`` make them, with each sample's

@@ -8,8 +8,9 @@
 Shared here (``SQPCore``): scaled variables x / scale, evaluation with and without Jacobians,
 the working set, the box, the record of iterations, and B, the Lagrangian's Hessian model: for
 problems with knot structure a finite-difference Hessian, from each sample's own state where the
-problem offers it (``sample_hessian``: 3·(coordinates) + 2 gradient evaluations for any N), from
-colored knot parameters otherwise (3·(parameters per knot) + 1), recomputed after as many
+problem offers it (``sample_hessian``: 3·(coordinates) + 2 gradient evaluations for any N on a
+phase, 3·(a segment's most coordinates) + 3 on a walk), from colored knot parameters otherwise
+(the full formulation: 3·(parameters per knot) + 1), recomputed after as many
 iterations as it costs evaluations (or every ``hessian_refresh``) and wherever the convergence
 test wants B afresh, damped-BFGS-updated in between; otherwise damped BFGS from the problem's
 Gauss-Newton curvature.
@@ -51,7 +52,7 @@ class SQPOptions:
     max_corrections: int = 2  # QP re-solves with learnt margins per iteration (step 3)
     max_restarts: int = 5  # Hessian restarts after a failed QP or line search (step 3)
     qp_backend: str = "piqp"
-    hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored if the problem has colors, else bfgs)
+    hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored where the problem offers it, else bfgs)
     # with a colored Hessian: recomputed every this many iterations, BFGS between; None: after as many
     # iterations as it costs evaluations (from the samples' states: 5 on the arm, 20 on the humanoid's
     # double support; colored over the knots: 10 and 55)
@@ -273,7 +274,8 @@ class SQPCore:
 
     def _uses_colored_hessian(self) -> bool:
         mode = self.options.hessian
-        return mode == "colored" or (mode == "auto" and hasattr(self.problem, "hessian_colors"))
+        offers = hasattr(self.problem, "sample_hessian") or hasattr(self.problem, "hessian_colors")
+        return mode == "colored" or (mode == "auto" and offers)
 
     def _lagrangian_gradient(self, pt: _Point, lam: dict[str, np.ndarray]) -> np.ndarray:
         """∇L at pt (``lagrangian_gradient``)."""
