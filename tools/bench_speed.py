@@ -167,11 +167,12 @@ def table(rows: list[dict], croco: dict | None) -> str:
                 else f"missed ({r['realtime_target'] / r['realtime']:.1f}x)"
             )
             lines.append(f"| {r['case']} | {r['realtime']:.1f}x | ≥ {r['realtime_target']:g}x: {ok} |")
-    lines += ["", "| ratio | value | target |", "|---|---|---|"]
-    for a, b, target in RATIOS:
-        if a in by and b in by:
-            ratio = by[a]["seconds"] / by[b]["seconds"]
-            lines.append(f"| time of {a} / {b} | {ratio:.2f} | ≤ {target:g}: {_verdict(ratio, target)} |")
+    pairs = [(a, b, target) for a, b, target in RATIOS if a in by and b in by]
+    if pairs:
+        lines += ["", "| ratio | value | target |", "|---|---|---|"]
+    for a, b, target in pairs:
+        ratio = by[a]["seconds"] / by[b]["seconds"]
+        lines.append(f"| time of {a} / {b} | {ratio:.2f} | ≤ {target:g}: {_verdict(ratio, target)} |")
     if croco is not None and "talos walk" in by:
         ratio = by["talos walk"]["seconds"] / croco["seconds"]
         lines += [
