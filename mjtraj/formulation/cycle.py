@@ -265,9 +265,9 @@ class CycleFormulation:
     @property
     def sample_hessian_evaluations(self) -> int:
         """What ``sample_hessian`` costs in evaluations of the cycle, with the solver's difference
-        along t_ds: each segment's samples' Hessian (3 n_z + 1 of its own gradients, at most
-        3 n_z + 1 of the cycle's, which evaluate every segment once), the rows' sizes and t_ds."""
-        return 3 * max(seg.layout.n_coord for seg in self.segments) + 3
+        along t_ds: each segment's samples' Hessian takes 3 n_z + 1 of its own gradients, so all
+        of them at most 3 n_z + 1 of the cycle's (which evaluate every segment once), and t_ds one."""
+        return 3 * max(seg.layout.n_coord for seg in self.segments) + 2
 
     def sample_hessian(self, p: np.ndarray, lagrangian, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
         """∇²L over the cycle's parameters, and the parameter whose column it leaves to the solver
@@ -275,7 +275,7 @@ class CycleFormulation:
         p_j = A_j p + b_j, so ∇²L = Σ_j A_jᵀ ∇²L_j A_j with ∇²L_j the segment's samples' Hessian
         (ReducedFormulation.sample_hessian). Segment j's rows are its block of the cycle's stack:
         the Jacobians it hands to ``lagrangian`` get zero rows for the other segments' rows."""
-        self.counters.evaluations += 1  # the rows' sizes (domain values)
+        self.counters.domain_evaluations += 1  # the rows' sizes
         local = self.local(p)
         counts = np.array([seg.row_counts(pj) for seg, pj in zip(self.segments, local, strict=True)])
         offsets = np.vstack([np.zeros(3, dtype=int), np.cumsum(counts, axis=0)])
