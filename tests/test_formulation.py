@@ -129,7 +129,7 @@ def test_the_sample_hessian_matches_differences_of_the_lagrangian_gradient(task,
     """sample_hessian (each sample's ∇²ℓ from its own (z, ż, z̈), 3 n_z + 1 evaluations) against
     forward differences of ∇L = ∇f + λ_cᵀ∇c + λ_dᵀ∇d + the kink terms, one per parameter, with
     multipliers on the rows nearest to active and on some kink terms: the knots' block agrees; the
-    t_f column is left to the solver."""
+    t_f column is left to the solver. A walk's: its segments' through their maps A_j, t_ds left."""
     task = load_task(TASKS / f"{task}.toml")
     if task.walk is None:
         fm = build_formulation(task, n_phases=3)
