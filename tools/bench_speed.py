@@ -49,6 +49,7 @@ CASES = {
     "planar walk 1 step": ("planar_walk", None, 1, None, None),
     "planar walk 1 step (hessian colored)": ("planar_walk", None, 1, None, "colored"),
     "planar walk 2 steps": ("planar_walk", None, 2, None, None),
+    "planar walk 2 steps (hessian colored)": ("planar_walk", None, 2, None, "colored"),
     "humanoid double support N=10": ("humanoid_double_support", 10, None, 5.0, None),
     "humanoid single support N=10": ("humanoid_single_support", 10, None, 5.0, None),
     "humanoid walk": ("humanoid_walk", None, None, 10.0, None),
@@ -57,7 +58,11 @@ CASES = {
     "g1 walk": ("g1_walk", None, None, 15.0, None),
 }
 SIMULATED = {"planar walk 1 step": 50.0, "humanoid walk": 20.0}  # real-time factor targets (QP controller)
-RATIOS = (("arm N=40", "arm N=10", 4.4), ("planar walk 2 steps", "planar walk 1 step", 2.2))
+RATIOS = (
+    ("arm N=40", "arm N=10", 4.4),
+    ("planar walk 2 steps", "planar walk 1 step", 2.2),
+    ("planar walk 2 steps (hessian colored)", "planar walk 1 step (hessian colored)", 2.2),
+)
 
 
 def _task(name: str, steps: int | None, hessian: str | None):
@@ -158,7 +163,8 @@ def table(rows: list[dict], croco: dict | None) -> str:
             f"| {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
             f"| {r['energy']:.4f} | {target} |"
         )
-    lines += ["", "| simulated plan (QP controller) | real-time factor | target |", "|---|---|---|"]
+    if any("realtime" in r for r in rows):
+        lines += ["", "| simulated plan (QP controller) | real-time factor | target |", "|---|---|---|"]
     for r in rows:
         if "realtime" in r:
             ok = (
