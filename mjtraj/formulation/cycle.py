@@ -30,7 +30,7 @@ segments' stacked, chained through A_j.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, partial
 
 import numpy as np
 
@@ -273,28 +273,17 @@ class CycleFormulation:
         """∇²L over the cycle's parameters, and the parameter whose column it leaves to the solver
         (t_ds). L is the sum of the segments' Lagrangians, each over its own parameters
         p_j = A_j p + b_j, so ∇²L = Σ_j A_jᵀ ∇²L_j A_j with ∇²L_j the segment's samples' Hessian
-        (ReducedFormulation.sample_hessian). Segment j's rows are its block of the cycle's stack:
-        the Jacobians it hands to ``lagrangian`` get zero rows for the other segments' rows."""
+        (ReducedFormulation.sample_hessian; its t_j row and column are zero). Segment j's rows are
+        its block of the cycle's stack (``_padded``)."""
         self.counters.domain_evaluations += 1  # the rows' sizes
         local = self.local(p)
         counts = np.array([seg.row_counts(pj) for seg, pj in zip(self.segments, local, strict=True)])
         offsets = np.vstack([np.zeros(3, dtype=int), np.cumsum(counts, axis=0)])
         H = np.zeros((self.n_params, self.n_params))
-        for j, (seg, pj, (A, _)) in enumerate(zip(self.segments, local, self.maps, strict=True)):
-            before, total = offsets[j], offsets[-1]
-
-            def padded(df, dc, dh, dd, kinks, before=before, total=total):
-                def rows(block, k):
-                    out = np.zeros((total[k],) + block.shape[1:])
-                    out[before[k] : before[k] + block.shape[0]] = block
-                    return out
-
-                kinks = Kinks(rows(kinks.values, 2), rows(kinks.jacobian, 2), rows(kinks.slopes, 2))
-                return lagrangian(df, rows(dc, 0), dh, rows(dd, 1), kinks)
-
-            Hj, _ = seg.sample_hessian(pj, padded, step)
-            H += A.T @ Hj @ A
-        self.counters.evaluations += 3 * max(seg.layout.n_coord for seg in self.segments) + 1
+        for j, (seg, pj) in enumerate(zip(self.segments, local, strict=True)):
+            Hj, _ = seg.sample_hessian(pj, partial(_padded, lagrangian, offsets[j], offsets[-1]), step)
+            H += self._global(j, self._global(j, Hj.T).T)  # A_jᵀ ∇²L_j A_j
+        self.counters.evaluations += self.sample_hessian_evaluations - 1  # the solver takes t_ds's
         return H, np.array([self.n_params - 1])
 
     def curvature(self, p: np.ndarray) -> np.ndarray:
@@ -453,6 +442,19 @@ class CycleFormulation:
             "period": np.array(period),
             "stride": np.array(walk.stride),
         }
+
+
+def _padded(lagrangian, before: np.ndarray, total: np.ndarray, df, dc, dh, dd, kinks: Kinks) -> np.ndarray:
+    """``lagrangian`` of one segment's Jacobians: its rows c, d and kink terms (counts ``total``
+    in the cycle's stack, the segment's from ``before``) among zero rows for the other segments'."""
+
+    def rows(block: np.ndarray, k: int) -> np.ndarray:
+        out = np.zeros((total[k],) + block.shape[1:])
+        out[before[k] : before[k] + block.shape[0]] = block
+        return out
+
+    kinks = Kinks(rows(kinks.values, 2), rows(kinks.jacobian, 2), rows(kinks.slopes, 2))
+    return lagrangian(df, rows(dc, 0), dh, rows(dd, 1), kinks)
 
 
 def _joined(kinks: list[Kinks]) -> Kinks:
