@@ -147,6 +147,7 @@ class WholeBodyQP:
         # a stance foot's rows of J_foot q̈ = ...: those the floor does not hold (x, y, yaw; planar:
         # x); along its normal the floor holds it (module docstring)
         self._stance_rows = np.array([0]) if k == 2 else np.array([0, 1, 5])
+        self._stance_jac_rows = self._stance_rows + 6  # the same rows of J in _foot_jac
         self._foot_dim = len(self._stance_rows)
         n_foot = len(self._feet) * self._foot_dim
         self._n = n = nv + n_f
@@ -235,7 +236,6 @@ class WholeBodyQP:
         h = d.qfrc_bias - d.qfrc_passive
         v = d.qvel
         jacp, fj, axes, rows = self._jacp, self._foot_jac, self._axes, self._stance_rows
-        foot = rows + 6
         for i, sid in enumerate(self._sites):
             mujoco.mj_jacSite(m, d, jacp, None, sid)
             Jc[i * k : (i + 1) * k] = jacp[axes]
@@ -243,7 +243,7 @@ class WholeBodyQP:
         for bid in self._feet:
             mujoco.mj_jacDot(m, d, fj[0:3], fj[3:6], d.xpos[bid], bid)
             mujoco.mj_jacBody(m, d, fj[6:9], fj[9:12], bid)
-            A[r : r + dim, :nv] = fj[foot]
+            A[r : r + dim, :nv] = fj[self._stance_jac_rows]
             rates = fj @ v  # J̇ q̇, J q̇
             b[r : r + dim] = -(rates[:6] + self.foot_damping * rates[6:])[rows]
             r += dim
