@@ -169,8 +169,17 @@ def test_qp_controller_active_set_solve_is_piqps_optimum(shipped_run, biped, tor
         shortcut = controller._active_set()
         if shortcut is None:
             continue
-        # the forces' weight w_f = 1e-5 is weak, so piqp's 1e-10 tolerance leaves f uncertain by ~1e-5 N
-        np.testing.assert_allclose(shortcut, controller._piqp(), atol=1e-4, rtol=1e-6)
+        # the forces' weight w_f = 1e-5 is weak: the objective barely moves with f, and piqp's 1e-10
+        # tolerance leaves f uncertain by ~1e-4 N; the shortcut is feasible and no worse than piqp's
+        ref = controller._piqp()
+        P, c, A, G = controller._P, controller._c, controller._A, controller._G
+        cost, cost_ref = (0.5 * x @ P @ x + c @ x for x in (shortcut, ref))
+        np.testing.assert_allclose(A @ shortcut, controller._b, atol=1e-8)
+        assert np.all(G @ shortcut >= controller._h_l - 1e-8) and np.all(G @ shortcut <= controller._h_u + 1e-8)
+        assert cost <= cost_ref + 1e-10 * (1.0 + abs(cost_ref))
+        nv = m.nv
+        np.testing.assert_allclose(shortcut[:nv], ref[:nv], atol=1e-6, rtol=1e-6)
+        np.testing.assert_allclose(shortcut[nv:], ref[nv:], atol=1e-3, rtol=1e-6)
         compared += 1
         active += controller._working.size > 0
     assert compared >= len(times) // 2
