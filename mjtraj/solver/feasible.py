@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import sparse
 
+from mjtraj.solver.active_set import ActiveSetQP
 from mjtraj.solver.qp import QPSolution, solve_qp
 from mjtraj.solver.result import STATUSES
 from mjtraj.solver.sqp import _BFGS, SQPCore, _full, _HessianModel, _Point
@@ -38,6 +39,7 @@ class FeasibleSQP(SQPCore):
         # how often a line search kept the first trial point it evaluated, by whether its QP was a
         # correction (``_line_search_feasible``): a forgetting average
         self.kept_rate = {False: 0.5, True: 0.5}
+        self.active_set = ActiveSetQP()  # step 3's QPs, warm-started from the last one's active set
 
     def _run(self, pt: _Point):
         return self._feasible(pt)
@@ -160,22 +162,33 @@ class FeasibleSQP(SQPCore):
             for attempt in range(opts.max_corrections + 1):
                 dr = self._rows("d", pt.d, pt.D)
                 cr = self._rows("c", pt.c, pt.C)
-                while True:  # kr grows each round: at most all the kink terms
-                    sol = self._tilted_qp(B, pt, dr, cr, kr, kappa, expected)
-                    more = self._crossed(pt, kr, sol)
-                    if not more.size:
-                        break
-                    # kinks the step crosses, unmodelled: the QP again with them (a step, or a verdict
-                    # of stationarity, from a model that misses them is wrong: seen at 1 % above the optimum)
-                    kr = np.union1d(kr, more)
+                sol = None
+                if opts.active_set and pt.kinks is not None:
+                    # every kink term modelled exactly costs the active-set method nothing where it
+                    # settles (a term off or on its side is no row): the rounds below in one QP, the
+                    # same step (the terms not modelled there stay on their side of 0 along it)
+                    modelled = np.arange(pt.kinks.values.size)
+                    sol = self._tilted_qp(B, pt, dr, cr, modelled, kappa, expected, fallback=False)
+                if sol is None:
+                    while True:  # kr grows each round: at most all the kink terms
+                        sol = self._tilted_qp(B, pt, dr, cr, kr, kappa, expected)
+                        more = self._crossed(pt, kr, sol)
+                        if not more.size:
+                            break
+                        # kinks the step crosses, unmodelled: the QP again with them (a step, or a verdict
+                        # of stationarity, from a model that misses them is wrong: seen at 1 % above the optimum)
+                        kr = np.union1d(kr, more)
+                    modelled = kr
                 if sol is None:
                     failure = "qp_failed"
                     break
                 delta = sol.x[: pt.y.size]
-                slope = self._model_change(pt, kr, delta)
+                slope = self._model_change(pt, modelled, delta)
                 norm = float(np.max(np.abs(delta)))
                 if -slope <= opts.tolerance * (1.0 + abs(pt.f)) or norm <= opts.step_tolerance:
-                    if not self._trust_bound(pt.y, delta) or self._stationary_without_box(B, pt, dr, cr, kr, kappa):
+                    if not self._trust_bound(pt.y, delta) or self._stationary_without_box(
+                        B, pt, dr, cr, modelled, kappa
+                    ):
                         if hessian.to_confirm:
                             # a quasi-Newton B can make a point look stationary that is not (the
                             # planar walk stopped at 85.6 J, 11 % above the 76.8 J it then reached):
@@ -213,7 +226,7 @@ class FeasibleSQP(SQPCore):
                 "d": _full(pt.d.size, dr, sol.z[: dr.size]),
                 "c": _full(pt.c.size, cr, sol.z[dr.size : dr.size + cr.size]),
                 "h": np.zeros(pt.h.size),
-                "kink_rows": kr,
+                "kink_rows": modelled,
                 "kink": sol.z[dr.size + cr.size :],
             }
             hessian.accept(pt, trial, lam)
@@ -258,39 +271,65 @@ class FeasibleSQP(SQPCore):
             slope += float(np.sum(np.maximum(e + de, 0.0) - np.maximum(e, 0.0) - pt.kinks.slopes[kr] * de))
         return slope
 
-    def _tilted_qp(self, B, pt: _Point, dr, cr, kr, kappa, expected) -> QPSolution | None:
+    def _tilted_qp(self, B, pt: _Point, dr, cr, kr, kappa, expected, fallback: bool = True) -> QPSolution | None:
         """min gᵀδ + ½δᵀBδ s.t. d + Dδ ≤ -η_d, c + Cδ ≤ -η_c, box; with kink terms kr, over (δ, s):
         min (g - Σ_kr φ'∇e)ᵀδ + Σ s + ½δᵀBδ s.t. also s ≥ e + ∇e·δ, s ≥ 0 (the exact max).
 
         The margins η are relaxed (to zero at the end) until the QP is consistent and its step
-        descends, so they never hide a descent direction nor fake a stationary point.
+        descends, so they never hide a descent direction nor fake a stationary point. Each QP is
+        solved by the active-set method where enabled, else (or where it does not settle) by
+        piqp, whose active set starts the next one; without ``fallback``, None where it does not settle.
         """
         n, m = pt.y.size, kr.size
         G = np.vstack([pt.D[dr], pt.C[cr]])
-        margin = np.concatenate([kappa["d"][dr], kappa["c"][cr], np.zeros(m)]) * expected**2
-        base = np.concatenate([-pt.d[dr], -pt.c[cr]])
+        margin = np.concatenate([kappa["d"][dr], kappa["c"][cr]]) * expected**2
+        h = np.concatenate([-pt.d[dr], -pt.c[cr]])
         lo, hi = self._box(pt.y)
-        P, q = B, pt.g
-        if m:
-            k = pt.kinks
-            G = np.block([[G, np.zeros((G.shape[0], m))], [k.jacobian[kr], -np.eye(m)]])
-            base = np.concatenate([base, -k.values[kr]])
-            P = np.zeros((n + m, n + m))
-            P[:n, :n] = B
-            P[n:, n:] = np.eye(m) * 1e-10 * max(float(np.trace(B)) / n, 1e-12)
-            q = np.concatenate([pt.g - k.jacobian[kr].T @ k.slopes[kr], np.ones(m)])
-            lo, hi = np.concatenate([lo, np.zeros(m)]), np.concatenate([hi, np.full(m, np.inf)])
-            if m >= n:  # mostly the sparse kink block [∇e, -I]: piqp's sparse solver is the faster (11x at m = 3n)
-                P, G = sparse.csc_matrix(P), sparse.csc_matrix(G)
+        keys = np.concatenate([dr, pt.d.size + cr])  # a row's index among all of d's and c's
+        K = pt.kinks.jacobian[kr] if m else np.zeros((0, n))
+        e = pt.kinks.values[kr] if m else np.zeros(0)
+        g = pt.g - K.T @ pt.kinks.slopes[kr] if m else pt.g
+        qp = None
         while True:
-            sol = solve_qp(P, q, G, base - margin, lb=lo, ub=hi, backend=self.options.qp_backend)
+            found = (
+                self.active_set.solve(B, g, G, h - margin, keys, K, e, kr, lo, hi) if self.options.active_set else None
+            )
+            if found is not None:
+                x = np.concatenate([found.delta, found.s])
+                sol = QPSolution(True, x, np.concatenate([found.z_rows, found.z_kinks]), np.zeros(0))
+            elif not fallback:
+                return None
+            else:
+                qp = qp or self._piqp_form(B, g, G, h, lo, hi, K, e)
+                sol = solve_qp(
+                    *qp[:3], qp[3] - np.append(margin, np.zeros(m)), lb=qp[4], ub=qp[5], backend=self.options.qp_backend
+                )
+                if sol.found and self.options.active_set:
+                    x = sol.x[:n]
+                    self.active_set.adopt(x, e + K @ x, sol.z[: keys.size], sol.z[keys.size :], keys, kr, lo, hi)
             if not margin.any():
-                return sol if sol.found else self._regularized_qp(P, q, G, base, lo, hi)
+                return sol if sol.found else self._regularized_qp(*(qp or self._piqp_form(B, g, G, h, lo, hi, K, e)))
             if sol.found and self._model_change(pt, kr, sol.x[:n]) < 0.0:
                 return sol
             margin *= 0.25
-            if np.max(margin) < 1e-14:
+            if np.max(margin, initial=0.0) < 1e-14:
                 margin[:] = 0.0
+
+    @staticmethod
+    def _piqp_form(B, g, G, h, lo, hi, K, e):
+        """The QP over (δ, s) with the kink variables s ≥ e + Kδ, s ≥ 0 (P, q, G, h, lo, hi)."""
+        n, m = g.size, e.size
+        if not m:
+            return B, g, G, h, lo, hi
+        G = np.block([[G, np.zeros((G.shape[0], m))], [K, -np.eye(m)]])
+        P = np.zeros((n + m, n + m))
+        P[:n, :n] = B
+        P[n:, n:] = np.eye(m) * 1e-10 * max(float(np.trace(B)) / n, 1e-12)
+        q = np.concatenate([g, np.ones(m)])
+        lo, hi = np.concatenate([lo, np.zeros(m)]), np.concatenate([hi, np.full(m, np.inf)])
+        if m >= n:  # mostly the sparse kink block [∇e, -I]: piqp's sparse solver is the faster (11x at m = 3n)
+            P, G = sparse.csc_matrix(P), sparse.csc_matrix(G)
+        return P, q, G, np.concatenate([h, -e]), lo, hi
 
     def _regularized_qp(self, B, g, G, h, lo, hi) -> QPSolution | None:
         """The QP again with B + μI, μ growing: an ill-conditioned B (cond ~1e13 seen) stalls piqp."""

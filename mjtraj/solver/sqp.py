@@ -52,6 +52,9 @@ class SQPOptions:
     max_corrections: int = 2  # QP re-solves with learnt margins per iteration (step 3)
     max_restarts: int = 5  # Hessian restarts after a failed QP or line search (step 3)
     qp_backend: str = "piqp"
+    # step 3's QPs by the active-set method warm-started from the last QP's (solver.active_set),
+    # by qp_backend where it does not settle; False: by qp_backend only
+    active_set: bool = True
     hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored where the problem offers it, else bfgs)
     # with a colored Hessian: recomputed every this many iterations, BFGS between; None: after as many
     # iterations as it costs evaluations (from the samples' states: 5 on the arm, 20 on the humanoid's
