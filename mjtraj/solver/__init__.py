@@ -3,6 +3,8 @@ solve_sqp) or ``"slsqp"``."""
 
 from __future__ import annotations
 
+from threadpoolctl import threadpool_limits
+
 from mjtraj.errors import SolverError
 from mjtraj.solver.result import STATUSES, Iteration, SolverResult
 from mjtraj.solver.slsqp import solve_slsqp
@@ -15,7 +17,10 @@ def solve(problem, solver: str = "sqp", options: SQPOptions | None = None, **kwa
     """Solve a formulation with the named solver (``slsqp`` takes ``gradients="fd"|"analytic"``;
     ``sqp`` takes ``hessian``, a B to start from: a previous result's, for a re-solve)."""
     if solver == "sqp":
-        return solve_sqp(problem, options or SQPOptions(), kwargs.get("x0"), kwargs.get("hessian"))
+        # one BLAS thread: the step QPs' matrices (100-500 wide) are too small for two to gain,
+        # and two cost 6x on the active-set solves (1.8x on the humanoid walk)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return solve_sqp(problem, options or SQPOptions(), kwargs.get("x0"), kwargs.get("hessian"))
     if solver == "slsqp":
         return solve_slsqp(problem, **kwargs)
     raise SolverError(f'solver "{solver}" is unknown; solvers: {", ".join(SOLVERS)}')
