@@ -3,7 +3,9 @@ solve_sqp) or ``"slsqp"``."""
 
 from __future__ import annotations
 
-from threadpoolctl import threadpool_limits
+from functools import cache
+
+from threadpoolctl import ThreadpoolController
 
 from mjtraj.errors import SolverError
 from mjtraj.solver.result import STATUSES, Iteration, SolverResult
@@ -13,13 +15,19 @@ from mjtraj.solver.sqp import SQPOptions, solve_sqp
 SOLVERS = ("sqp", "slsqp")
 
 
+@cache
+def _blas() -> ThreadpoolController:
+    """The BLAS libraries loaded (numpy's, scipy's), found once: a search costs 1.5 ms, a limit 0.04 ms."""
+    return ThreadpoolController()
+
+
 def solve(problem, solver: str = "sqp", options: SQPOptions | None = None, **kwargs) -> SolverResult:
     """Solve a formulation with the named solver (``slsqp`` takes ``gradients="fd"|"analytic"``;
     ``sqp`` takes ``hessian``, a B to start from: a previous result's, for a re-solve)."""
     if solver == "sqp":
         # one BLAS thread: the step QPs' matrices (100-500 wide) are too small for two to gain,
         # and two cost 6x on the active-set solves (1.8x on the humanoid walk)
-        with threadpool_limits(limits=1, user_api="blas"):
+        with _blas().limit(limits=1, user_api="blas"):
             return solve_sqp(problem, options or SQPOptions(), kwargs.get("x0"), kwargs.get("hessian"))
     if solver == "slsqp":
         return solve_slsqp(problem, **kwargs)

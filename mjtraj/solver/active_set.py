@@ -79,6 +79,9 @@ class ActiveSetQP:
         # how often a solve settles, a forgetting average: below ``worth`` solves are tried only every
         # ``probe``-th time (a solve that does not settle costs a few rounds, piqp's then too)
         self.rate, self.worth, self.probe, self._since = 1.0, 0.25, 4, 0
+        # below this many variables piqp is as fast as a settled solve (0.7 ms on the arm's 28
+        # parameters) and a set that does not settle costs 3x that: piqp alone
+        self.min_size = 64
 
     def _inverse_factor(self, B: np.ndarray) -> np.ndarray | None:
         """L⁻¹ with B = L Lᵀ (B⁻¹ = L⁻ᵀ L⁻¹), kept while B is the same matrix."""
@@ -94,8 +97,8 @@ class ActiveSetQP:
     def solve(self, B, c, G, h, row_keys, K, a, kink_keys, lo, hi) -> StepSolution | None:
         """The QP's optimum, or None where the working set does not settle (within ``rounds``, with
         fewer changes than the fewest so far at least every ``patience`` rounds) or the solve is
-        skipped (settling has been rare lately)."""
-        if self.rate < self.worth and self._since < self.probe - 1:
+        skipped (a QP below ``min_size``, or settling has been rare lately)."""
+        if c.size < self.min_size or (self.rate < self.worth and self._since < self.probe - 1):
             self._since += 1
             self.skipped += 1
             return None
