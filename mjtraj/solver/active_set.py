@@ -79,9 +79,10 @@ class ActiveSetQP:
         # how often a solve settles, a forgetting average: below ``worth`` solves are tried only every
         # ``probe``-th time (a solve that does not settle costs a few rounds, piqp's then too)
         self.rate, self.worth, self.probe, self._since = 1.0, 0.25, 4, 0
-        # below this many variables piqp is as fast as a settled solve (0.7 ms on the arm's 28
-        # parameters) and a set that does not settle costs 3x that: piqp alone
-        self.min_size = 64
+        # below this many variables, piqp alone: its dense solve takes 0.7 ms on the arm at N = 10
+        # (28 parameters), as long as a settled one, and 5 ms at N = 40 (118), where only 16 % of
+        # the sets settle and those that do not cost 8 ms
+        self.min_size = 128
 
     def _inverse_factor(self, B: np.ndarray) -> np.ndarray | None:
         """L⁻¹ with B = L Lᵀ (B⁻¹ = L⁻ᵀ L⁻¹), kept while B is the same matrix."""
