@@ -76,7 +76,7 @@ def test_warm_started_solves_settle_on_the_optimum():
     settled = 0
     for _ in range(40):
         p = _qp(rng)
-        qp = ActiveSetQP()
+        qp = ActiveSetQP(min_size=0)
         _adopt(qp, p, _piqp(p))
         p["c"] = p["c"] + 0.02 * rng.normal(size=N)
         p["a"] = p["a"] + 0.02 * rng.normal(size=KINKS)
@@ -95,7 +95,7 @@ def test_a_settled_set_starts_the_next_solve():
     """After a solve settles, the same QP again settles in its first round (the memory holds its set)."""
     rng = np.random.default_rng(1)
     p = _qp(rng)
-    qp = ActiveSetQP()
+    qp = ActiveSetQP(min_size=0)
     _adopt(qp, p, _piqp(p))
     first = _solve(qp, p)
     assert first is not None
@@ -114,7 +114,7 @@ def test_dependent_rows_give_the_optimum_or_nothing():
         p = _qp(rng)
         twice = dict(p, G=np.vstack([p["G"], p["G"]]), h=np.concatenate([p["h"], p["h"]]))
         ref = _piqp(twice)
-        qp = ActiveSetQP()
+        qp = ActiveSetQP(min_size=0)
         x = ref.x[:N]
         keys = np.arange(2 * ROWS)
         qp.adopt(x, p["a"] + p["K"] @ x, ref.z[: 2 * ROWS], ref.z[2 * ROWS :], keys, np.arange(KINKS), p["lo"], p["hi"])
@@ -130,7 +130,7 @@ def test_an_indefinite_b_is_left_to_piqp():
     rng = np.random.default_rng(3)
     p = _qp(rng)
     p["B"] = p["B"] - 2.0 * np.max(np.linalg.eigvalsh(p["B"])) * np.eye(N)
-    assert _solve(ActiveSetQP(), p) is None
+    assert _solve(ActiveSetQP(min_size=0), p) is None
 
 
 @pytest.mark.parametrize("make", (problems.kinked, *problems.FEASIBLE), ids=lambda f: f.__name__)
@@ -143,3 +143,13 @@ def test_the_sqp_reaches_the_published_optimum_with_and_without_it(make):
         assert result.status == "converged", (active_set, result.log_lines()[-3:])
         assert result.objective == pytest.approx(prob.f_star, rel=1e-8, abs=1e-8), active_set
         np.testing.assert_allclose(result.x, prob.x_star, atol=2e-4)
+
+
+def test_a_qp_below_its_size_is_left_to_piqp_untried():
+    rng = np.random.default_rng(4)
+    p = _qp(rng)
+    qp = ActiveSetQP(min_size=N + 1)
+    _adopt(qp, p, _piqp(p))
+    assert _solve(qp, p) is None and qp.skipped == 1 and qp.settled == qp.unsettled == 0
+    qp.min_size = N
+    assert _solve(qp, p) is not None and qp.settled == 1

@@ -64,7 +64,7 @@ def _independent(Y: np.ndarray) -> np.ndarray:
 class ActiveSetQP:
     """The active-set solver with its memory: the last settled (or adopted) working set, by key."""
 
-    def __init__(self, rounds: int = 16, tolerance: float = 1e-9, patience: int = 3):
+    def __init__(self, rounds: int = 16, tolerance: float = 1e-9, patience: int = 3, min_size: int = 128):
         self.rounds = rounds
         self.patience = patience  # rounds without fewer changes before giving up
         self.tolerance = tolerance
@@ -82,7 +82,7 @@ class ActiveSetQP:
         # below this many variables, piqp alone: its dense solve takes 0.7 ms on the arm at N = 10
         # (28 parameters), as long as a settled one, and 5 ms at N = 40 (118), where only 16 % of
         # the sets settle and those that do not cost 8 ms
-        self.min_size = 128
+        self.min_size = min_size
 
     def _inverse_factor(self, B: np.ndarray) -> np.ndarray | None:
         """L⁻¹ with B = L Lᵀ (B⁻¹ = L⁻ᵀ L⁻¹), kept while B is the same matrix."""
