@@ -163,7 +163,7 @@ class FeasibleSQP(SQPCore):
                 dr = self._rows("d", pt.d, pt.D)
                 cr = self._rows("c", pt.c, pt.C)
                 sol = None
-                if opts.active_set and pt.kinks is not None:
+                if self._uses_active_set(pt) and pt.kinks is not None:
                     # every kink term modelled exactly costs the active-set method nothing where it
                     # settles (a term off or on its side is no row): the rounds below in one QP, the
                     # same step (the terms not modelled there stay on their side of 0 along it)
@@ -289,11 +289,9 @@ class FeasibleSQP(SQPCore):
         K = pt.kinks.jacobian[kr] if m else np.zeros((0, n))
         e = pt.kinks.values[kr] if m else np.zeros(0)
         g = pt.g - K.T @ pt.kinks.slopes[kr] if m else pt.g
-        qp = None
+        qp, active = None, self._uses_active_set(pt)
         while True:
-            found = (
-                self.active_set.solve(B, g, G, h - margin, keys, K, e, kr, lo, hi) if self.options.active_set else None
-            )
+            found = self.active_set.solve(B, g, G, h - margin, keys, K, e, kr, lo, hi) if active else None
             if found is not None:
                 x = np.concatenate([found.delta, found.s])
                 sol = QPSolution(True, x, np.concatenate([found.z_rows, found.z_kinks]), np.zeros(0))
@@ -304,7 +302,7 @@ class FeasibleSQP(SQPCore):
                 sol = solve_qp(
                     *qp[:3], qp[3] - np.append(margin, np.zeros(m)), lb=qp[4], ub=qp[5], backend=self.options.qp_backend
                 )
-                if sol.found and self.options.active_set:
+                if sol.found and active:
                     x = sol.x[:n]
                     self.active_set.adopt(x, e + K @ x, sol.z[: keys.size], sol.z[keys.size :], keys, kr, lo, hi)
             if not margin.any():
@@ -314,6 +312,10 @@ class FeasibleSQP(SQPCore):
             margin *= 0.25
             if np.max(margin, initial=0.0) < 1e-14:
                 margin[:] = 0.0
+
+    def _uses_active_set(self, pt: _Point) -> bool:
+        """Whether step 3's QPs go to the active-set method first (enabled, and large enough)."""
+        return self.options.active_set and pt.y.size >= self.active_set.min_size
 
     @staticmethod
     def _piqp_form(B, g, G, h, lo, hi, K, e):
