@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mjtraj.solver import SQPOptions, solve
-from mjtraj.solver.active_set import ActiveSetQP
+from mjtraj.solver.active_set import ActiveSetQP, _primal
 from mjtraj.solver.feasible import FeasibleSQP
 from mjtraj.solver.qp import solve_qp
 from tests import problems
@@ -153,3 +153,74 @@ def test_a_qp_below_its_size_is_left_to_piqp_untried():
     assert _solve(qp, p) is None and qp.skipped == 1 and qp.settled == qp.unsettled == 0
     qp.min_size = N
     assert _solve(qp, p) is not None and qp.settled == 1
+
+
+def _primal_kkt(p):
+    """The primal method from δ = 0 on p, its working set checked (one round from it, no changes)."""
+    L = np.linalg.cholesky(p["B"])
+    Li = np.linalg.inv(L)
+    problem = (Li, p["c"], p["G"], p["h"], p["K"], p["a"], p["lo"], p["hi"])
+    start = _primal(p["B"], *problem)
+    if start is None:
+        return None
+    qp = ActiveSetQP(min_size=0)
+    found = qp._rounds(problem, *start, 1)
+    assert found is not None, "the primal method's working set fails the KKT test"
+    return qp._settle(*found[:8], np.arange(p["G"].shape[0]), np.arange(p["a"].size), found[8])
+
+
+def test_the_primal_method_ends_on_the_optimum():
+    """From δ = 0, where the rows hold and where some are broken (margins: they start as penalties),
+    with a wide box: every QP ends on a KKT point no worse than piqp's."""
+    rng = np.random.default_rng(5)
+    for trial in range(20):
+        p = _qp(rng)
+        p["lo"], p["hi"] = np.full(N, -3.0), np.full(N, 3.0)
+        if trial % 2:
+            p["h"] = p["h"] - 0.3
+        ref = _piqp(p)
+        got = _primal_kkt(p)
+        assert got is not None, trial
+        _assert_kkt(p, got)
+        assert _objective(p, got.delta) <= _objective(p, ref.x[:N]) + 1e-9
+        np.testing.assert_allclose(got.delta, ref.x[:N], atol=1e-4)
+
+
+def test_the_primal_method_takes_a_row_four_times():
+    """A row broken at δ = 0, four times over (a sole's corners under one margin), active at the
+    optimum: held once, the others tie; the optimum is piqp's."""
+    rng = np.random.default_rng(6)
+    p = _qp(rng)
+    p["lo"], p["hi"] = np.full(N, -3.0), np.full(N, 3.0)
+    x0 = _piqp(p).x[:N]
+    row = x0 / np.linalg.norm(x0)  # broken at the optimum without it (g·x0 > 0 > h), and at δ = 0
+    p["G"] = np.vstack([p["G"], np.tile(row, (4, 1))])
+    p["h"] = np.concatenate([p["h"], np.full(4, -0.2)])
+    keys = np.arange(p["G"].shape[0])
+    ref = _piqp(dict(p))
+    assert np.allclose(p["G"][-4:] @ ref.x[:N], -0.2, atol=1e-6)  # the row is active at the optimum
+    L = np.linalg.cholesky(p["B"])
+    problem = (np.linalg.inv(L), p["c"], p["G"], p["h"], p["K"], p["a"], p["lo"], p["hi"])
+    start = _primal(p["B"], *problem)
+    assert start is not None and start[0][-4:].sum() == 1
+    qp = ActiveSetQP(min_size=0)
+    found = qp._rounds(problem, *start, 1)
+    assert found is not None
+    got = qp._settle(*found[:8], keys, np.arange(KINKS), found[8])
+    assert _objective(p, got.delta) <= _objective(p, ref.x[:N]) + 1e-9
+
+
+def test_the_primal_method_finds_no_step_where_there_is_none():
+    """Rows that no step in the box satisfies (δ_0 ≤ -1 in a box of ±0.3): None, as piqp finds none."""
+    rng = np.random.default_rng(7)
+    p = _qp(rng)
+    row = np.zeros(N)
+    row[0] = 1.0
+    p["G"], p["h"] = np.vstack([p["G"], row]), np.append(p["h"], -1.0)
+    assert not solve_qp(
+        *FeasibleSQP._piqp_form(p["B"], p["c"], p["G"], p["h"], p["lo"], p["hi"], p["K"], p["a"])[:4],
+        lb=np.concatenate([p["lo"], np.zeros(KINKS)]),
+        ub=np.concatenate([p["hi"], np.full(KINKS, np.inf)]),
+    ).found
+    L = np.linalg.cholesky(p["B"])
+    assert _primal(p["B"], np.linalg.inv(L), p["c"], p["G"], p["h"], p["K"], p["a"], p["lo"], p["hi"]) is None

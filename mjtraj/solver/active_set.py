@@ -13,8 +13,12 @@ condition is checked: the rows and bounds outside the set hold, the set's multip
 θ ∈ [0, 1], the terms on and off are on their side. The QP is convex (B ≻ 0), so a point that
 passes is its optimum. Otherwise the rows that break are added, those with a multiplier of the
 wrong sign dropped, the terms that changed side put at their kink (or moved off it), for a few
-rounds; where that does not settle (or the rows are dependent), the caller solves the QP by piqp
-and gives its active set (``adopt``) to the next solve.
+rounds (primal-dual: fast where the last set is close, but it need not converge, and on the
+walks a third of the solves do not, the kink terms flipping back and forth). Then a primal
+active-set method (``_primal``), which does converge: from a feasible point, each step lowers the
+objective, so a working set never comes back; its final set is checked as the rounds' are. Where
+neither gets there (or the rows are dependent), the caller solves the QP by piqp and gives its
+active set (``adopt``) to the next solve.
 
 The SQP solves several QPs per iteration with one B (margins relaxed, kink terms added,
 corrections) and the next iteration's differs little: their active sets are the last one's, up to
@@ -30,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sl
+from scipy.linalg.lapack import dpotrs as _potrs
+from scipy.linalg.lapack import dtrtrs as _trtrs
 
 ON, AT, OFF = 1, 0, -1  # a kink term's state
 
@@ -74,6 +80,14 @@ class ActiveSetQP:
         self._B: np.ndarray | None = None
         self._Li: np.ndarray | None = None
         self.settled = 0  # solves that settled (for benchmarks)
+        self.primal_settled = 0  # of them, by the primal method's working set
+        # the primal method, where the rounds do not settle: at most n/2 steps (the walks' QPs take
+        # 40-90, ~0.25 ms each, where piqp takes 15-20 ms; a single support's 150-900) and n/8
+        # bounds met (the walks' meet 0-3, the single supports' 50-170: one step each), and while
+        # it ends within them rarely (a forgetting average below one half), every 16th time only
+        self.primal = True
+        self.primal_rate, self._primal_since = 1.0, 0
+        self._first: np.ndarray | None = None  # the rounds' first δ (the primal method's start)
         self.unsettled = 0
         self.skipped = 0
         # how often a solve settles, a forgetting average: below ``worth`` solves are tried only every
@@ -96,9 +110,10 @@ class ActiveSetQP:
         return self._Li
 
     def solve(self, B, c, G, h, row_keys, K, a, kink_keys, lo, hi) -> StepSolution | None:
-        """The QP's optimum, or None where the working set does not settle (within ``rounds``, with
-        fewer changes than the fewest so far at least every ``patience`` rounds) or the solve is
-        skipped (a QP below ``min_size``, or settling has been rare lately)."""
+        """The QP's optimum, or None where the solve is skipped (a QP below ``min_size``, or settling
+        has been rare lately) or neither method gets there: the primal-dual rounds from the last
+        working set (within ``rounds``, with fewer changes than the fewest so far at least every
+        ``patience`` rounds), then the primal method (``_primal``)."""
         if c.size < self.min_size or (self.rate < self.worth and self._since < self.probe - 1):
             self._since += 1
             self.skipped += 1
@@ -107,15 +122,37 @@ class ActiveSetQP:
         Li = self._inverse_factor(B)
         if Li is None:
             return self._fail()
-        n, tol = c.size, self.tolerance
+        n = c.size
         R = np.array([k in self.rows for k in row_keys.tolist()], dtype=bool)
         state = np.array(
             [self.kinks.get(k, ON if a_k > 0.0 else OFF) for k, a_k in zip(kink_keys.tolist(), a, strict=True)],
             dtype=int,
         )
         bound = self.bounds.copy() if self.bounds.size == n else np.zeros(n, dtype=int)
+        problem = (Li, c, G, h, K, a, lo, hi)
+        self._first = None
+        found = self._rounds(problem, R, state, bound, self.rounds)
+        if found is None and self.primal and (self.primal_rate >= 0.5 or self._primal_since >= 15):
+            self._primal_since = 0
+            start = _primal(B, *problem, start=self._first, tol=self.tolerance, max_steps=n // 2)
+            if start is not None:
+                found = self._rounds(problem, *start, 1)  # its working set, checked as the rounds check
+                self.primal_settled += found is not None
+            self.primal_rate = 0.8 * self.primal_rate + 0.2 * (found is not None)
+        elif found is None:
+            self._primal_since += 1
+        if found is None:
+            return self._fail()
+        delta, e, R, lam, held, state, theta, at_idx, bound = found
+        return self._settle(delta, e, R, lam, held, state, theta, at_idx, row_keys, kink_keys, bound)
+
+    def _rounds(self, problem, R, state, bound, rounds: int):
+        """The primal-dual rounds from the working set (R, state, bound), changed in place; what
+        ``_settle`` takes where one passes every KKT test, else None."""
+        Li, c, G, h, K, a, lo, hi = problem
+        tol = self.tolerance
         best, since = None, 0
-        for _ in range(self.rounds):
+        for _ in range(rounds):
             on, at = state == ON, state == AT
             held, at_idx, fixed = np.flatnonzero(R), np.flatnonzero(at), np.flatnonzero(bound)
             sign = bound[fixed].astype(float)
@@ -137,6 +174,8 @@ class ActiveSetQP:
                 delta = d0 - Li.T @ (Y @ mu)
             else:
                 mu, delta = np.zeros(0), d0
+            if self._first is None:
+                self._first = delta
             lam, theta, nu = np.split(mu, [held.size, held.size + at_idx.size])
             dual_tol = tol * max(1.0, float(np.max(np.abs(mu), initial=0.0)))
             e = a + K @ delta
@@ -149,20 +188,20 @@ class ActiveSetQP:
             released = nu < -dual_tol
             count = sum(int(x.sum()) for x in (broken, dropped, to_kink, over, under, below, above, released))
             if count == 0:
-                return self._settle(delta, e, R, lam, held, state, theta, at_idx, row_keys, kink_keys, bound)
+                return delta, e, R, lam, held, state, theta, at_idx, bound
             if best is None or count < best:
                 best, since = count, 0
             else:
                 since += 1
                 if since >= self.patience:
-                    break  # no progress: piqp
+                    break  # no progress
             R[broken] = True
             R[held[dropped]] = False
             state[to_kink] = AT
             state[at_idx[over]], state[at_idx[under]] = ON, OFF
             bound[below], bound[above] = -1, 1
             bound[fixed[released]] = 0
-        return self._fail()
+        return None
 
     def _fail(self) -> None:
         self.unsettled += 1
@@ -196,3 +235,199 @@ class ActiveSetQP:
         span = np.maximum(hi - lo, 1e-12)
         bound = np.where(delta <= lo + tol * span, -1, np.where(delta >= hi - tol * span, 1, 0))
         self._remember(row_keys[z_rows > tol * scale], kink_keys, state, bound)
+
+
+def _primal(B, Li, c, G, h, K, a, lo, hi, start=None, tol: float = 1e-9, max_steps: int | None = None):
+    """A working set for the QP by a primal active-set method (R, kink states, bound states as
+    ``ActiveSetQP._rounds`` takes them), or None where it does not end within ``max_steps`` steps
+    and n/8 bounds met, or the QP has no solution.
+
+    Every iterate satisfies the rows and the box and lowers the objective: each step goes towards
+    the minimizer on the working set's face until a row or bound blocks it (then held), past the
+    kinks it crosses while the objective still falls along it (exact, piecewise-quadratic line
+    search), stopping at one where it stops falling (then held at it, θ its multiplier); at a
+    face's minimizer the member with the worst multiplier leaves. It starts at δ = 0, or at
+    ``start`` (the rounds' first δ, put in the box and scaled towards 0 until it keeps the rows)
+    where the objective is lower there. Rows broken at δ = 0 (the margins of step 3) start as
+    exact penalties M max(G_i δ - h_i, 0), kink terms with M ten times the multiplier a row could
+    need to balance c and every kink term at once; they must end held or inside (else None: no
+    step satisfies them, as where margins exclude every step).
+    """
+    soft = np.flatnonzero(h < 0.0)
+    # a row's multiplier balances the gradient's other terms: |c| and at most every kink's |K_k|
+    scale = (np.linalg.norm(c) + np.linalg.norm(np.abs(K).sum(axis=0))) / np.maximum(
+        np.linalg.norm(G[soft], axis=1), 1e-300
+    )
+    found = _primal_run(B, Li, c, G, h, K, a, lo, hi, soft, 10.0 * scale, start, tol, max_steps)
+    return found if isinstance(found, tuple) else None
+
+
+def _primal_run(B, Li, c, G, h, K, a, lo, hi, soft, M, start, tol, max_steps):
+    """``_primal`` with the rows ``soft`` as penalties of weights M: its working set, "weak" where
+    a penalized row ends broken, or None."""
+    n, nk = c.size, a.size
+    hard = np.setdiff1d(np.arange(h.size), soft)
+    Gh, hh = G[hard], h[hard]
+    Kx = np.vstack([K, G[soft]])
+    ax = np.concatenate([a, -h[soft]])
+    w = np.concatenate([np.ones(nk), M])
+    delta, bound = np.zeros(n), np.zeros(n, dtype=int)
+    if start is not None:
+        d = np.clip(start, lo, hi)
+        Gd = Gh @ d
+        over = Gd > hh
+        scale = float(np.min(hh[over] / Gd[over])) if over.any() else 1.0  # δ = 0 keeps the rows
+        d *= scale
+        e0 = ax + Kx @ d
+        value = 0.5 * d @ (B @ d) + c @ d + w @ np.maximum(e0, 0.0)
+        if value < w @ np.maximum(ax, 0.0):
+            delta = d
+            if scale == 1.0:
+                bound[(d >= hi) & (hi > 0.0)], bound[(d <= lo) & (lo < 0.0)] = 1, -1
+    e = ax + Kx @ delta
+    state = np.where(e > 0.0, ON, OFF)
+    held = np.zeros(hard.size, dtype=bool)
+    # the working set: (kind 0 row, 1 kink, 2 bound; index), and L⁻¹ Aᵀ of its rows (a bound's signed)
+    members: list[tuple[int, int]] = [(2, int(j)) for j in np.flatnonzero(bound)]
+    Y = Li[:, bound != 0] * bound[bound != 0]
+    Ls = _cholesky(Y.T @ Y) if members else np.zeros((0, 0))  # of S = YᵀY, updated as members come and go
+    if Ls is None:
+        return None
+    Bd = B @ delta  # B δ
+    on_sum = w[state == ON] @ Kx[state == ON]  # Σ_on w_k K_k
+    Gd = Gh @ delta  # G δ on the hard rows
+    A, nh = np.vstack([Gh, Kx]), hard.size  # the hard rows and the kinks' rows, one product a step
+    ties = tol * (1.0 + np.abs(ax))
+    minimizer = False  # δ is the minimizer on the working set's face (the last step reached it)
+    boxed = 0  # bounds the steps met
+    for _ in range(max_steps or 2 * (n + Kx.shape[0] + hard.size)):
+        gradient = Bd + c + on_sum
+        u = Li @ gradient
+        if members:
+            mu = -_potrs(Ls, Y.T @ u, lower=1)[0]
+            p = -Li.T @ (u + Y @ mu)
+        else:
+            mu, p = np.zeros(0), -Li.T @ u
+        size = float(np.abs(p).max())
+        if minimizer or size <= tol * max(1.0, float(np.max(np.abs(delta)))):
+            minimizer = False
+            # the face's minimizer: rows' and bounds' multipliers ≥ 0, kinks' in [0, w]
+            kinds = np.array([k for k, _ in members], dtype=int)
+            idx = np.array([i for _, i in members], dtype=int)
+            bad = -mu
+            kink = kinds == 1
+            bad[kink] = np.maximum(-mu[kink], mu[kink] - w[idx[kink]]) / np.maximum(w[idx[kink]], 1.0)
+            if not members or bad.max() <= tol * max(1.0, float(np.max(np.abs(mu)))):
+                if np.any(state[nk:] == ON):
+                    return "weak"  # a row still broken: M too small (or no step keeps it)
+                R = np.zeros(G.shape[0], dtype=bool)
+                R[hard[held]] = True
+                R[soft[state[nk:] == AT]] = True
+                return R, state[:nk].copy(), bound
+            i = int(np.argmax(bad))
+            kind, j = members.pop(i)
+            Y = np.delete(Y, i, axis=1)
+            Ls = _cholesky(Y.T @ Y) if members else np.zeros((0, 0))
+            if Ls is None:
+                return None
+            if kind == 0:
+                held[j] = False
+            elif kind == 1:
+                state[j] = ON if mu[i] > w[j] else OFF
+                if state[j] == ON:
+                    on_sum += w[j] * Kx[j]
+            else:
+                bound[j] = 0
+            continue
+        # the longest step along p that keeps the rows and the box, the first member to block it
+        Ap = A @ p
+        Gp, Kp = Ap[:nh], Ap[nh:]
+        limit, block = 1.0, None
+        if nh:
+            ahead = (Gp > tol * size) & ~held
+            r = np.where(ahead, np.maximum(hh - Gd, 0.0), np.inf) / np.where(ahead, Gp, 1.0)
+            i = int(r.argmin())
+            if r[i] < limit:
+                limit, block = float(r[i]), (0, i)
+        moving = (bound == 0) & (np.abs(p) > tol * size)
+        r = np.where(moving, np.maximum(np.where(p > 0.0, hi - delta, delta - lo), 0.0), np.inf) / np.where(
+            moving, np.abs(p), 1.0
+        )
+        j = int(r.argmin())
+        if r[j] < limit:
+            limit, block = float(r[j]), (2, j)
+        # the kinks crossed before it, in order: each raises the slope by w |K p|; the step ends
+        # where the slope reaches 0, before a kink or at one (then held)
+        crossing = state * Kp < 0.0  # on and falling, off and rising (at: K p = 0)
+        at = np.where(crossing, np.abs(e), np.inf) / np.where(crossing, np.abs(Kp), 1.0)
+        ahead = np.flatnonzero(at < limit)
+        ahead = ahead[np.argsort(at[ahead], kind="stable")]
+        Bp = B @ p
+        curvature = float(p @ Bp)
+        slope = float(gradient @ p)  # at α = 0
+        jumps = np.cumsum(w[ahead] * np.abs(Kp[ahead]))
+        before = slope + np.concatenate([[0.0], jumps[:-1]]) + at[ahead] * curvature  # slope just before each
+        after = before + w[ahead] * np.abs(Kp[ahead])
+        stop = np.flatnonzero((before >= 0.0) | (after >= 0.0))
+        add = None
+        if stop.size:
+            k = int(stop[0])
+            flipped = ahead[:k]
+            if before[k] >= 0.0:
+                alpha = -(before[k] - at[ahead[k]] * curvature) / curvature
+            else:
+                alpha, add = float(at[ahead[k]]), (1, int(ahead[k]))
+        else:
+            flipped = ahead
+            rest = slope + (jumps[-1] if jumps.size else 0.0)
+            if curvature > 0.0 and rest + limit * curvature > 0.0:
+                alpha = -rest / curvature
+            else:
+                alpha, add = limit, block
+        # a step that ends inside the face without crossing a kink ends at its minimizer
+        minimizer = add is None and not flipped.size
+        if flipped.size:
+            on_sum -= (state[flipped] * w[flipped]) @ Kx[flipped]  # on: -w K, off: +w K
+            state[flipped] = -state[flipped]
+        alpha = max(alpha, 0.0)
+        delta += alpha * p
+        Bd += alpha * Bp
+        Gd += alpha * Gp
+        e += alpha * Kp
+        # a term on at its kink (a tie: the rows of a sole's corners are one row four times) is
+        # taken off: the same value, and a step that raises it crosses it at once
+        tie = np.flatnonzero((state == ON) & (e <= ties))
+        if tie.size:
+            on_sum -= w[tie] @ Kx[tie]
+            state[tie] = OFF
+        if add is not None:
+            kind, j = add
+            members.append(add)
+            if kind == 0:
+                held[j] = True
+                column = Li @ Gh[j]
+            elif kind == 1:
+                if state[j] == ON:
+                    on_sum -= w[j] * Kx[j]
+                state[j] = AT
+                e[j] = 0.0
+                column = Li @ Kx[j]
+            else:
+                boxed += 1
+                if boxed > n // 8:
+                    return None  # the box holds many: this path meets them one at a time, piqp is faster
+                bound[j] = 1 if p[j] > 0.0 else -1
+                delta[j] = hi[j] if p[j] > 0.0 else lo[j]
+                column = Li[:, j] * bound[j]
+            # the factor of S grown by the new member's row (a member independent of the others:
+            # its row moved along p, theirs did not)
+            m = Y.shape[1]
+            row = _trtrs(Ls, Y.T @ column, lower=1)[0] if m else np.zeros(0)
+            pivot = float(column @ column - row @ row)
+            if pivot <= 1e-14 * float(column @ column):
+                return None
+            grown = np.zeros((m + 1, m + 1))
+            grown[:m, :m], grown[m, :m], grown[m, m] = Ls, row, np.sqrt(pivot)
+            Ls = grown
+            Y = np.column_stack([Y, column])
+    return None
