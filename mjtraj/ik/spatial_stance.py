@@ -459,12 +459,14 @@ def euler_rates(yaw, pitch, roll):
     return E, dE, d2E
 
 
+_HAT = np.cross(np.eye(3)[:, None, :], -np.eye(3)[None])  # [e_k]× for k = 0, 1, 2
+
+
 def rotation_derivatives(yaw, pitch, roll):
     """R (S, 3, 3) = Rz(ψ) Ry(ϑ) Rx(φ) and ∂R/∂(ψ, ϑ, φ) (S, 3, 3, 3)."""
     Rz, Ry, Rx = rot_z(yaw), rot_y(pitch), rot_x(roll)
-    hat = {k: np.cross(np.eye(3)[k], -np.eye(3)) for k in range(3)}  # [e_k]×
     R = Rz @ Ry @ Rx
-    dR = np.stack([hat[2] @ R, Rz @ hat[1] @ Ry @ Rx, R @ hat[0]], axis=-1)
+    dR = np.stack([_HAT[2] @ R, Rz @ _HAT[1] @ Ry @ Rx, R @ _HAT[0]], axis=-1)
     return R, dR
 
 
