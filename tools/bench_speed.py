@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -192,9 +193,11 @@ def table(rows: list[dict], croco: dict | None) -> str:
 
 def _pair(label: str, baseline: Path) -> tuple[dict, dict]:
     """One case on this code and on the baseline's, at the same time (one process each)."""
+    # one BLAS thread each: two processes on two cores, whether or not a tree limits its own
+    env = {**os.environ, **{name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
     procs = [
         subprocess.Popen(
-            [sys.executable, __file__, "--one", label, "--code", str(code)], stdout=subprocess.PIPE, text=True
+            [sys.executable, __file__, "--one", label, "--code", str(code)], stdout=subprocess.PIPE, text=True, env=env
         )
         for code in (ROOT, baseline)
     ]
