@@ -329,7 +329,9 @@ class FeasibleSQP(SQPCore):
         P[n:, n:] = np.eye(m) * 1e-10 * max(float(np.trace(B)) / n, 1e-12)
         q = np.concatenate([g, np.ones(m)])
         lo, hi = np.concatenate([lo, np.zeros(m)]), np.concatenate([hi, np.full(m, np.inf)])
-        if m >= n:  # mostly the sparse kink block [∇e, -I]: piqp's sparse solver is the faster (11x at m = 3n)
+        # mostly the sparse kink block [∇e, -I]: piqp's sparse solver is the faster from m ≈ 3n/4 (11x at
+        # m = 3n on the arm; 2.3x at m = n, 1.3x at 0.84 n, 0.5x at 0.3 n on a humanoid's single support)
+        if 4 * m >= 3 * n:
             P, G = sparse.csc_matrix(P), sparse.csc_matrix(G)
         return P, q, G, np.concatenate([h, -e]), lo, hi
 
