@@ -258,13 +258,11 @@ def _primal(B, Li, c, G, h, K, a, lo, hi, start=None, tol: float = 1e-9, max_ste
     scale = (np.linalg.norm(c) + np.linalg.norm(np.abs(K).sum(axis=0))) / np.maximum(
         np.linalg.norm(G[soft], axis=1), 1e-300
     )
-    found = _primal_run(B, Li, c, G, h, K, a, lo, hi, soft, 10.0 * scale, start, tol, max_steps)
-    return found if isinstance(found, tuple) else None
+    return _primal_run(B, Li, c, G, h, K, a, lo, hi, soft, 10.0 * scale, start, tol, max_steps)
 
 
 def _primal_run(B, Li, c, G, h, K, a, lo, hi, soft, M, start, tol, max_steps):
-    """``_primal`` with the rows ``soft`` as penalties of weights M: its working set, "weak" where
-    a penalized row ends broken, or None."""
+    """``_primal`` with the rows ``soft`` as penalties of weights M."""
     n, nk = c.size, a.size
     hard = np.setdiff1d(np.arange(h.size), soft)
     Gh, hh = G[hard], h[hard]
@@ -319,7 +317,7 @@ def _primal_run(B, Li, c, G, h, K, a, lo, hi, soft, M, start, tol, max_steps):
             bad[kink] = np.maximum(-mu[kink], mu[kink] - w[idx[kink]]) / np.maximum(w[idx[kink]], 1.0)
             if not members or bad.max() <= tol * max(1.0, float(np.max(np.abs(mu)))):
                 if np.any(state[nk:] == ON):
-                    return "weak"  # a row still broken: M too small (or no step keeps it)
+                    return None  # a row still broken: no step keeps it (or M too small)
                 R = np.zeros(G.shape[0], dtype=bool)
                 R[hard[held]] = True
                 R[soft[state[nk:] == AT]] = True
