@@ -362,6 +362,8 @@ def _primal_run(B, Li, c, G, h, K, a, lo, hi, soft, M, start, tol, max_steps):
         ahead = ahead[np.argsort(at[ahead], kind="stable")]
         Bp = B @ p
         curvature = float(p @ Bp)
+        if not curvature > 0.0:
+            return None  # B not positive definite along p (numerically): piqp
         slope = float(gradient @ p)  # at α = 0
         jumps = np.cumsum(w[ahead] * np.abs(Kp[ahead]))
         before = slope + np.concatenate([[0.0], jumps[:-1]]) + at[ahead] * curvature  # slope just before each
@@ -378,7 +380,7 @@ def _primal_run(B, Li, c, G, h, K, a, lo, hi, soft, M, start, tol, max_steps):
         else:
             flipped = ahead
             rest = slope + (jumps[-1] if jumps.size else 0.0)
-            if curvature > 0.0 and rest + limit * curvature > 0.0:
+            if rest + limit * curvature > 0.0:
                 alpha = -rest / curvature
             else:
                 alpha, add = limit, block
