@@ -12,9 +12,9 @@ against N = 10, the planar walk with two steps against one). Where ``--croco`` n
 Crocoddyl (recipe: tools/peers/README.md), its own Talos-legs walk is timed in the same run and
 the ratio to mjtraj's Talos walk printed. With ``--baseline DIR`` (another mjtraj source tree,
 e.g. ``git worktree add /tmp/base REV``), every case also runs on that code and its task files,
-at the same time as on this one (one process per core), and a second table compares them:
-iterations, solve time, certification and all-in time, time per evaluation, energy, and the
-ratios. Times are this machine's; read the ratios where it is noisy.
+at the same time as on this one (one process per core, one BLAS thread each), and a second table
+compares them: iterations, solve time, certification and all-in time, time per evaluation,
+energy, and the ratios. Times are this machine's; read the ratios where it is noisy.
 """
 
 from __future__ import annotations
