@@ -164,7 +164,7 @@ def _primal_kkt(p):
     if start is None:
         return None
     qp = ActiveSetQP(min_size=0)
-    found = qp._rounds(problem, *start, 1)
+    found, _ = qp._rounds(problem, *start, 1)
     assert found is not None, "the primal method's working set fails the KKT test"
     return qp._settle(*found[:8], np.arange(p["G"].shape[0]), np.arange(p["a"].size), found[8])
 
@@ -204,7 +204,7 @@ def test_the_primal_method_takes_a_row_four_times():
     start = _primal(p["B"], *problem)
     assert start is not None and start[0][-4:].sum() == 1
     qp = ActiveSetQP(min_size=0)
-    found = qp._rounds(problem, *start, 1)
+    found, _ = qp._rounds(problem, *start, 1)
     assert found is not None
     got = qp._settle(*found[:8], keys, np.arange(KINKS), found[8])
     assert _objective(p, got.delta) <= _objective(p, ref.x[:N]) + 1e-9

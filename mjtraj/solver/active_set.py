@@ -67,6 +67,25 @@ def _independent(Y: np.ndarray) -> np.ndarray:
     return np.sort(piv[: int(np.sum(d > 1e-9 * d[0]))])
 
 
+class _Gate:
+    """Whether to try a method that may not get there: a forgetting average of how often it did;
+    below ``worth`` it is tried every ``probe``-th time only."""
+
+    def __init__(self, worth: float, probe: int):
+        self.rate, self.worth, self.probe, self._since = 1.0, worth, probe, 0
+
+    def open(self) -> bool:
+        """Whether to try now (a skip counts towards the next probe)."""
+        if self.rate < self.worth and self._since < self.probe - 1:
+            self._since += 1
+            return False
+        self._since = 0
+        return True
+
+    def record(self, success: bool) -> None:
+        self.rate = 0.8 * self.rate + 0.2 * success
+
+
 class ActiveSetQP:
     """The active-set solver with its memory: the last settled (or adopted) working set, by key."""
 
@@ -84,15 +103,14 @@ class ActiveSetQP:
         # the primal method, where the rounds do not settle: at most n/2 steps (the walks' QPs take
         # 40-90, ~0.25 ms each, where piqp takes 15-20 ms; a single support's 150-900) and n/8
         # bounds met (the walks' meet 0-3, the single supports' 50-170: one step each), and while
-        # it ends within them rarely (a forgetting average below one half), every 16th time only
+        # it ends within them rarely (below one half), every 16th time only
         self.primal = True
-        self.primal_rate, self._primal_since = 1.0, 0
-        self._first: np.ndarray | None = None  # the rounds' first δ (the primal method's start)
+        self._primal_gate = _Gate(0.5, 16)
         self.unsettled = 0
         self.skipped = 0
-        # how often a solve settles, a forgetting average: below ``worth`` solves are tried only every
-        # ``probe``-th time (a solve that does not settle costs a few rounds, piqp's then too)
-        self.rate, self.worth, self.probe, self._since = 1.0, 0.25, 4, 0
+        # a solve is tried every 4th time only while fewer than a quarter settle (one that does not
+        # costs a few rounds, piqp's then too)
+        self._gate = _Gate(0.25, 4)
         # below this many variables, piqp alone: its dense solve takes 0.7 ms on the arm at N = 10
         # (28 parameters), as long as a settled one, and 5 ms at N = 40 (118), where only 16 % of
         # the sets settle and those that do not cost 8 ms
@@ -114,11 +132,9 @@ class ActiveSetQP:
         has been rare lately) or neither method gets there: the primal-dual rounds from the last
         working set (within ``rounds``, with fewer changes than the fewest so far at least every
         ``patience`` rounds), then the primal method (``_primal``)."""
-        if c.size < self.min_size or (self.rate < self.worth and self._since < self.probe - 1):
-            self._since += 1
+        if c.size < self.min_size or not self._gate.open():
             self.skipped += 1
             return None
-        self._since = 0
         Li = self._inverse_factor(B)
         if Li is None:
             return self._fail()
@@ -130,28 +146,24 @@ class ActiveSetQP:
         )
         bound = self.bounds.copy() if self.bounds.size == n else np.zeros(n, dtype=int)
         problem = (Li, c, G, h, K, a, lo, hi)
-        self._first = None
-        found = self._rounds(problem, R, state, bound, self.rounds)
-        if found is None and self.primal and (self.primal_rate >= 0.5 or self._primal_since >= 15):
-            self._primal_since = 0
-            start = _primal(B, *problem, start=self._first, tol=self.tolerance, max_steps=n // 2)
+        found, first = self._rounds(problem, R, state, bound, self.rounds)
+        if found is None and self.primal and self._primal_gate.open():
+            start = _primal(B, *problem, start=first, tol=self.tolerance, max_steps=n // 2)
             if start is not None:
-                found = self._rounds(problem, *start, 1)  # its working set, checked as the rounds check
+                found, _ = self._rounds(problem, *start, 1)  # its working set, checked as the rounds check
                 self.primal_settled += found is not None
-            self.primal_rate = 0.8 * self.primal_rate + 0.2 * (found is not None)
-        elif found is None:
-            self._primal_since += 1
+            self._primal_gate.record(found is not None)
         if found is None:
             return self._fail()
         delta, e, R, lam, held, state, theta, at_idx, bound = found
         return self._settle(delta, e, R, lam, held, state, theta, at_idx, row_keys, kink_keys, bound)
 
     def _rounds(self, problem, R, state, bound, rounds: int):
-        """The primal-dual rounds from the working set (R, state, bound), changed in place; what
-        ``_settle`` takes where one passes every KKT test, else None."""
+        """The primal-dual rounds from the working set (R, state, bound), changed in place: what
+        ``_settle`` takes where one passes every KKT test, else None; and the first round's δ."""
         Li, c, G, h, K, a, lo, hi = problem
         tol = self.tolerance
-        best, since = None, 0
+        best, since, first = None, 0, None
         for _ in range(rounds):
             on, at = state == ON, state == AT
             held, at_idx, fixed = np.flatnonzero(R), np.flatnonzero(at), np.flatnonzero(bound)
@@ -174,8 +186,8 @@ class ActiveSetQP:
                 delta = d0 - Li.T @ (Y @ mu)
             else:
                 mu, delta = np.zeros(0), d0
-            if self._first is None:
-                self._first = delta
+            if first is None:
+                first = delta
             lam, theta, nu = np.split(mu, [held.size, held.size + at_idx.size])
             dual_tol = tol * max(1.0, float(np.max(np.abs(mu), initial=0.0)))
             e = a + K @ delta
@@ -188,7 +200,7 @@ class ActiveSetQP:
             released = nu < -dual_tol
             count = sum(int(x.sum()) for x in (broken, dropped, to_kink, over, under, below, above, released))
             if count == 0:
-                return delta, e, R, lam, held, state, theta, at_idx, bound
+                return (delta, e, R, lam, held, state, theta, at_idx, bound), first
             if best is None or count < best:
                 best, since = count, 0
             else:
@@ -201,16 +213,16 @@ class ActiveSetQP:
             state[at_idx[over]], state[at_idx[under]] = ON, OFF
             bound[below], bound[above] = -1, 1
             bound[fixed[released]] = 0
-        return None
+        return None, first
 
     def _fail(self) -> None:
         self.unsettled += 1
-        self.rate *= 0.8
+        self._gate.record(False)
         return None
 
     def _settle(self, delta, e, R, lam, held, state, theta, at_idx, row_keys, kink_keys, bound) -> StepSolution:
         self.settled += 1
-        self.rate = 0.8 * self.rate + 0.2
+        self._gate.record(True)
         z_rows = np.zeros(R.size)
         z_rows[held] = lam
         z_kinks = (state == ON).astype(float)
@@ -253,22 +265,15 @@ def _primal(B, Li, c, G, h, K, a, lo, hi, start=None, tol: float = 1e-9, max_ste
     need to balance c and every kink term at once; they must end held or inside (else None: no
     step satisfies them, as where margins exclude every step).
     """
-    soft = np.flatnonzero(h < 0.0)
-    # a row's multiplier balances the gradient's other terms: |c| and at most every kink's |K_k|
-    scale = (np.linalg.norm(c) + np.linalg.norm(np.abs(K).sum(axis=0))) / np.maximum(
-        np.linalg.norm(G[soft], axis=1), 1e-300
-    )
-    return _primal_run(B, Li, c, G, h, K, a, lo, hi, soft, 10.0 * scale, start, tol, max_steps)
-
-
-def _primal_run(B, Li, c, G, h, K, a, lo, hi, soft, M, start, tol, max_steps):
-    """``_primal`` with the rows ``soft`` as penalties of weights M."""
     n, nk = c.size, a.size
-    hard = np.setdiff1d(np.arange(h.size), soft)
+    soft, hard = np.flatnonzero(h < 0.0), np.flatnonzero(h >= 0.0)
     Gh, hh = G[hard], h[hard]
+    # the penalized rows as kink terms after the criterion's; a row's multiplier balances the
+    # gradient's other terms: |c| and at most every kink's |K_k|
     Kx = np.vstack([K, G[soft]])
     ax = np.concatenate([a, -h[soft]])
-    w = np.concatenate([np.ones(nk), M])
+    M = 10.0 * (np.linalg.norm(c) + np.linalg.norm(np.abs(K).sum(axis=0)))
+    w = np.concatenate([np.ones(nk), M / np.maximum(np.linalg.norm(G[soft], axis=1), 1e-300)])
     delta, bound = np.zeros(n), np.zeros(n, dtype=int)
     if start is not None:
         d = np.clip(start, lo, hi)
