@@ -535,7 +535,10 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
     sample's active set seldom changes between calls: this is a tenth of an interior-point
     solve's time."""
     g = G.shape[0]
-    P, q = np.broadcast_to(P, (g, *P.shape[-2:])), np.broadcast_to(q, (g, q.shape[-1]))
+    if P.ndim == 2:
+        P = np.broadcast_to(P, (g, *P.shape))
+    if q.ndim == 1:
+        q = np.broadcast_to(q, (g, q.size))
     n, ne = P.shape[1], A.shape[1]
     out: list[QPSolution | None] = [None] * g
     sizes: dict[int, list[int]] = {}
@@ -546,11 +549,12 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
     while pending:
         na, idx = pending.pop()
         R = np.array([rows[k] for k in idx], dtype=int).reshape(idx.size, na)
-        G_rows = np.take_along_axis(G[idx], R[:, :, None], axis=1)  # (g, na, n)
+        at = idx[:, None]
+        G_rows = G[at, R]  # (g, na, n)
         M = np.concatenate([A[idx], G_rows], axis=1)
         K = np.zeros((idx.size, n + ne + na, n + ne + na))
         K[:, :n, :n], K[:, :n, n:], K[:, n:, :n] = P[idx], M.transpose(0, 2, 1), M
-        rhs = np.concatenate([-q[idx], b[idx], np.take_along_axis(h[idx], R, axis=1)], axis=1)
+        rhs = np.concatenate([-q[idx], b[idx], h[at, R]], axis=1)
         try:
             sol = np.linalg.solve(K, rhs[:, :, None])[:, :, 0]
         except np.linalg.LinAlgError:  # one of them singular: each on its own
@@ -560,7 +564,7 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
         x, y, z_rows = sol[:, :n], sol[:, n : n + ne], sol[:, n + ne :]
         residual = np.abs((K @ sol[:, :, None])[:, :, 0] - rhs).max(axis=1)
         slack = (G[idx] @ x[:, :, None])[:, :, 0] - h[idx]
-        np.put_along_axis(slack, R, 0.0, axis=1)
+        slack[np.arange(idx.size)[:, None], R] = 0.0
         # z ≥ 0 to rounding: a basis of a degenerate vertex (``_basis``) leaves some multipliers 0
         z_floor = -1e-12 * np.maximum(1.0, np.abs(z_rows).max(axis=1, initial=0.0))
         ok = np.all(np.isfinite(sol), axis=1) & (np.min(z_rows, axis=1, initial=0.0) >= z_floor)

@@ -133,12 +133,13 @@ class CycleFormulation:
             self.maps.append((A, b))
             self._scatter.append((rows, idx[rows], sgn[rows], A[-1, -1]))
 
-    def _global(self, j: int, jac: np.ndarray) -> np.ndarray:
+    def _global(self, j: int, jac: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """jac @ A_j for a Jacobian with respect to segment j's parameters: A_j selects (each knot
         parameter is ± one cycle parameter or fixed, t_j is ±t_ds), so a scatter of columns (a
-        segment touches each cycle parameter once)."""
+        segment touches each cycle parameter once); into ``out`` (zeros) where given."""
         knots, columns, signs, time_sign = self._scatter[j]
-        out = np.zeros(jac.shape[:-1] + (self.n_params,))
+        if out is None:
+            out = np.zeros(jac.shape[:-1] + (self.n_params,))
         out[..., columns] = jac[..., knots] * signs
         out[..., -1] += time_sign * jac[..., -1]
         return out
@@ -245,17 +246,22 @@ class CycleFormulation:
                 c.append(e.c)
                 if jacobian:
                     df += self._global(j, e.df)
-                    dc.append(self._global(j, e.dc))
+                    dc.append(e.dc)
                     kinks.append(Kinks(e.kinks.values, self._global(j, e.kinks.jacobian), e.kinks.slopes))
         except OutOfDomainError:
             self.counters.out_of_domain += 1
             raise
+        if jacobian:  # the segments' rows, each scattered into the cycle's columns in place
+            blocks, dc, start = dc, np.zeros((sum(b.shape[0] for b in dc), p.size)), 0
+            for j, block in enumerate(blocks):
+                self._global(j, block, out=dc[start : start + block.shape[0]])
+                start += block.shape[0]
         empty = np.zeros((0, p.size))
         return Evaluation(
             f,
             df if jacobian else None,
             np.concatenate(c),
-            np.concatenate(dc) if jacobian else None,
+            dc if jacobian else None,
             np.zeros(0),
             empty if jacobian else None,
             _joined(kinks) if jacobian else None,

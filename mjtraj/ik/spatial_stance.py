@@ -144,12 +144,11 @@ class SpatialFeet:
         S = pose.shape[0]
         roll, pitch, yaw = pose[:, 3], pose[:, 4], pose[:, 5]
         factors = (rot_z(yaw), rot_y(pitch), rot_x(roll))
-        hats = [np.cross(np.eye(3)[k], -np.eye(3)) for k in (2, 1, 0)]  # [e_z]×, [e_y]×, [e_x]×
 
         def R_derivative(orders):  # ∂^(i+j+k) R / ∂yaw^i ∂pitch^j ∂roll^k
             out = np.broadcast_to(np.eye(3), (S, 3, 3))
-            for factor, hat, k in zip(factors, hats, orders, strict=True):
-                out = out @ np.linalg.matrix_power(hat, k) @ factor
+            for factor, axis, k in zip(factors, (2, 1, 0), orders, strict=True):
+                out = out @ _HAT_POWERS[axis, k] @ factor
             return out
 
         fl, bl = self.corners
@@ -460,6 +459,7 @@ def euler_rates(yaw, pitch, roll):
 
 
 _HAT = np.cross(np.eye(3)[:, None, :], -np.eye(3)[None])  # [e_k]× for k = 0, 1, 2
+_HAT_POWERS = np.array([[np.linalg.matrix_power(h, k) for k in range(4)] for h in _HAT])  # [e_axis]×^k
 
 
 def rotation_derivatives(yaw, pitch, roll):
