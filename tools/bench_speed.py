@@ -10,7 +10,10 @@ evaluation at the initial guess (best of 5), and the energy. Then the QP control
 factor on the plans of the planar and humanoid walks, and the scaling ratios (the arm at N = 40
 against N = 10, the planar walk with two steps against one). Where ``--croco`` names a Python with
 Crocoddyl (recipe: tools/peers/README.md), its own Talos-legs walk is timed in the same run and
-the ratio to mjtraj's Talos walk printed. With ``--baseline DIR`` (another mjtraj source tree,
+the ratio to mjtraj's Talos walk printed. ``--tolerance TOL`` solves every case to that
+stationarity tolerance instead of its task's (and up to 5000 iterations): with ``--baseline``,
+whether two codes that stop at different points of a flat valley at the tasks' 1e-4 reach the
+same optimum. With ``--baseline DIR`` (another mjtraj source tree,
 e.g. ``git worktree add /tmp/base REV``), every case also runs on that code and its task files,
 at the same time as on this one (one process per core, one BLAS thread each), and a second table
 compares them: iterations, solve time, certification and all-in time, time per evaluation,
@@ -66,8 +69,14 @@ RATIOS = (
 )
 
 
+TOLERANCE: list[float | None] = [None]  # --tolerance: every case's stationarity tolerance (None: the task's)
+
+
 def _task(name: str, steps: int | None, hessian: str | None):
     task = load_task(CODE / "tasks" / f"{name}.toml")  # each tree with its own task files (Hessian, smoothing)
+    if TOLERANCE[0] is not None:
+        tight = dataclasses.replace(task.optimization, tolerance=TOLERANCE[0], max_iterations=5000)
+        task = dataclasses.replace(task, optimization=tight)
     if steps is not None:
         task = dataclasses.replace(task, walk=dataclasses.replace(task.walk, steps=steps))
     if hessian is not None:
@@ -149,7 +158,8 @@ def _verdict(value: float, target: float | None) -> str:
 
 def table(rows: list[dict], croco: dict | None) -> str:
     lines = [
-        f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}.",
+        f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}."
+        + ("" if TOLERANCE[0] is None else f" Every case solved to tolerance {TOLERANCE[0]:g}: no speed targets."),
         "",
         "| case | parameters | status | iterations | evaluations | solve (s) | certification (s) | all (s) "
         "| ms per evaluation | values / with Jacobians (ms) | energy (J) | target (solve, s) |",
@@ -157,7 +167,10 @@ def table(rows: list[dict], croco: dict | None) -> str:
     ]
     by = {r["case"]: r for r in rows}
     for r in rows:
-        target = "–" if r["target"] is None else f"≤ {r['target']:g}: {_verdict(r['seconds'], r['target'])}"
+        if r["target"] is None or TOLERANCE[0] is not None:
+            target = "–"
+        else:
+            target = f"≤ {r['target']:g}: {_verdict(r['seconds'], r['target'])}"
         lines.append(
             f"| {r['case']} | {r['params']} | {r['status']} | {r['iterations']} | {r['evaluations']} "
             f"| {r['seconds']:.2f} | {_certification(r)} | {r['wall']:.2f} | {r['per_evaluation_ms']:.1f} "
@@ -195,9 +208,13 @@ def _pair(label: str, baseline: Path) -> tuple[dict, dict]:
     """One case on this code and on the baseline's, at the same time (one process each)."""
     # one BLAS thread each: two processes on two cores, whether or not a tree limits its own
     env = {**os.environ, **{name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
+    tight = [] if TOLERANCE[0] is None else ["--tolerance", repr(TOLERANCE[0])]
     procs = [
         subprocess.Popen(
-            [sys.executable, __file__, "--one", label, "--code", str(code)], stdout=subprocess.PIPE, text=True, env=env
+            [sys.executable, __file__, "--one", label, *tight, "--code", str(code)],
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
         )
         for code in (ROOT, baseline)
     ]
@@ -248,9 +265,15 @@ def main() -> None:
     parser.add_argument("--croco", help="a Python interpreter with crocoddyl (tools/peers/README.md)")
     parser.add_argument("--out", type=Path, help="also write the table to this Markdown file")
     parser.add_argument("--baseline", type=Path, help="another mjtraj source tree to run every case on as well")
+    parser.add_argument(
+        "--tolerance", type=float, help="solve every case to this stationarity tolerance (up to 5000 iterations)"
+    )
     parser.add_argument("--one", help=argparse.SUPPRESS)  # a single case, its row as JSON (for --baseline)
     parser.add_argument("--code", help=argparse.SUPPRESS)  # the tree whose mjtraj --one times (read at import)
     args = parser.parse_args()
+    if args.tolerance is not None and not 0.0 < args.tolerance < 1.0:
+        parser.error(f"--tolerance {args.tolerance}: must lie in (0, 1)")
+    TOLERANCE[0] = args.tolerance
     if args.one:
         print(json.dumps(_case(args.one), default=float))
         return
