@@ -238,7 +238,7 @@ class CycleFormulation:
     def evaluate(self, p: np.ndarray, jacobian: bool = True) -> Evaluation:
         self.counters.evaluations += 1
         self.counters.gradient_evaluations += jacobian
-        f, df, c, dc, kinks = 0.0, np.zeros(p.size), [], [], []
+        f, df, c, blocks, kinks = 0.0, np.zeros(p.size), [], [], []
         try:
             for j, (seg, pj) in enumerate(zip(self.segments, self.local(p), strict=True)):
                 e = seg.evaluate(pj, jacobian)
@@ -246,13 +246,14 @@ class CycleFormulation:
                 c.append(e.c)
                 if jacobian:
                     df += self._global(j, e.df)
-                    dc.append(e.dc)
+                    blocks.append(e.dc)  # in the segment's columns: scattered below
                     kinks.append(Kinks(e.kinks.values, self._global(j, e.kinks.jacobian), e.kinks.slopes))
         except OutOfDomainError:
             self.counters.out_of_domain += 1
             raise
+        dc = None
         if jacobian:  # the segments' rows, each scattered into the cycle's columns in place
-            blocks, dc, start = dc, np.zeros((sum(b.shape[0] for b in dc), p.size)), 0
+            dc, start = np.zeros((sum(b.shape[0] for b in blocks), p.size)), 0
             for j, block in enumerate(blocks):
                 self._global(j, block, out=dc[start : start + block.shape[0]])
                 start += block.shape[0]
@@ -261,7 +262,7 @@ class CycleFormulation:
             f,
             df if jacobian else None,
             np.concatenate(c),
-            dc if jacobian else None,
+            dc,
             np.zeros(0),
             empty if jacobian else None,
             _joined(kinks) if jacobian else None,
