@@ -107,6 +107,7 @@ def test_a_verdict_is_confirmed_under_a_fresh_hessian_unless_one_step_old():
 
     def sqp(warm=None):
         return SimpleNamespace(
+            radius=0.1,
             _uses_colored_hessian=lambda: True,
             options=SimpleNamespace(hessian_refresh=None),
             problem=SimpleNamespace(hessian_colors=lambda: (np.arange(n), np.eye(n, dtype=bool))),
@@ -137,6 +138,44 @@ def test_a_verdict_is_confirmed_under_a_fresh_hessian_unless_one_step_old():
     quasi_newton._curvature = lambda pt: None
     warm = _HessianModel(quasi_newton, point(0.0))
     assert warm.to_confirm  # another solve's BFGS B: not afresh
+
+
+def test_the_hessian_is_computed_again_where_the_box_collapses():
+    """A colored ∇²L is recomputed before its period where the box has shrunk BOX_COLLAPSE-fold
+    since the last one (two iterations or more ago), and not where it shrank less."""
+    from types import SimpleNamespace
+
+    from mjtraj.solver.sqp import BOX_COLLAPSE, _HessianModel, _Point
+
+    n = 3
+    computed = []
+    sqp = SimpleNamespace(
+        radius=0.1,
+        _uses_colored_hessian=lambda: True,
+        options=SimpleNamespace(hessian_refresh=None),
+        problem=SimpleNamespace(hessian_colors=lambda: (np.arange(n), np.eye(n, dtype=bool))),
+        warm_hessian=None,
+        _colored_hessian=lambda pt, lam: computed.append(pt) or np.eye(n),
+        _lagrangian_gradient=lambda pt, lam: pt.y.copy(),
+    )
+
+    def point(y):
+        return _Point(np.full(n, y), np.zeros(0), None, c=np.zeros(0), h=np.zeros(0))
+
+    model = _HessianModel(sqp, point(0.0))
+    model.matrix(point(0.0))
+    assert len(computed) == 1 and model.period == n
+    model.accept(point(0.0), point(1.0), model.lam)
+    sqp.radius = 0.1 / (2 * BOX_COLLAPSE)
+    model.matrix(point(1.0))
+    assert len(computed) == 1  # one iteration old: kept
+    model.accept(point(1.0), point(2.0), model.lam)
+    sqp.radius = 0.1 / (0.5 * BOX_COLLAPSE)
+    model.matrix(point(2.0))
+    assert len(computed) == 1  # shrunk less than BOX_COLLAPSE-fold: kept
+    sqp.radius = 0.1 / (2 * BOX_COLLAPSE)
+    model.matrix(point(2.0))
+    assert len(computed) == 2 and model.age == 0 and model.radius_at_exact == sqp.radius
 
 
 def test_an_accepted_trial_point_is_evaluated_once(arm_path):

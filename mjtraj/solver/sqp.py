@@ -11,9 +11,10 @@ problems with knot structure a finite-difference Hessian, from each sample's own
 problem offers it (``sample_hessian``: 3·(coordinates) + 2 gradient evaluations for any N on a
 phase, 3·(a segment's most coordinates) + 2 on a walk), from colored knot parameters otherwise
 (the full formulation: 3·(parameters per knot) + 1), recomputed after as many
-iterations as it costs evaluations (or every ``hessian_refresh``) and wherever the convergence
-test wants B afresh, damped-BFGS-updated in between; otherwise damped BFGS from the problem's
-Gauss-Newton curvature.
+iterations as it costs evaluations (or every ``hessian_refresh``), wherever the convergence
+test wants B afresh, and where the box has shrunk ``BOX_COLLAPSE``-fold since the last one
+(``_HessianModel.matrix``), damped-BFGS-updated in between; otherwise damped BFGS from the
+problem's Gauss-Newton curvature.
 After a failed QP or line search, B restarts from that curvature (``max_restarts``). The working
 set holds the rows near active, the rows a step like the last would activate, and the rows that
 blocked a trial of the current iteration. Line-search trials are evaluated without Jacobians; an
@@ -90,10 +91,15 @@ class _BFGS:
         self.B = 0.5 * (self.B + self.B.T)
 
 
+BOX_COLLAPSE = 16.0  # the box shrunk this much since the last finite-difference ∇²L: compute it again
+
+
 class _HessianModel:
     """B for the QP: the colored finite-difference ∇²L, computed afresh where asked (and every
     ``hessian_refresh`` iterations, by default as many as it costs evaluations) and BFGS-updated
     in between; or plain BFGS where the problem has no colors."""
+
+    radius_at_exact: float | None = None  # the box's radius when the last ∇²L was computed
 
     def __init__(self, sqp: SQPCore, pt: _Point):
         self.sqp = sqp
@@ -123,10 +129,24 @@ class _HessianModel:
         return self.colored or not self.bfgs.fresh
 
     def matrix(self, pt: _Point) -> np.ndarray:
-        if self.colored and (self.age is None or self.age >= self.period):
+        if self.colored and (self.age is None or self.age >= self.period or self._box_collapsed()):
             self.bfgs.B, self.bfgs.fresh, self.age = self.sqp._colored_hessian(pt, self.lam), False, 0
             self.updated = False
+            self.radius_at_exact = self.sqp.radius
         return self.bfgs.B
+
+    def _box_collapsed(self) -> bool:
+        """Whether the box has shrunk ``BOX_COLLAPSE``-fold in the two or more iterations since
+        ∇²L was last computed. The line searches then keep half and quarter steps, because the
+        quasi-Newton updates have steered B's steps into kinks of f that the QP does not model
+        (the contact QP (14)'s active sets). The humanoid's single support crawled with the box
+        at 4e-4 from its 13th iteration to its 39th, where the next ∇²L came: from there it took
+        full steps, and the box was back to 1.6 within 11 iterations. Recomputing ∇²L at the
+        collapse takes it from 120 iterations to 104, at the same energy, still certified. On the
+        other shipped tasks the box never collapses: nothing changes there."""
+        if self.radius_at_exact is None or self.age < 2:
+            return False
+        return self.sqp.radius < self.radius_at_exact / BOX_COLLAPSE
 
     def restart(self, pt: _Point) -> None:
         """Forget the quasi-Newton updates: back to the problem's curvature (or the identity)."""
