@@ -93,31 +93,43 @@ def test_slsqp_baseline_solves_hs_problems():
         assert result.objective == pytest.approx(prob.f_star, rel=1e-5)
 
 
+def _stub_sqp(n: int, computed: list, warm=None):
+    """What _HessianModel reads of its SQP, for n colored parameters: each colored Hessian it
+    computes is the identity, and the point it was computed at is appended to ``computed``."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(
+        radius=0.1,
+        _uses_colored_hessian=lambda: True,
+        options=SimpleNamespace(hessian_refresh=None),
+        problem=SimpleNamespace(hessian_colors=lambda: (np.arange(n), np.eye(n, dtype=bool))),
+        warm_hessian=warm,
+        _colored_hessian=lambda pt, lam: computed.append(pt) or np.eye(n),
+        _lagrangian_gradient=lambda pt, lam: pt.y.copy(),
+    )
+
+
+def _stub_point(n: int, y: float):
+    from mjtraj.solver.sqp import _Point
+
+    return _Point(np.full(n, y), np.zeros(0), None, c=np.zeros(0), h=np.zeros(0))
+
+
 def test_a_verdict_is_confirmed_under_a_fresh_hessian_unless_one_step_old():
     """Stationarity seen under a BFGS-updated B is checked again under B computed afresh; a B one
     step from this solve's colored Hessian counts as afresh (a second Hessian there repeated the
     verdict for 55 evaluations), and so does the colored B a certification re-solve starts from;
     a BFGS B from another solve does not."""
-    from types import SimpleNamespace
-
-    from mjtraj.solver.sqp import _HessianModel, _Point
+    from mjtraj.solver.sqp import _HessianModel
 
     n = 3
     computed = []
 
     def sqp(warm=None):
-        return SimpleNamespace(
-            radius=0.1,
-            _uses_colored_hessian=lambda: True,
-            options=SimpleNamespace(hessian_refresh=None),
-            problem=SimpleNamespace(hessian_colors=lambda: (np.arange(n), np.eye(n, dtype=bool))),
-            warm_hessian=warm,
-            _colored_hessian=lambda pt, lam: computed.append(pt) or np.eye(n),
-            _lagrangian_gradient=lambda pt, lam: pt.y.copy(),
-        )
+        return _stub_sqp(n, computed, warm)
 
     def point(y):
-        return _Point(np.full(n, y), np.zeros(0), None, c=np.zeros(0), h=np.zeros(0))
+        return _stub_point(n, y)
 
     model = _HessianModel(sqp(), point(0.0))
     model.matrix(point(0.0))
@@ -143,24 +155,14 @@ def test_a_verdict_is_confirmed_under_a_fresh_hessian_unless_one_step_old():
 def test_the_hessian_is_computed_again_where_the_box_collapses():
     """A colored ∇²L is recomputed before its period where the box has shrunk BOX_COLLAPSE-fold
     since the last one (two iterations or more ago), and not where it shrank less."""
-    from types import SimpleNamespace
-
-    from mjtraj.solver.sqp import BOX_COLLAPSE, _HessianModel, _Point
+    from mjtraj.solver.sqp import BOX_COLLAPSE, _HessianModel
 
     n = 3
     computed = []
-    sqp = SimpleNamespace(
-        radius=0.1,
-        _uses_colored_hessian=lambda: True,
-        options=SimpleNamespace(hessian_refresh=None),
-        problem=SimpleNamespace(hessian_colors=lambda: (np.arange(n), np.eye(n, dtype=bool))),
-        warm_hessian=None,
-        _colored_hessian=lambda pt, lam: computed.append(pt) or np.eye(n),
-        _lagrangian_gradient=lambda pt, lam: pt.y.copy(),
-    )
+    sqp = _stub_sqp(n, computed)
 
     def point(y):
-        return _Point(np.full(n, y), np.zeros(0), None, c=np.zeros(0), h=np.zeros(0))
+        return _stub_point(n, y)
 
     model = _HessianModel(sqp, point(0.0))
     model.matrix(point(0.0))

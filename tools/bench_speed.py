@@ -69,13 +69,13 @@ RATIOS = (
 )
 
 
-TOLERANCE: list[float | None] = [None]  # --tolerance: every case's stationarity tolerance (None: the task's)
+TOLERANCE: float | None = None  # --tolerance: every case's stationarity tolerance (None: the task's)
 
 
 def _task(name: str, steps: int | None, hessian: str | None):
     task = load_task(CODE / "tasks" / f"{name}.toml")  # each tree with its own task files (Hessian, smoothing)
-    if TOLERANCE[0] is not None:
-        tight = dataclasses.replace(task.optimization, tolerance=TOLERANCE[0], max_iterations=5000)
+    if TOLERANCE is not None:
+        tight = dataclasses.replace(task.optimization, tolerance=TOLERANCE, max_iterations=5000)
         task = dataclasses.replace(task, optimization=tight)
     if steps is not None:
         task = dataclasses.replace(task, walk=dataclasses.replace(task.walk, steps=steps))
@@ -159,7 +159,7 @@ def _verdict(value: float, target: float | None) -> str:
 def table(rows: list[dict], croco: dict | None) -> str:
     lines = [
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}."
-        + ("" if TOLERANCE[0] is None else f" Every case solved to tolerance {TOLERANCE[0]:g}: no speed targets."),
+        + ("" if TOLERANCE is None else f" Every case solved to tolerance {TOLERANCE:g}: no speed targets."),
         "",
         "| case | parameters | status | iterations | evaluations | solve (s) | certification (s) | all (s) "
         "| ms per evaluation | values / with Jacobians (ms) | energy (J) | target (solve, s) |",
@@ -167,7 +167,7 @@ def table(rows: list[dict], croco: dict | None) -> str:
     ]
     by = {r["case"]: r for r in rows}
     for r in rows:
-        if r["target"] is None or TOLERANCE[0] is not None:
+        if r["target"] is None or TOLERANCE is not None:
             target = "–"
         else:
             target = f"≤ {r['target']:g}: {_verdict(r['seconds'], r['target'])}"
@@ -208,7 +208,7 @@ def _pair(label: str, baseline: Path) -> tuple[dict, dict]:
     """One case on this code and on the baseline's, at the same time (one process each)."""
     # one BLAS thread each: two processes on two cores, whether or not a tree limits its own
     env = {**os.environ, **{name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
-    tight = [] if TOLERANCE[0] is None else ["--tolerance", repr(TOLERANCE[0])]
+    tight = [] if TOLERANCE is None else ["--tolerance", repr(TOLERANCE)]
     procs = [
         subprocess.Popen(
             [sys.executable, __file__, "--one", label, *tight, "--code", str(code)],
@@ -273,7 +273,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.tolerance is not None and not 0.0 < args.tolerance < 1.0:
         parser.error(f"--tolerance {args.tolerance}: must lie in (0, 1)")
-    TOLERANCE[0] = args.tolerance
+    global TOLERANCE
+    TOLERANCE = args.tolerance
     if args.one:
         print(json.dumps(_case(args.one), default=float))
         return
