@@ -44,37 +44,31 @@ def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, backend: st
 
 
 class DenseQP:
-    """piqp's dense solver kept across solves of one shape: set up once, then updated in place.
+    """piqp's dense solver called directly, without the qpsolvers wrapper: for the many small QPs
+    of the contact model (two per sample), it saves about 35 µs of the 60 µs a solve costs. Same
+    problem form and multiplier signs as ``solve_qp`` (z ≥ 0 for G x ≤ h, y for A x = b).
 
-    For the many small, same-shaped QPs of the contact model (two per sample), this saves the
-    setup and the qpsolvers wrapper, about 35 µs of the 60 µs a solve costs. Same problem form and
-    multiplier signs as ``solve_qp`` (z ≥ 0 for G x ≤ h, y for A x = b).
+    Every solve sets piqp up afresh (5 µs): after an ``update`` piqp's answer can depend, in its
+    last bits, on the problems it solved before, and a solution must depend on its problem alone
+    (the processes of mjtraj.formulation.workers then give the same numbers as one).
     """
 
     def __init__(self, **settings):
         self.settings = settings
-        self._solver = None
-        self._shape = None
         self._h_l = None
 
     def solve(self, P, q, G, h, A, b, lb=None, ub=None) -> QPSolution:
         import piqp
 
-        shape = (P.shape[0], G.shape[0], A.shape[0], lb is None, ub is None)
         P, G, A = (np.asfortranarray(M, dtype=float) for M in (P, G, A))
         if self._h_l is None or self._h_l.shape != h.shape:
             self._h_l = np.full(h.shape, -np.inf)
-        h_l = self._h_l
-        if self._solver is None or shape != self._shape:
-            self._solver = piqp.DenseSolver()
-            for key, value in self.settings.items():
-                setattr(self._solver.settings, key, value)
-            self._solver.setup(P, q, A, b, G, h_l, h, lb, ub)
-            self._shape = shape
-        else:
-            self._solver.update(P, q, A, b, G, h_l, h, lb, ub)
-        status = self._solver.solve()
+        solver = piqp.DenseSolver()
+        for key, value in self.settings.items():
+            setattr(solver.settings, key, value)
+        solver.setup(P, q, A, b, G, self._h_l, h, lb, ub)
+        status = solver.solve()
         if status != piqp.PIQP_SOLVED:
             return QPSolution(False)
-        r = self._solver.result
+        r = solver.result
         return QPSolution(True, np.array(r.x), np.maximum(np.array(r.z_u) - np.array(r.z_l), 0.0), np.array(r.y))
