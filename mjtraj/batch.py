@@ -142,6 +142,9 @@ class BatchInterrupted(BaseException):
 
 
 def _ray_one(*args) -> dict:
+    from mjtraj.formulation.workers import pool_worker
+
+    pool_worker()  # the cluster's CPUs are Ray's to share: one process per task
     return asdict(run_one(*args))
 
 

@@ -238,6 +238,16 @@ class ContactDynamics:
         self._active_sets: dict[tuple[int, int], tuple] = {}  # per sample slot: the LP's and (14)'s last active rows
         self.cache = SampleCache()
 
+    def memory(self) -> tuple:
+        """What a call leaves for the next ones: the samples' last active sets, the cached
+        solutions and the failure count (a process that evaluated this model hands it back:
+        mjtraj.formulation.workers)."""
+        return self._active_sets, self.cache, self.failures
+
+    def recall(self, memory: tuple) -> None:
+        """Continue from ``memory`` as if its calls had been made here."""
+        self._active_sets, self.cache, self.failures = memory
+
     def at_rest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """QP (14) for configuration q held still: forces (P, k) and motor torques (nu,), e.g. the
         plan of a standing keyframe."""

@@ -211,7 +211,11 @@ def optimize(
     certification = None
     if solver == "sqp":
         options = SQPOptions(
-            max_iterations=opt.max_iterations, tolerance=opt.tolerance, hessian=opt.hessian, callback=callback
+            max_iterations=opt.max_iterations,
+            tolerance=opt.tolerance,
+            hessian=opt.hessian,
+            workers=opt.workers,
+            callback=callback,
         )
         result = solve(formulation, "sqp", options)
         if opt.certify:

@@ -39,7 +39,8 @@ line (TaskError).
     [discretization]  phases, samples_per_phase, final_time_initial (s), final_time_bounds ([s, s])
     [criterion]       kind ("energy"), smoothing (W)
     [optimization]    formulation ("reduced" | "full"), solver ("sqp" | "slsqp"), max_iterations, tolerance,
-                      hessian ("auto" | "colored" | "bfgs")
+                      hessian ("auto" | "colored" | "bfgs"), certify, workers ("auto" | processes that
+                      evaluate a walk's segments side by side)
     [validation]      controller ("qp" | "pd"), timestep (s), mu (floor μ; -1: the planner's), hold (s),
                       and an upper bound for each metric of mjtraj.sim.validation (see ValidationSpec)
     [recording]       enabled (true | false), stride (log every stride-th simulated step)
@@ -52,6 +53,7 @@ import math
 import os
 import stat
 import tomllib
+import types
 import typing
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
@@ -228,6 +230,9 @@ class OptimizationSpec:
     tolerance: _number(above=0, high=1.0, doc="stationarity tolerance of the SQP") = 1e-9
     hessian: Literal["auto", "colored", "bfgs"] = "auto"  # "auto": colored where the problem offers it
     certify: bool = True  # re-solve with samples added until every constraint holds on the 10x grid (mjtraj.certify)
+    # processes that evaluate a walk's segments side by side: "auto" as many as CPUs and segments
+    # (mjtraj.formulation.workers), 1 this process alone; the same numbers either way
+    workers: Literal["auto"] | _count(256, "processes evaluating a walk's segments") = "auto"
 
 
 @checked(frozen=True, config=_CONFIG)
@@ -412,6 +417,9 @@ def _message(cls, error: dict, where: str) -> str:
     name = f"{where}.{key}" + "".join(f"[{i}]" for i in loc[1:])
     kind, ctx, value = error["type"], error.get("ctx") or {}, error.get("input")
     annotation, unit = _field_meta(cls, key)
+    arms = [a for a in typing.get_args(annotation) if a is not type(None)] if _is_union(annotation) else []
+    if len(arms) > 1 and len(loc) == 2:  # a value no arm of a union takes (workers: "auto" or a count)
+        return f"{where}.{key}: must be {' or '.join(_arm_words(a) for a in arms)}, got {_shown(value)}"
     size = len(typing.get_args(annotation)) if typing.get_origin(annotation) is tuple else 0
     if size and (kind in ("tuple_type", "too_short", "too_long") or (kind == "missing" and len(loc) == 2)):
         got = f", got {_shown(value)}" if kind != "missing" else ""
@@ -446,6 +454,22 @@ def _message(cls, error: dict, where: str) -> str:
     if kind == "string_too_short":
         return f"{name}: must not be empty"
     return f"{name}: {error['msg']}, got {_shown(value)}"
+
+
+def _is_union(annotation) -> bool:
+    return typing.get_origin(annotation) in (typing.Union, types.UnionType)
+
+
+def _arm_words(arm) -> str:
+    """One arm of a union as an error message says it: "auto", an integer from 1 to 256."""
+    if typing.get_origin(arm) is Literal:
+        return " or ".join(f'"{c}"' if isinstance(c, str) else str(c) for c in typing.get_args(arm))
+    base, *meta = typing.get_args(arm) if typing.get_origin(arm) is Annotated else (arm,)
+    items = [item for m in meta for item in getattr(m, "metadata", [m])]
+    low = next((item.ge for item in items if hasattr(item, "ge")), None)
+    high = next((item.le for item in items if hasattr(item, "le")), None)
+    word = "an integer" if base is int else "a number"
+    return word if low is None or high is None else f"{word} from {low:g} to {high:g}"
 
 
 def _shown(value: Any) -> str:

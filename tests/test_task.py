@@ -107,6 +107,18 @@ def test_a_bad_value_is_one_line_naming_the_key(tmp_path, keys, expect, capsys):
     assert len(err) == 1 and expect in err[0], err
 
 
+@pytest.mark.parametrize("value", ["0", '"all"', "2.5"])
+def test_workers_is_auto_or_a_count_in_one_line(tmp_path, value, capsys):
+    text = (ROOT / "tasks" / "planar_double_support.toml").read_text()
+    path = write_task(tmp_path, text=text.replace("[optimization]", f"[optimization]\nworkers = {value}", 1))
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    shown = value.strip('"')
+    shown = repr(shown) if value.startswith('"') else shown
+    expect = f'optimization.workers: must be "auto" or an integer from 1 to 256, got {shown}'
+    assert err == [f"mjtraj: error: {path}: {expect}"]
+
+
 def test_a_simulation_too_large_for_memory_is_refused_before_anything_is_built(tmp_path):
     """A 1 µs step held for an hour is 3.6e9 steps: refused by the estimate, naming the keys."""
     text = (ROOT / "tasks" / "arm2_vertical_line.toml").read_text() + "\n[validation]\ntimestep = 1e-6\nhold = 3600.0\n"

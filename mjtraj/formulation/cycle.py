@@ -24,7 +24,8 @@ affine function of it, p_j = A_j p + b_j:
   end knots are rest states of the task.
 
 The criterion is the sum of the segments' (28); inequalities, domains (23) and Jacobians are the
-segments' stacked, chained through A_j.
+segments' stacked, chained through A_j. While a solve runs, the segments may be evaluated side by
+side in several processes (mjtraj.formulation.workers), with the same numbers.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from mjtraj.contact import GRAVITY
 from mjtraj.errors import OutOfDomainError
 from mjtraj.formulation.base import Counters, Evaluation, JointSamples, Kinks, Verification
 from mjtraj.formulation.reduced import ReducedFormulation
+from mjtraj.formulation.workers import SegmentWorkers, each_call
 from mjtraj.phases.walk import Walk
 from mjtraj.spline import KnotLayout, bump_knots, quintic_knots
 
@@ -70,6 +72,7 @@ class CycleFormulation:
             SegmentFormulation(s.phase, n_phases=s.n_phases, per_phase=self.per_phase, smoothing=self.smoothing)
             for s in self.walk.segments
         ]
+        self.pool: SegmentWorkers | None = None  # the processes evaluating segments (workers.parallel)
         self._build_maps()
 
     # --- the parameter vector ---------------------------------------------------------------
@@ -147,6 +150,16 @@ class CycleFormulation:
     def local(self, p: np.ndarray) -> list[np.ndarray]:
         """Every segment's parameters p_j = A_j p + b_j."""
         return [A @ p + b for A, b in self.maps]
+
+    def _map(self, method: str, args: list[tuple]) -> list:
+        """``segment.method(*args[j])`` for every segment j, by the pool's processes while a solve
+        has one, else here; every call is made before the first error (in segment order) is raised."""
+        if self.pool is not None:
+            return self.pool.map(method, args)
+        status, value = each_call(self.segments, method, list(enumerate(args)))
+        if status == "error":
+            raise value[1]
+        return value
 
     @property
     def lower(self) -> np.ndarray:
@@ -228,8 +241,7 @@ class CycleFormulation:
     def domain(self, p: np.ndarray, jacobian: bool = True):
         self.counters.domain_evaluations += 1
         values, grads = [], []
-        for j, (seg, pj) in enumerate(zip(self.segments, self.local(p), strict=True)):
-            d, D = seg.domain(pj, jacobian)
+        for j, (d, D) in enumerate(self._map("domain", [(pj, jacobian) for pj in self.local(p)])):
             values.append(d)
             if jacobian:
                 grads.append(self._global(j, D))
@@ -240,17 +252,17 @@ class CycleFormulation:
         self.counters.gradient_evaluations += jacobian
         f, df, c, blocks, kinks = 0.0, np.zeros(p.size), [], [], []
         try:
-            for j, (seg, pj) in enumerate(zip(self.segments, self.local(p), strict=True)):
-                e = seg.evaluate(pj, jacobian)
-                f += e.f
-                c.append(e.c)
-                if jacobian:
-                    df += self._global(j, e.df)
-                    blocks.append(e.dc)  # in the segment's columns: scattered below
-                    kinks.append(Kinks(e.kinks.values, self._global(j, e.kinks.jacobian), e.kinks.slopes))
+            evaluations = self._map("evaluate", [(pj, jacobian) for pj in self.local(p)])
         except OutOfDomainError:
             self.counters.out_of_domain += 1
             raise
+        for j, e in enumerate(evaluations):
+            f += e.f
+            c.append(e.c)
+            if jacobian:
+                df += self._global(j, e.df)
+                blocks.append(e.dc)  # in the segment's columns: scattered below
+                kinks.append(Kinks(e.kinks.values, self._global(j, e.kinks.jacobian), e.kinks.slopes))
         dc = None
         if jacobian:  # the segments' rows, each scattered into the cycle's columns in place
             dc, start = np.zeros((sum(b.shape[0] for b in blocks), p.size)), 0
@@ -284,20 +296,19 @@ class CycleFormulation:
         its block of the cycle's stack (``_padded``)."""
         self.counters.domain_evaluations += 1  # the rows' sizes
         local = self.local(p)
-        counts = np.array([seg.row_counts(pj) for seg, pj in zip(self.segments, local, strict=True)])
+        counts = np.array(self._map("row_counts", [(pj,) for pj in local]))
         offsets = np.vstack([np.zeros(3, dtype=int), np.cumsum(counts, axis=0)])
         H = np.zeros((self.n_params, self.n_params))
-        for j, (seg, pj) in enumerate(zip(self.segments, local, strict=True)):
-            Hj, _ = seg.sample_hessian(pj, partial(_padded, lagrangian, offsets[j], offsets[-1]), step)
+        parts = [(pj, partial(_padded, lagrangian, offsets[j], offsets[-1]), step) for j, pj in enumerate(local)]
+        for j, (Hj, _) in enumerate(self._map("sample_hessian", parts)):
             H += self._global(j, self._global(j, Hj.T).T)  # A_jᵀ ∇²L_j A_j
         self.counters.evaluations += self.sample_hessian_evaluations - 1  # the solver takes t_ds's
         return H, np.array([self.n_params - 1])
 
     def curvature(self, p: np.ndarray) -> np.ndarray:
         """Σ_j A_jᵀ B_j A_j of the segments' Gauss-Newton matrices of (28)."""
-        return sum(
-            A.T @ seg.curvature(pj) @ A for seg, (A, _), pj in zip(self.segments, self.maps, self.local(p), strict=True)
-        )
+        parts = self._map("curvature", [(pj,) for pj in self.local(p)])
+        return sum(A.T @ B @ A for (A, _), B in zip(self.maps, parts, strict=True))
 
     def verify(self, p: np.ndarray, factor: int = 10) -> Verification:
         """The segments' verifications on their 10x grids: energies summed, violations maxed."""

@@ -8,6 +8,7 @@ from functools import cache
 from threadpoolctl import ThreadpoolController
 
 from mjtraj.errors import SolverError
+from mjtraj.formulation.workers import parallel
 from mjtraj.solver.result import STATUSES, Iteration, SolverResult
 from mjtraj.solver.slsqp import solve_slsqp
 from mjtraj.solver.sqp import SQPOptions, solve_sqp
@@ -27,8 +28,10 @@ def solve(problem, solver: str = "sqp", options: SQPOptions | None = None, **kwa
     if solver == "sqp":
         # one BLAS thread: the step QPs' matrices (100-500 wide) are too small for two to gain,
         # and two cost 6x on the active-set solves (1.8x on the humanoid walk)
-        with _blas().limit(limits=1, user_api="blas"):
-            return solve_sqp(problem, options or SQPOptions(), kwargs.get("x0"), kwargs.get("hessian"))
+        # (and the processes that evaluate a walk's segments, forked inside this limit, inherit it)
+        options = options or SQPOptions()
+        with _blas().limit(limits=1, user_api="blas"), parallel(problem, options.workers):
+            return solve_sqp(problem, options, kwargs.get("x0"), kwargs.get("hessian"))
     if solver == "slsqp":
         return solve_slsqp(problem, **kwargs)
     raise SolverError(f'solver "{solver}" is unknown; solvers: {", ".join(SOLVERS)}')
