@@ -211,6 +211,11 @@ class SampleCache:
     def next_call(self) -> None:
         self._previous, self._current = self._current, {}
 
+    def copy(self) -> SampleCache:
+        out = SampleCache()
+        out._previous, out._current = dict(self._previous), dict(self._current)
+        return out
+
 
 @dataclass
 class ContactDynamics:
@@ -245,8 +250,9 @@ class ContactDynamics:
         return self._active_sets, self.cache, self.failures
 
     def recall(self, memory: tuple) -> None:
-        """Continue from ``memory`` as if its calls had been made here."""
-        self._active_sets, self.cache, self.failures = memory
+        """Continue from (a copy of) ``memory`` as if its calls had been made here."""
+        active_sets, cache, self.failures = memory
+        self._active_sets, self.cache = dict(active_sets), cache.copy()
 
     def at_rest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """QP (14) for configuration q held still: forces (P, k) and motor torques (nu,), e.g. the

@@ -49,8 +49,8 @@ def test_the_segments_in_two_processes_give_the_same_numbers_bit_for_bit(pair):
     serial, split, p = pair
     expected = _calls(serial, p)
     with parallel(split, 2):
-        assert len(split.pool.groups) == 2 and all(proc.is_alive() for _, proc, _ in split.pool._workers)
         got = _calls(split, p)
+        assert len(split.pool.groups) == 2 and all(proc.is_alive() for _, proc, _ in split.pool._workers)
     assert split.pool is None
     assert len(got) == len(expected)
     for a, b in zip(expected, got, strict=True):
@@ -86,7 +86,8 @@ def test_a_segments_error_in_a_worker_is_raised_here_the_first_in_segment_order(
 
 def test_a_worker_that_dies_is_a_one_line_error(pair):
     _, fm, p = pair
-    with pytest.raises(SolverError, match="a process evaluating the walk's segments died"), parallel(fm, 2):
+    with pytest.raises(SolverError, match="a process of the solve .* died"), parallel(fm, 2):
+        fm.domain(p)  # the workers start
         for _, process, _ in fm.pool._workers:
             os.kill(process.pid, signal.SIGKILL)
             process.join()
@@ -131,3 +132,43 @@ def test_a_walk_solved_and_certified_in_two_processes_is_the_one_solved_in_one()
     assert a["certification"]["certified"] and a["certification"]["rounds"] >= 1
     for key in ("iterations", "evaluations", "energy", "constraint_violation", "contact_qp_failures", "walk"):
         assert a[key] == b[key]
+
+
+def test_a_phases_hessian_shared_by_two_processes_is_the_one_made_in_one(monkeypatch):
+    """The planar single support's sample Hessian with its gradients spread over two processes
+    (forced: SPREAD_SECONDS = 0), against one process: the same H, evaluation count and contact
+    failures; and the Hessian leaves the contact memory as it found it (the next evaluation is
+    the one a formulation that made no Hessian gives)."""
+    from functools import partial
+
+    import mjtraj.formulation.reduced as reduced
+    from mjtraj.solver.sqp import lagrangian_gradient
+
+    monkeypatch.setattr(reduced, "SPREAD_SECONDS", 0.0)
+    task = load_task(ROOT / "tasks" / "planar_single_support.toml")
+    serial, split, untouched = (build_formulation(task, n_phases=4) for _ in range(3))
+    p = serial.initial_guess()
+    e = serial.evaluate(p)
+    lam = {"c": np.where(e.c > np.sort(e.c)[-8], 0.5, 0.0), "d": np.zeros(serial.domain(p)[0].size), "h": np.zeros(0)}
+    for fm in (split, untouched):
+        fm.evaluate(p), fm.domain(p)
+    active_sets, cache, _ = serial.phase.contact.memory()
+    before = (
+        {k: [np.copy(a) if a is not None else None for a in v] for k, v in active_sets.items()},
+        dict(cache._previous),
+    )
+    H1, _ = serial.sample_hessian(p, partial(lagrangian_gradient, lam))
+    active_sets, cache, _ = serial.phase.contact.memory()
+    assert before[0].keys() == active_sets.keys() and before[1].keys() == cache._previous.keys()
+    for key, rows in before[0].items():
+        assert all(np.array_equal(a, b) for a, b in zip(rows, active_sets[key], strict=True))
+    with parallel(split, 2):
+        H2, _ = split.sample_hessian(p, partial(lagrangian_gradient, lam))
+        assert split.pool._workers is not None  # the gradients were shared
+    assert np.array_equal(H1, H2)
+    assert serial.counters == split.counters
+    assert serial.phase.contact.failures == split.phase.contact.failures
+    q = p * (1 + 1e-6)
+    after = [fm.evaluate(q) for fm in (serial, split, untouched)]
+    for a in after[1:]:
+        assert np.array_equal(after[0].dc, a.dc) and after[0].f == a.f

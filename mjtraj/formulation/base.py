@@ -103,6 +103,7 @@ class TrajectoryFormulation(ABC):
         self.grid = Grid(self.n_phases, self.per_phase)
         self._data = self.robot.pin_model.createData()
         self._splines: dict[Grid, SplineTrajectory] = {}
+        self.pool = None  # processes that share its Hessian's gradients while a solve runs (workers.parallel)
 
     def spline(self, grid: Grid) -> SplineTrajectory:
         """The knot layout sampled on a grid (cached: its sampling matrices are constant)."""

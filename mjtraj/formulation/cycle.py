@@ -39,7 +39,7 @@ from mjtraj.contact import GRAVITY
 from mjtraj.errors import OutOfDomainError
 from mjtraj.formulation.base import Counters, Evaluation, JointSamples, Kinks, Verification
 from mjtraj.formulation.reduced import ReducedFormulation
-from mjtraj.formulation.workers import SegmentWorkers, each_call
+from mjtraj.formulation.workers import Workers, each_call
 from mjtraj.phases.walk import Walk
 from mjtraj.spline import KnotLayout, bump_knots, quintic_knots
 
@@ -72,7 +72,7 @@ class CycleFormulation:
             SegmentFormulation(s.phase, n_phases=s.n_phases, per_phase=self.per_phase, smoothing=self.smoothing)
             for s in self.walk.segments
         ]
-        self.pool: SegmentWorkers | None = None  # the processes evaluating segments (workers.parallel)
+        self.pool: Workers | None = None  # the processes evaluating segments while a solve runs (workers.parallel)
         self._build_maps()
 
     # --- the parameter vector ---------------------------------------------------------------
@@ -156,7 +156,7 @@ class CycleFormulation:
         has one, else here; every call is made before the first error (in segment order) is raised."""
         if self.pool is not None:
             return self.pool.map(method, args)
-        status, value = each_call(self.segments, method, list(enumerate(args)))
+        status, value = each_call(self.segments, method, [(j, j, a) for j, a in enumerate(args)])
         if status == "error":
             raise value[1]
         return value

@@ -7,6 +7,7 @@ outside of which nothing is defined, so the solver must keep (23) at every trial
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -19,6 +20,9 @@ from mjtraj.spline import Columns, Grid, KnotLayout, bump_knots
 # (23) counts as holding up to this (the solver's inequality tolerance); the inverse model itself
 # exists up to ε = 1e-3 m beyond
 DOMAIN_TOLERANCE = 1e-10
+# a Hessian's gradients are shared with the solve's other processes where doing them here would
+# take longer than this (a fork costs ~20 ms once, an exchange well under 1 ms): not on the arm
+SPREAD_SECONDS = 0.05
 
 
 @dataclass
@@ -105,9 +109,8 @@ class ReducedFormulation(TrajectoryFormulation):
         (23) is moved the other way, or not at all (its column then zero)."""
         Z, dZ, columns = self._z_samples(p, self.grid, True)
         t_f, (_, S, nz) = float(p[-1]), Z.shape
-        base = self._sample_gradients(Z, t_f, lagrangian)
         scale = slot_scale(self.layout, self.t_f0, self.typical)
-        local = np.zeros((S, 3 * nz, 3 * nz))
+        trials, moves = [Z], []
         for r in range(3):
             for c in range(nz):
                 moved = np.full(S, step * scale[r, c])
@@ -119,9 +122,13 @@ class ReducedFormulation(TrajectoryFormulation):
                         moved[outside] *= sign
                 trial = Z.copy()
                 trial[r, :, c] += moved
-                gradient = self._sample_gradients(trial, t_f, lagrangian)
-                on = moved != 0.0
-                local[on, :, r * nz + c] = (gradient[on] - base[on]) / moved[on, None]
+                trials.append(trial)
+                moves.append(moved)
+        base, *gradients = self._gradients(trials, t_f, lagrangian)
+        local = np.zeros((S, 3 * nz, 3 * nz))
+        for k, (moved, gradient) in enumerate(zip(moves, gradients, strict=True)):  # slot k = r n_z + c
+            on = moved != 0.0
+            local[on, :, k] = (gradient[on] - base[on]) / moved[on, None]
         local = 0.5 * (local + local.transpose(0, 2, 1))
         J = dZ[..., :-1].transpose(1, 0, 2, 3).reshape(S, 3 * nz, -1)  # the knots' columns of each sample
         blocks = J.transpose(0, 2, 1) @ local @ J
@@ -138,12 +145,44 @@ class ReducedFormulation(TrajectoryFormulation):
         kinks = int(np.count_nonzero(self.grid.weights > 0.0)) * self.robot.actuated_v_index.size
         return c, self.domain(p, jacobian=False)[0].size, kinks
 
+    def _gradients(self, trials: list[np.ndarray], t_f: float, lagrangian) -> list[np.ndarray]:
+        """``_sample_gradients`` at each of the samples' states ``trials``, each from the contact
+        model's memory as it is now, which is as before afterwards (their failures counted): no
+        trial depends on another, so the processes of a solve may share them (``pool.spread``:
+        mjtraj.formulation.workers) with the same numbers, once the first alone took long
+        enough (SPREAD_SECONDS) to pay for them."""
+        n = len(trials)
+        self.counters.evaluations += n
+        self.counters.gradient_evaluations += n
+        contact = self.phase.contact
+        memory = None if contact is None else contact.memory()
+        args = [(Z, t_f, lagrangian, memory) for Z in trials]
+        start = time.perf_counter()
+        out = [self.trial_gradients(*args[0])]
+        if self.pool is not None and (time.perf_counter() - start) * (n - 1) > SPREAD_SECONDS:
+            out += self.pool.spread("trial_gradients", args[1:])
+        else:
+            out += [self.trial_gradients(*a) for a in args[1:]]
+        if contact is not None:
+            contact.recall(memory)
+            contact.failures += sum(failures for _, failures in out)
+        return [gradient for gradient, _ in out]
+
+    def trial_gradients(self, Z: np.ndarray, t_f: float, lagrangian, memory) -> tuple[np.ndarray, int]:
+        """``_sample_gradients`` at Z from the contact model's ``memory``, and the samples whose
+        QP (14) failed on the way (``_gradients``)."""
+        contact = self.phase.contact
+        if contact is None:
+            return self._sample_gradients(Z, t_f, lagrangian), 0
+        contact.recall(memory)
+        before = contact.failures
+        gradient = self._sample_gradients(Z, t_f, lagrangian)
+        return gradient, contact.failures - before
+
     def _sample_gradients(self, Z: np.ndarray, t_f: float, lagrangian) -> np.ndarray:
         """∇ℓ_s with respect to each sample's own (z, ż, z̈) (slot r·n_z + coordinate): (S, 3 n_z).
         The criterion, rows and domain as ``evaluate`` and ``domain`` make them, with each sample's
         columns its own (and t_f's last, dropped)."""
-        self.counters.evaluations += 1
-        self.counters.gradient_evaluations += 1
         _, S, nz = Z.shape
         W = 3 * nz
         dZ = np.zeros((3, S, nz, W + 1))  # each sample's Z in its own columns: identity blocks

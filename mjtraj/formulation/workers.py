@@ -1,4 +1,4 @@
-"""A walk's segments evaluated side by side in forked processes, one group of segments each.
+"""The processes of a solve: a walk's segments evaluated side by side, a phase's Hessian shared.
 
 An evaluation of a walk is a sum over its segments (mjtraj.formulation.cycle), each evaluated on
 its own: the humanoid's double support in 11 ms and its single support in 16 ms, with Jacobians.
@@ -12,10 +12,16 @@ come back to this process when the solve ends: every number is the same as with 
 bit for bit. Where a segment raises (a point outside (23)), the others are still evaluated, in
 either mode, and the first error in segment order is raised.
 
-``workers = "auto"`` takes as many processes as there are CPUs this process may use and segments,
-where this process is not itself a worker of a pool (a batch's or a sweep's, local or on Ray:
-those already fill the CPUs); an integer asks for that many. Where the platform does not fork,
-one process evaluates them all.
+A phase of its own (a double or single support, the arm) has one unit of work, but its sample
+Hessian takes 3 n_z + 1 gradients that each start from the same contact memory
+(ReducedFormulation._gradients): the processes share those out (``Workers.spread``), with the
+same numbers as one process, where they take long enough to pay for a fork (not on the arm).
+The processes start at the first call that needs them.
+
+``workers = "auto"`` takes as many processes as there are CPUs this process may use and units of
+work, where this process is not itself a worker of a pool (a batch's or a sweep's, local or on
+Ray: those already fill the CPUs); an integer asks for that many. Where the platform does not
+fork, one process does it all.
 """
 
 from __future__ import annotations
@@ -73,14 +79,14 @@ def groups(sizes: Sequence[int], n: int) -> list[list[int]]:
     return [sorted(g) for g in out]
 
 
-def _memory(segment):
-    contact = getattr(segment.phase, "contact", None)
+def _memory(unit):
+    contact = getattr(unit.phase, "contact", None)
     return None if contact is None else contact.memory()
 
 
-def _serve(conn, segments, mine: list[int]) -> None:
-    """A worker's loop: (method, [(segment, args)]) -> ("ok", results) or ("error", exception);
-    None -> the memories of its segments' contact models, and the end."""
+def _serve(conn, units, mine: list[int]) -> None:
+    """A worker's loop: (method, [(key, unit, args)]) -> ("ok", results) or ("error", (key, the
+    exception)); None -> the memories of the contact models of the units it owns, and the end."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the caller's to handle
     try:  # a caller killed outright takes its workers with it (Linux)
         ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
@@ -92,29 +98,29 @@ def _serve(conn, segments, mine: list[int]) -> None:
         except EOFError:  # the caller is gone
             return
         if message is None:
-            conn.send([(j, _memory(segments[j])) for j in mine])
+            conn.send([(j, _memory(units[j])) for j in mine])
             return
         method, calls = message
-        reply = each_call(segments, method, calls)
+        reply = each_call(units, method, calls)
         try:
             conn.send(reply)
         except Exception as exc:  # a result or an error that does not pickle: said, not lost
-            conn.send(("error", (calls[0][0], SolverError(f"a segment's {method} could not be sent back: {exc}"))))
+            conn.send(("error", (calls[0][0], SolverError(f"{method}'s result could not be sent back: {exc}"))))
 
 
-def each_call(segments, method: str, calls) -> tuple[str, object]:
-    """Every call made, in order, then ("ok", results) or ("error", (segment, its exception)) for
-    the first that raised."""
+def each_call(units, method: str, calls) -> tuple[str, object]:
+    """Every call (key, unit, args) made, in order, then ("ok", results) or ("error", (key, its
+    exception)) for the first that raised."""
     results, error = [], None
-    for j, args in calls:
+    for key, j, args in calls:
         try:
-            results.append(getattr(segments[j], method)(*args))
+            results.append(getattr(units[j], method)(*args))
         except Exception as exc:  # handed to the caller, who raises it
-            error = error or (j, exc)
+            error = error or (key, exc)
     return ("error", error) if error is not None else ("ok", results)
 
 
-DIED = "a process evaluating the walk's segments died"
+DIED = "a process of the solve (mjtraj.formulation.workers) died"
 
 
 def _send(conn, message) -> None:
@@ -131,67 +137,97 @@ def _receive(conn):
         raise SolverError(DIED) from None
 
 
-class SegmentWorkers:
-    """Segments ``groups[0]`` evaluated here, each further group by a forked process of its own."""
+class Workers:
+    """Forked processes, one per further group of ``groups``, each with a copy of ``units`` (a
+    walk's segments, or a phase's formulation) taken when they start (at the first call):
+    ``map`` sends each unit's call to its group's process (group 0: here), ``spread`` shares
+    calls that may run anywhere."""
 
-    def __init__(self, segments: list, groups: list[list[int]]):
-        self.segments, self.groups = segments, groups
-        context = multiprocessing.get_context("fork")
-        self._workers = []
-        for mine in groups[1:]:
-            here, there = context.Pipe()
-            process = context.Process(target=_serve, args=(there, segments, mine), daemon=True)
-            process.start()
-            there.close()
-            self._workers.append((here, process, mine))
+    def __init__(self, units: list, groups: list[list[int]]):
+        self.units, self.groups = units, groups
+        self._workers: list | None = None  # started by the first call
 
-    def map(self, method: str, args: Sequence[tuple]) -> list:
-        """``segment.method(*args[j])`` for every segment j, in segment order; the first error in
-        segment order raised once every call has returned."""
-        for conn, _, mine in self._workers:
-            _send(conn, (method, [(j, args[j]) for j in mine]))
-        answers = [(self.groups[0], each_call(self.segments, method, [(j, args[j]) for j in self.groups[0]]))]
-        for conn, _, mine in self._workers:
-            answers.append((mine, _receive(conn)))
+    def _started(self) -> list:
+        if self._workers is None:
+            context = multiprocessing.get_context("fork")
+            self._workers = []
+            for mine in self.groups[1:]:
+                here, there = context.Pipe()
+                process = context.Process(target=_serve, args=(there, self.units, mine), daemon=True)
+                process.start()
+                there.close()
+                self._workers.append((here, process, mine))
+        return self._workers
+
+    def _run(self, method: str, parts: list[list[tuple]]) -> list:
+        """parts[0]'s calls here, parts[1 + i] by worker i, at once; the results in key order, or
+        the error of the lowest key raised once every call has returned."""
+        workers = self._started()
+        for (conn, _, _), calls in zip(workers, parts[1:], strict=True):
+            _send(conn, (method, calls))
+        answers = [each_call(self.units, method, parts[0])]
+        answers += [_receive(conn) for conn, _, _ in workers]
         out, errors = {}, {}
-        for mine, (status, value) in answers:
+        for calls, (status, value) in zip(parts, answers, strict=True):
             if status == "error":
                 errors[value[0]] = value[1]
             else:
-                out.update(zip(mine, value, strict=True))
+                out.update(zip((key for key, _, _ in calls), value, strict=True))
         if errors:
             raise errors[min(errors)]
-        return [out[j] for j in range(len(self.segments))]
+        return [out[key] for key in sorted(out)]
+
+    def map(self, method: str, args: Sequence[tuple]) -> list:
+        """``unit.method(*args[j])`` for every unit j, each by its group's process, in unit order;
+        the first error in unit order raised once every call has returned."""
+        return self._run(method, [[(j, j, args[j]) for j in group] for group in self.groups])
+
+    def spread(self, method: str, args: Sequence[tuple]) -> list:
+        """``units[0].method(*a)`` for each a of ``args``, shared out in order among the processes
+        (calls that depend on nothing a process keeps: ReducedFormulation.trial_gradients)."""
+        chunks = [list(range(len(args)))[k :: len(self.groups)] for k in range(len(self.groups))]
+        return self._run(method, [[(i, 0, args[i]) for i in chunk] for chunk in chunks])
 
     def close(self) -> None:
-        """Stop the workers and take back their segments' contact memories."""
-        for conn, process, _ in self._workers:
+        """Stop the workers and take back the contact memories of the units they own."""
+        for conn, process, _ in self._workers or []:
             _send(conn, None)
             for j, memory in _receive(conn):
                 if memory is not None:
-                    self.segments[j].phase.contact.recall(memory)
+                    self.units[j].phase.contact.recall(memory)
             process.join()
             conn.close()
-        self._workers = []
+        self._workers = None
 
     def kill(self) -> None:
-        for conn, process, _ in self._workers:
+        for conn, process, _ in self._workers or []:
             process.kill()
             process.join()
             conn.close()
-        self._workers = []
+        self._workers = None
 
 
 @contextmanager
 def parallel(formulation, workers: int | str = "auto"):
-    """While in it, a walk's segments are evaluated by ``worker_count`` processes (module
-    docstring); a formulation of one phase, or one process, evaluates as it always does."""
+    """While in it, a walk's segments are evaluated by ``worker_count`` processes, and a phase's
+    sample Hessian shares its gradients among them (module docstring); a formulation evaluates
+    as it always does where one process is all there is."""
+    if getattr(formulation, "pool", None) is not None or not hasattr(formulation, "pool"):
+        yield  # already in parallel, or a problem that does not take part
+        return
     segments = getattr(formulation, "segments", None)
-    n = 1 if segments is None or formulation.pool is not None else worker_count(workers, len(segments))
+    if segments is not None:
+        n = worker_count(workers, len(segments))
+        units, owners = segments, groups([seg.grid.size for seg in segments], n)
+    elif hasattr(formulation, "sample_hessian"):
+        n = worker_count(workers, formulation.sample_hessian_evaluations)
+        units, owners = [formulation], [[0]] + [[] for _ in range(n - 1)]
+    else:
+        n = 1
     if n < 2:
         yield
         return
-    pool = SegmentWorkers(segments, groups([seg.grid.size for seg in segments], n))
+    pool = Workers(units, owners)
     formulation.pool = pool
     try:
         yield
