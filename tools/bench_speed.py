@@ -5,17 +5,21 @@
 Per case (a shipped task, some at another N, number of steps or Hessian), as `mjtraj run` does it:
 status, iterations and evaluations (certification included), the solver's time without the
 certification's re-solves, the certification's, all of it (with the 10x-grid verification), the
-solver's time per evaluation, a values-only and a with-Jacobians
-evaluation at the initial guess (best of 5), and the energy. Then the QP controller's real-time
-factor on the plans of the planar and humanoid walks, and the scaling ratios (the arm at N = 40
-against N = 10, the planar walk with two steps against one). Where ``--croco`` names a Python with
-Crocoddyl (recipe: tools/peers/README.md), its own Talos-legs walk is timed in the same run and
-the ratio to mjtraj's Talos walk printed. ``--tolerance TOL`` solves every case to that
-stationarity tolerance instead of its task's (and up to 5000 iterations): with ``--baseline``,
-whether two codes that stop at different points of a flat valley at the tasks' 1e-4 reach the
-same optimum. With ``--baseline DIR`` (another mjtraj source tree,
-e.g. ``git worktree add /tmp/base REV``), every case also runs on that code and its task files,
-at the same time as on this one (one process per core, one BLAS thread each), and a second table
+solver's time per evaluation, a values-only and a with-Jacobians evaluation at the initial guess
+(best of 5), and the energy. Every case is solved as a task asks by default (``workers =
+"auto"``: a walk's segments evaluated side by side, a phase's Hessian gradients shared, in as
+many processes as CPUs: mjtraj.formulation.workers) and again in one process, its solve time
+given both ways (the same numbers); the targets are judged on the first. Then the QP
+controller's real-time factor on the plans of the planar and humanoid walks, and the scaling
+ratios (the arm at N = 40 against N = 10, the planar walk with two steps against one). Where
+``--croco`` names a Python with Crocoddyl (recipe: tools/peers/README.md), its own Talos-legs
+walk is timed in the same run and the ratio to mjtraj's Talos walk printed. ``--tolerance TOL``
+solves every case to that stationarity tolerance instead of its task's (and up to 5000
+iterations): with ``--baseline``, whether two codes that stop at different points of a flat
+valley at the tasks' 1e-4 reach the same optimum. With ``--baseline DIR`` (another mjtraj
+source tree, e.g. ``git worktree add /tmp/base REV``), every case also runs on that code and its
+task files, at the same time as on this one (one process per core, one BLAS thread each, this
+code in one process too; its all-CPU solve runs alone after the pair), and a second table
 compares them: iterations, solve time, certification and all-in time, time per evaluation,
 energy, and the ratios. Times are this machine's; read the ratios where it is noisy.
 """
@@ -97,9 +101,12 @@ def _best(fn, x0, repeat: int = 5) -> float:
     return best
 
 
-def _case(label: str) -> dict:
+def _case(label: str, workers: int | str | None = None) -> dict:
+    """One case as its task asks, or with its segments evaluated by ``workers`` processes."""
     name, n, steps, target, hessian = CASES[label]
     task = _task(name, steps, hessian)
+    if workers is not None:
+        task = dataclasses.replace(task, optimization=dataclasses.replace(task.optimization, workers=workers))
     fm = build_formulation(task, n_phases=n)
     x0 = fm.initial_guess()
     values = _best(lambda x: fm.evaluate(x, False), x0)
@@ -144,6 +151,15 @@ def _croco(python: str) -> dict | None:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def _one_process(r: dict) -> str:
+    """The solve in one process, and the all-CPU speed-up (the same iterates, bit for bit)."""
+    if "one_process" not in r:
+        return "–"
+    one = r["one_process"]
+    same = "" if one["energy"] == r["energy"] else f", energy {one['energy']:.4f}: NOT the same"
+    return f"{one['seconds']:.2f} ({one['seconds'] / r['seconds']:.2f}x{same})"
+
+
 def _certification(r: dict) -> str:
     if r["certified"] is None:
         return "–"
@@ -162,8 +178,9 @@ def table(rows: list[dict], croco: dict | None) -> str:
         + ("" if TOLERANCE is None else f" Every case solved to tolerance {TOLERANCE:g}: no speed targets."),
         "",
         "| case | parameters | status | iterations | evaluations | solve (s) | certification (s) | all (s) "
-        "| ms per evaluation | values / with Jacobians (ms) | energy (J) | target (solve, s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| ms per evaluation | values / with Jacobians (ms) | energy (J) | target (solve, s) "
+        "| solve (s), one process |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     by = {r["case"]: r for r in rows}
     for r in rows:
@@ -175,7 +192,7 @@ def table(rows: list[dict], croco: dict | None) -> str:
             f"| {r['case']} | {r['params']} | {r['status']} | {r['iterations']} | {r['evaluations']} "
             f"| {r['seconds']:.2f} | {_certification(r)} | {r['wall']:.2f} | {r['per_evaluation_ms']:.1f} "
             f"| {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
-            f"| {r['energy']:.4f} | {target} |"
+            f"| {r['energy']:.4f} | {target} | {_one_process(r)} |"
         )
     if any("realtime" in r for r in rows):
         lines += ["", "| simulated plan (QP controller) | real-time factor | target |", "|---|---|---|"]
@@ -204,27 +221,26 @@ def table(rows: list[dict], croco: dict | None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _pair(label: str, baseline: Path) -> tuple[dict, dict]:
-    """One case on this code and on the baseline's, at the same time (one process each)."""
-    # one BLAS thread each: two processes on two cores, whether or not a tree limits its own
+def _started(label: str, code: Path, extra: list[str]) -> subprocess.Popen:
+    """``--one label`` on the tree ``code`` in a process of its own, with one BLAS thread (two
+    processes on two cores, whether or not the tree limits its own)."""
     env = {**os.environ, **{name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
     tight = [] if TOLERANCE is None else ["--tolerance", repr(TOLERANCE)]
-    procs = [
-        subprocess.Popen(
-            [sys.executable, __file__, "--one", label, *tight, "--code", str(code)],
-            stdout=subprocess.PIPE,
-            text=True,
-            env=env,
-        )
-        for code in (ROOT, baseline)
-    ]
-    out = []
-    for proc in procs:
-        stdout, _ = proc.communicate()
-        if proc.returncode:
-            raise SystemExit(f"bench_speed: case {label} failed on {proc.args[-1]}")
-        out.append(json.loads(stdout.strip().splitlines()[-1]))
-    return out[0], out[1]
+    command = [sys.executable, __file__, "--one", label, *tight, "--code", str(code), *extra]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env)
+
+
+def _row(proc: subprocess.Popen, label: str) -> dict:
+    stdout, _ = proc.communicate()
+    if proc.returncode:
+        raise SystemExit(f"bench_speed: case {label} failed on {proc.args[proc.args.index('--code') + 1]}")
+    return json.loads(stdout.strip().splitlines()[-1])
+
+
+def _pair(label: str, baseline: Path) -> tuple[dict, dict]:
+    """One case on this code (in one process) and on the baseline's, at the same time."""
+    procs = [_started(label, ROOT, ["--workers", "1"]), _started(label, baseline, [])]
+    return _row(procs[0], label), _row(procs[1], label)
 
 
 def _same(a: str, b: str) -> str:
@@ -234,14 +250,16 @@ def _same(a: str, b: str) -> str:
 def comparison(rows: list[dict], base: list[dict], baseline: Path) -> str:
     """This code against the baseline's, case by case, both run at the same time."""
     lines = [
-        f"Against the baseline {baseline}, each case on both codes at once (one per core); every "
-        "pair of numbers is baseline / this code:",
+        f"Against the baseline {baseline}, each case on both codes at once (one per core; this code in "
+        "one process too); every pair of numbers is baseline / this code:",
         "",
         "| case | status (baseline / this) | iterations | solve s | speed-up | certification s | all s | speed-up "
-        "| ms per evaluation | values / with Jacobians ms | energy J | change |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| ms per evaluation | values / with Jacobians ms | energy J | change | this, all CPUs: solve s, speed-up |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r, b in zip(rows, base, strict=True):
+    for every, b in zip(rows, base, strict=True):
+        r = every.get("one_process", every)  # a walk in one process: what ran beside the baseline
+        alone = f"{every['seconds']:.2f}, {b['seconds'] / every['seconds']:.2f}x" if "one_process" in every else "–"
         change = 100.0 * (r["energy"] - b["energy"]) / abs(b["energy"])
         lines.append(
             f"| {r['case']} | {_same(b['status'], r['status'])} | {b['iterations']} / {r['iterations']} "
@@ -250,12 +268,12 @@ def comparison(rows: list[dict], base: list[dict], baseline: Path) -> str:
             f"| {b['wall']:.2f} / {r['wall']:.2f} | {b['wall'] / r['wall']:.2f}x "
             f"| {b['per_evaluation_ms']:.1f} / {r['per_evaluation_ms']:.1f} "
             f"| {b['values_ms']:.1f} / {b['jacobians_ms']:.1f} → {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
-            f"| {b['energy']:.4f} / {r['energy']:.4f} | {change:+.3f} % |"
+            f"| {b['energy']:.4f} / {r['energy']:.4f} | {change:+.3f} % | {alone} |"
         )
     sims = [(r, b) for r, b in zip(rows, base, strict=True) if "realtime" in r]
     if sims:
         lines += ["", "| simulated plan (QP controller) | real-time factor (baseline / this) |", "|---|---|"]
-        lines += [f"| {r['case']} | {b['realtime']:.1f}x / {r['realtime']:.1f}x |" for r, b in sims]
+        lines += [f"| {r['case']} | {b['realtime']:.1f}x / {r['one_process']['realtime']:.1f}x |" for r, b in sims]
     return "\n".join(lines) + "\n"
 
 
@@ -270,13 +288,15 @@ def main() -> None:
     )
     parser.add_argument("--one", help=argparse.SUPPRESS)  # a single case, its row as JSON (for --baseline)
     parser.add_argument("--code", help=argparse.SUPPRESS)  # the tree whose mjtraj --one times (read at import)
+    parser.add_argument("--workers", help=argparse.SUPPRESS)  # --one: the case with this many processes
     args = parser.parse_args()
     if args.tolerance is not None and not 0.0 < args.tolerance < 1.0:
         parser.error(f"--tolerance {args.tolerance}: must lie in (0, 1)")
     global TOLERANCE
     TOLERANCE = args.tolerance
     if args.one:
-        print(json.dumps(_case(args.one), default=float))
+        workers = None if args.workers is None else args.workers if args.workers == "auto" else int(args.workers)
+        print(json.dumps(_case(args.one, workers), default=float))
         return
     if args.baseline is not None and not (args.baseline / "mjtraj" / "__init__.py").is_file():
         parser.error(f"--baseline {args.baseline}: not an mjtraj source tree (no mjtraj/__init__.py)")
@@ -288,10 +308,12 @@ def main() -> None:
     for label in labels:
         if args.baseline is None:
             rows.append(_case(label))
+            rows[-1]["one_process"] = _case(label, 1)
         else:
-            mine, theirs = _pair(label, args.baseline)
-            rows.append(mine)
+            one, theirs = _pair(label, args.baseline)
             base.append(theirs)
+            rows.append(_row(_started(label, ROOT, []), label))  # the task's own way, alone on the machine
+            rows[-1]["one_process"] = one
         r = rows[-1]
         print(
             f"{label}: {r['status']}, {r['iterations']} iterations, {r['seconds']:.2f} s", file=sys.stderr, flush=True
