@@ -19,8 +19,8 @@ iterations): with ``--baseline``, whether two codes that stop at different point
 valley at the tasks' 1e-4 reach the same optimum. With ``--baseline DIR`` (another mjtraj
 source tree, e.g. ``git worktree add /tmp/base REV``), every case also runs on that code and its
 task files, at the same time as on this one (one process per core, one BLAS thread each, this
-code in one process too; its all-CPU solve runs alone after the pair), and a second table
-compares them: iterations, solve time, certification and all-in time, time per evaluation,
+code in one process too; then this code alone, as the task asks and in one process), and a
+second table compares them: iterations, solve time, certification and all-in time, time per evaluation,
 energy, and the ratios. Times are this machine's; read the ratios where it is noisy.
 """
 
@@ -258,7 +258,7 @@ def comparison(rows: list[dict], base: list[dict], baseline: Path) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for every, b in zip(rows, base, strict=True):
-        r = every.get("one_process", every)  # a walk in one process: what ran beside the baseline
+        r = every["paired"]  # this code in one process, beside the baseline
         alone = f"{every['seconds']:.2f}, {b['seconds'] / every['seconds']:.2f}x" if "one_process" in every else "–"
         change = 100.0 * (r["energy"] - b["energy"]) / abs(b["energy"])
         lines.append(
@@ -273,7 +273,7 @@ def comparison(rows: list[dict], base: list[dict], baseline: Path) -> str:
     sims = [(r, b) for r, b in zip(rows, base, strict=True) if "realtime" in r]
     if sims:
         lines += ["", "| simulated plan (QP controller) | real-time factor (baseline / this) |", "|---|---|"]
-        lines += [f"| {r['case']} | {b['realtime']:.1f}x / {r['one_process']['realtime']:.1f}x |" for r, b in sims]
+        lines += [f"| {r['case']} | {b['realtime']:.1f}x / {r['paired']['realtime']:.1f}x |" for r, b in sims]
     return "\n".join(lines) + "\n"
 
 
@@ -310,10 +310,13 @@ def main() -> None:
             rows.append(_case(label))
             rows[-1]["one_process"] = _case(label, 1)
         else:
-            one, theirs = _pair(label, args.baseline)
+            paired, theirs = _pair(label, args.baseline)
             base.append(theirs)
-            rows.append(_row(_started(label, ROOT, []), label))  # the task's own way, alone on the machine
-            rows[-1]["one_process"] = one
+            # then alone on the machine: the task's own way, and in one process (the fair comparison:
+            # one process beside the baseline shares the machine, the two alone do not)
+            rows.append(_row(_started(label, ROOT, []), label))
+            rows[-1]["one_process"] = _row(_started(label, ROOT, ["--workers", "1"]), label)
+            rows[-1]["paired"] = paired
         r = rows[-1]
         print(
             f"{label}: {r['status']}, {r['iterations']} iterations, {r['seconds']:.2f} s", file=sys.stderr, flush=True
