@@ -40,7 +40,7 @@ line (TaskError).
     [criterion]       kind ("energy"), smoothing (W)
     [optimization]    formulation ("reduced" | "full"), solver ("sqp" | "slsqp"), max_iterations, tolerance,
                       hessian ("auto" | "colored" | "bfgs"), certify, workers ("auto" | processes that
-                      evaluate a walk's segments side by side)
+                      work for the SQP: a walk's segments side by side, a phase's Hessian gradients)
     [validation]      controller ("qp" | "pd"), timestep (s), mu (floor μ; -1: the planner's), hold (s),
                       and an upper bound for each metric of mjtraj.sim.validation (see ValidationSpec)
     [recording]       enabled (true | false), stride (log every stride-th simulated step)
@@ -230,9 +230,10 @@ class OptimizationSpec:
     tolerance: _number(above=0, high=1.0, doc="stationarity tolerance of the SQP") = 1e-9
     hessian: Literal["auto", "colored", "bfgs"] = "auto"  # "auto": colored where the problem offers it
     certify: bool = True  # re-solve with samples added until every constraint holds on the 10x grid (mjtraj.certify)
-    # processes that evaluate a walk's segments side by side: "auto" as many as CPUs and segments
-    # (mjtraj.formulation.workers), 1 this process alone; the same numbers either way
-    workers: Literal["auto"] | _count(256, "processes evaluating a walk's segments") = "auto"
+    # processes that work for the SQP (a walk's segments side by side, a phase's Hessian gradients
+    # shared): "auto" as many as CPUs (mjtraj.formulation.workers), 1 this process alone; the same
+    # numbers either way
+    workers: Literal["auto"] | _count(256, "processes that work for the SQP") = "auto"
 
 
 @checked(frozen=True, config=_CONFIG)

@@ -1,5 +1,6 @@
-"""A walk's segments evaluated in several processes (mjtraj.formulation.workers): the same numbers
-bit for bit as in one, errors raised here, a dead worker said, "auto" alone inside a pool."""
+"""The processes of a solve (mjtraj.formulation.workers): a walk's segments evaluated side by side
+and a phase's Hessian gradients shared give the same numbers bit for bit as one process; errors
+are raised here, a dead worker is said, "auto" is one process inside a pool's worker."""
 
 from __future__ import annotations
 

@@ -28,7 +28,7 @@ def solve(problem, solver: str = "sqp", options: SQPOptions | None = None, **kwa
     if solver == "sqp":
         # one BLAS thread: the step QPs' matrices (100-500 wide) are too small for two to gain,
         # and two cost 6x on the active-set solves (1.8x on the humanoid walk)
-        # (and the processes that evaluate a walk's segments, forked inside this limit, inherit it)
+        # (and the processes that work for it, forked inside this limit, inherit it)
         options = options or SQPOptions()
         with _blas().limit(limits=1, user_api="blas"), parallel(problem, options.workers):
             return solve_sqp(problem, options, kwargs.get("x0"), kwargs.get("hessian"))

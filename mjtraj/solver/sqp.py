@@ -63,7 +63,7 @@ class SQPOptions:
     hessian_refresh: int | None = None
     kinks: bool = True  # step 3 models the criterion's max(·, 0) terms exactly where the problem exposes them
     mode: str = "auto"  # "feasible", "infeasible" or "auto" (feasible unless there are equalities)
-    # processes that evaluate a walk's segments side by side (mjtraj.formulation.workers): "auto" or a count
+    # processes that work for it (a walk's segments, a phase's Hessian: mjtraj.formulation.workers): "auto" or a count
     workers: int | str = "auto"
     callback: Callable[[Iteration], None] | None = None
 
