@@ -96,17 +96,20 @@ def test_a_worker_that_dies_is_a_one_line_error(pair):
     assert fm.pool is None
 
 
-def _count_in_child(queue):
-    queue.put(worker_count("auto", 2))
+def _counts_in_child(queue):
+    queue.put((worker_count("auto", 2), worker_count(2, 2)))
 
 
 def test_auto_is_one_process_inside_a_pools_worker_and_a_count_is_capped_by_the_segments():
+    """Inside a forked child "auto" is one process; inside a daemonic one (a local batch's
+    worker, which may not have children) a count is one too."""
     context = multiprocessing.get_context("fork")
     queue = context.Queue()
-    child = context.Process(target=_count_in_child, args=(queue,))
-    child.start()
-    assert queue.get(timeout=30) == 1
-    child.join()
+    for daemon, expected in ((False, (1, 2)), (True, (1, 1))):
+        child = context.Process(target=_counts_in_child, args=(queue,), daemon=daemon)
+        child.start()
+        assert queue.get(timeout=30) == expected
+        child.join()
     assert worker_count("auto", 2) == min(len(os.sched_getaffinity(0)), 2)
     assert worker_count(8, 3) == 3 and worker_count(1, 3) == 1
     for wrong in (0, "two", 1.5):

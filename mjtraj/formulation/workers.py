@@ -21,7 +21,8 @@ The processes start at the first call that needs them.
 ``workers = "auto"`` takes as many processes as there are CPUs this process may use and units of
 work, where this process is not itself a worker of a pool (a batch's or a sweep's, local or on
 Ray: those already fill the CPUs); an integer asks for that many. Where the platform does not
-fork, one process does it all.
+fork, or this process is a local batch's worker (daemonic: it may not have children), one
+process does it all.
 """
 
 from __future__ import annotations
@@ -59,8 +60,8 @@ def worker_count(workers: int | str, segments: int) -> int:
     one where the platform does not fork."""
     if workers != "auto" and not (isinstance(workers, int) and workers >= 1):
         raise ArgumentError(f'workers = {workers!r}: "auto" or a number of processes, at least 1')
-    if "fork" not in multiprocessing.get_all_start_methods():
-        return 1
+    if "fork" not in multiprocessing.get_all_start_methods() or multiprocessing.current_process().daemon:
+        return 1  # a daemonic process (a local batch's worker) may not have children
     if workers == "auto":
         if _POOL_WORKER or multiprocessing.parent_process() is not None:
             return 1
