@@ -8,6 +8,7 @@ import dataclasses
 import multiprocessing
 import os
 import signal
+import threading
 
 import numpy as np
 import pytest
@@ -111,6 +112,9 @@ def test_auto_is_one_process_inside_a_pools_worker_and_a_count_is_capped_by_the_
         assert queue.get(timeout=30) == expected
         child.join()
     assert worker_count("auto", 2) == min(len(os.sched_getaffinity(0)), 2)
+    other = threading.Thread(target=threading.Event().wait, args=(5.0,), daemon=True)
+    other.start()
+    assert worker_count("auto", 2) == 1 and worker_count(2, 2) == 2  # another thread runs
     assert worker_count(8, 3) == 3 and worker_count(1, 3) == 1
     for wrong in (0, "two", 1.5):
         with pytest.raises(ArgumentError, match="workers = "):

@@ -20,7 +20,7 @@ The processes start at the first call that needs them.
 
 ``workers = "auto"`` takes as many processes as there are CPUs this process may use and units of
 work, where this process is not itself a worker of a pool (a batch's or a sweep's, local or on
-Ray: those already fill the CPUs); an integer asks for that many. Where the platform does not
+Ray: those already fill the CPUs) and runs no other thread; an integer asks for that many. Where the platform does not
 fork, or this process is a local batch's worker (daemonic: it may not have children), one
 process does it all.
 """
@@ -31,6 +31,7 @@ import ctypes
 import multiprocessing
 import os
 import signal
+import threading
 from collections.abc import Sequence
 from contextlib import contextmanager
 
@@ -63,7 +64,9 @@ def worker_count(workers: int | str, segments: int) -> int:
     if "fork" not in multiprocessing.get_all_start_methods() or multiprocessing.current_process().daemon:
         return 1  # a daemonic process (a local batch's worker) may not have children
     if workers == "auto":
-        if _POOL_WORKER or multiprocessing.parent_process() is not None:
+        # one where this process is a pool's worker, or other threads run (a fork copies only the
+        # calling thread, and a lock another one holds would stay held in the child)
+        if _POOL_WORKER or multiprocessing.parent_process() is not None or threading.active_count() > 1:
             return 1
         workers = usable_cpus()
     return min(workers, segments)
