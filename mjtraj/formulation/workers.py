@@ -56,8 +56,8 @@ def usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def worker_count(workers: int | str, segments: int) -> int:
-    """How many processes evaluate ``segments`` segments (module docstring), this one included;
+def worker_count(workers: int | str, units: int) -> int:
+    """How many processes share ``units`` units of work (module docstring), this one included;
     one where the platform does not fork."""
     if workers != "auto" and not (isinstance(workers, int) and workers >= 1):
         raise ArgumentError(f'workers = {workers!r}: "auto" or a number of processes, at least 1')
@@ -69,7 +69,7 @@ def worker_count(workers: int | str, segments: int) -> int:
         if _POOL_WORKER or multiprocessing.parent_process() is not None or threading.active_count() > 1:
             return 1
         workers = usable_cpus()
-    return min(workers, segments)
+    return min(workers, units)
 
 
 def groups(sizes: Sequence[int], n: int) -> list[list[int]]:
