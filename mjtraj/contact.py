@@ -38,6 +38,7 @@ set) and by piqp otherwise, differentiates them, and keeps the last two calls' s
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import linprog
@@ -217,6 +218,14 @@ class SampleCache:
         return out
 
 
+class ContactMemory(NamedTuple):
+    """What ContactDynamics keeps from one call for the next (``memory``, ``recall``)."""
+
+    active_sets: dict
+    cache: SampleCache
+    failures: int
+
+
 @dataclass
 class ContactDynamics:
     """Planar point contacts at ``sites``, friction μ, unilateral f_min (N), QP (14) per sample."""
@@ -243,16 +252,15 @@ class ContactDynamics:
         self._active_sets: dict[tuple[int, int], tuple] = {}  # per sample slot: the LP's and (14)'s last active rows
         self.cache = SampleCache()
 
-    def memory(self) -> tuple:
+    def memory(self) -> ContactMemory:
         """What a call leaves for the next ones: the samples' last active sets, the cached
         solutions and the failure count (a process that evaluated this model hands it back:
         mjtraj.formulation.workers)."""
-        return self._active_sets, self.cache, self.failures
+        return ContactMemory(self._active_sets, self.cache, self.failures)
 
-    def recall(self, memory: tuple) -> None:
+    def recall(self, memory: ContactMemory) -> None:
         """Continue from (a copy of) ``memory`` as if its calls had been made here."""
-        active_sets, cache, self.failures = memory
-        self._active_sets, self.cache = dict(active_sets), cache.copy()
+        self._active_sets, self.cache, self.failures = dict(memory.active_sets), memory.cache.copy(), memory.failures
 
     def at_rest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """QP (14) for configuration q held still: forces (P, k) and motor torques (nu,), e.g. the

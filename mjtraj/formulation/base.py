@@ -105,6 +105,17 @@ class TrajectoryFormulation(ABC):
         self._splines: dict[Grid, SplineTrajectory] = {}
         self.pool = None  # processes that share its Hessian's gradients while a solve runs (workers.parallel)
 
+    def memory(self):
+        """What an evaluation leaves for the next ones: the contact model's warm starts, cached
+        solutions and failure count (ContactDynamics.memory), or None for a phase without one."""
+        contact = self.phase.contact
+        return None if contact is None else contact.memory()
+
+    def recall(self, memory) -> None:
+        """Continue from (a copy of) ``memory``, as ``memory()`` gave it."""
+        if memory is not None:
+            self.phase.contact.recall(memory)
+
     def spline(self, grid: Grid) -> SplineTrajectory:
         """The knot layout sampled on a grid (cached: its sampling matrices are constant)."""
         if grid not in self._splines:

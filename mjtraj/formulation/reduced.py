@@ -154,8 +154,7 @@ class ReducedFormulation(TrajectoryFormulation):
         n = len(trials)
         self.counters.evaluations += n
         self.counters.gradient_evaluations += n
-        contact = self.phase.contact
-        memory = None if contact is None else contact.memory()
+        memory = self.memory()
         args = [(Z, t_f, lagrangian, memory) for Z in trials]
         start = time.perf_counter()
         out = [self.trial_gradients(*args[0])]
@@ -163,21 +162,17 @@ class ReducedFormulation(TrajectoryFormulation):
             out += self.pool.spread("trial_gradients", args[1:])
         else:
             out += [self.trial_gradients(*a) for a in args[1:]]
-        if contact is not None:
-            contact.recall(memory)
-            contact.failures += sum(failures for _, failures in out)
+        self.recall(memory)
+        if memory is not None:
+            self.phase.contact.failures += sum(failures for _, failures in out)
         return [gradient for gradient, _ in out]
 
     def trial_gradients(self, Z: np.ndarray, t_f: float, lagrangian, memory) -> tuple[np.ndarray, int]:
         """``_sample_gradients`` at Z from the contact model's ``memory``, and the samples whose
         QP (14) failed on the way (``_gradients``)."""
-        contact = self.phase.contact
-        if contact is None:
-            return self._sample_gradients(Z, t_f, lagrangian), 0
-        contact.recall(memory)
-        before = contact.failures
+        self.recall(memory)
         gradient = self._sample_gradients(Z, t_f, lagrangian)
-        return gradient, contact.failures - before
+        return gradient, 0 if memory is None else self.phase.contact.failures - memory.failures
 
     def _sample_gradients(self, Z: np.ndarray, t_f: float, lagrangian) -> np.ndarray:
         """∇ℓ_s with respect to each sample's own (z, ż, z̈) (slot r·n_z + coordinate): (S, 3 n_z).

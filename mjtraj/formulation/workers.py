@@ -83,11 +83,6 @@ def groups(sizes: Sequence[int], n: int) -> list[list[int]]:
     return [sorted(g) for g in out]
 
 
-def _memory(unit):
-    contact = getattr(unit.phase, "contact", None)
-    return None if contact is None else contact.memory()
-
-
 def _serve(conn, units, mine: list[int]) -> None:
     """A worker's loop: (method, [(key, unit, args)]) -> ("ok", results) or ("error", (key, the
     exception)); None -> the memories of the contact models of the units it owns, and the end."""
@@ -102,14 +97,15 @@ def _serve(conn, units, mine: list[int]) -> None:
         except EOFError:  # the caller is gone
             return
         if message is None:
-            conn.send([(j, _memory(units[j])) for j in mine])
+            conn.send([(j, units[j].memory()) for j in mine])
             return
         method, calls = message
         reply = each_call(units, method, calls)
         try:
             conn.send(reply)
         except Exception as exc:  # a result or an error that does not pickle: said, not lost
-            conn.send(("error", (calls[0][0], SolverError(f"{method}'s result could not be sent back: {exc}"))))
+            key = calls[0][0] if calls else 0
+            conn.send(("error", (key, SolverError(f"{method}'s result could not be sent back: {exc}"))))
 
 
 def each_call(units, method: str, calls) -> tuple[str, object]:
@@ -197,8 +193,7 @@ class Workers:
         for conn, process, _ in self._workers or []:
             _send(conn, None)
             for j, memory in _receive(conn):
-                if memory is not None:
-                    self.units[j].phase.contact.recall(memory)
+                self.units[j].recall(memory)
             process.join()
             conn.close()
         self._workers = None
@@ -216,8 +211,8 @@ def parallel(formulation, workers: int | str = "auto"):
     """While in it, a walk's segments are evaluated by ``worker_count`` processes, and a phase's
     sample Hessian shares its gradients among them (module docstring); a formulation evaluates
     as it always does where one process is all there is."""
-    if getattr(formulation, "pool", None) is not None or not hasattr(formulation, "pool"):
-        yield  # already in parallel, or a problem that does not take part
+    if getattr(formulation, "pool", True) is not None:
+        yield  # a problem that does not take part (no pool attribute), or one already in parallel
         return
     segments = getattr(formulation, "segments", None)
     if segments is not None:
