@@ -110,6 +110,27 @@ def test_leg_inverse_round_trip_against_pinocchio_forward_kinematics(robots, nam
             assert np.all(leg.margin(p_base, R_base, p_foot, R_foot) < 0)
 
 
+def test_numerical_leg_inverse_solves_each_sample_on_its_own(robots, rng):
+    """G1's Newton inverse: a pose's angles are the same, bit for bit, alone or among others,
+    reached to rounding (1e-14 rad of the angles that made the pose); a pose out of reach and a
+    NaN pose give NaN rows and leave the others as they are."""
+    chain = _chain(robots["g1"], "l")
+    S = 12
+    angles = rng.uniform(-0.3, 0.3, (S, 6))
+    angles[:, 3] = rng.uniform(0.3, 1.2, S)
+    p_base = rng.normal(size=(S, 3)) * 0.1
+    R_base = np.array([pin.exp3(rng.normal(size=3) * 0.2) for _ in range(S)])
+    p_foot, R_foot = chain.forward(p_base, R_base, angles)
+    p_foot[3] += [0.0, 0.0, -2.0]  # 2 m below where the leg reaches
+    p_foot[7] = np.nan
+    together = chain.inverse(p_base, R_base, p_foot, R_foot)
+    alone = np.array([chain.inverse(p_base[s], R_base[s], p_foot[s], R_foot[s])[0] for s in range(S)])
+    assert np.array_equal(together, alone, equal_nan=True)
+    bad = np.isin(np.arange(S), [3, 7])
+    assert np.isnan(together[bad]).all() and np.isfinite(together[~bad]).all()
+    np.testing.assert_allclose(together[~bad], angles[~bad], atol=1e-14, rtol=0)
+
+
 def _feet_standing(robot, numerical):
     """Both feet flat under the hips, the base 0.9 of the leg's reach above the ankles."""
     chains = {s: _chain(robot, s) for s in "lr"}

@@ -9,10 +9,12 @@ The inverse model solves forward(q) = (p_foot, R_foot) by Newton's method on the
 the geometric Jacobian (six hinges, a square system), from a seed with the knee (the fourth
 hinge) bent the way its limits allow: so it stays on the branch with that knee sign, the one a
 walking robot uses, and it is deterministic (the same pose gives the same angles, whatever was
-solved before). A pose it does not reach to 1e-12 in ``NEWTON_ITERATIONS`` steps, or reaches only
-through a Jacobian whose smallest singular value is under ``SINGULAR_FLOOR`` (a stretched knee),
-gives NaN: out of the domain, as the closed form's. The derivatives (21)-(22) do not depend on
-how the angles were found: ``mjtraj.ik.inverse`` takes them from the forward model.
+solved before or beside it: each sample is solved on its own, in compiled code,
+``mjtraj.ik.newton``). A pose it does not reach to 1e-12 in ``NEWTON_ITERATIONS`` steps, or
+reaches only through a Jacobian whose smallest singular value is under ``SINGULAR_FLOOR`` (a
+stretched knee), gives NaN: out of the domain, as the closed form's. The derivatives (21)-(22)
+do not depend on how the angles were found: ``mjtraj.ik.inverse`` takes them from the forward
+model.
 
 The existence condition (23) is the reach: the distance from the first hinge's origin (fixed in
 the base) to the foot frame's origin (fixed in the foot) stays ε below its largest value over the
@@ -31,13 +33,13 @@ import pinocchio as pin
 
 from mjtraj.errors import ModelError
 from mjtraj.ik.leg6 import Leg6
-from mjtraj.kinematics import cross
 
 NEWTON_ITERATIONS = 30
 NEWTON_TOLERANCE = 1e-12  # m and rad on the foot pose
 SINGULAR_FLOOR = 1e-3  # smallest singular value of the leg Jacobian at a solution, m
 KNEE = 3  # the knee is the fourth hinge: three at the hip, one at the knee, two at the ankle
 KNEE_SEED = 0.6  # rad, the seed's knee bend
+NEWTON_STEP = 0.5  # rad, the largest step of an angle
 
 
 def leg_chains(robot, epsilon: float) -> dict:
@@ -50,19 +52,6 @@ def leg_chains(robot, epsilon: float) -> dict:
         )
     model = robot.pin_model
     return {s: LegChain.from_model(model, robot.legs[s], robot.feet[s].body, epsilon) for s in robot.legs}
-
-
-_EYE = np.eye(3)
-
-
-def log3(R: np.ndarray) -> np.ndarray:
-    """The rotation vectors (S, 3) of rotations (S, 3, 3), for angles below π."""
-    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
-    angle = np.arccos(cos)
-    vee = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1) / 2
-    sin = np.sin(angle)
-    scale = np.where(sin > 1e-9, angle / np.where(sin > 1e-9, sin, 1.0), 1.0 + angle**2 / 6)
-    return vee * scale[:, None]
 
 
 @dataclass(frozen=True)
@@ -112,36 +101,20 @@ class LegChain:
         )
 
     # --- forward model --------------------------------------------------------------------------
-    def frames(self, p_base, R_base, q):
-        """Every hinge's world origin (S, 6, 3) and axis (S, 6, 3), and the foot's origin (S, 3) and
-        orientation (S, 3, 3), for base poses (S, 3), (S, 3, 3) and angles q (S, 6)."""
+    def forward(self, p_base, R_base, q):
+        """The foot's origin (S, 3) and orientation (S, 3, 3), for base poses (S, 3), (S, 3, 3) and
+        angles q (S, 6)."""
         q = np.atleast_2d(q)
         S = q.shape[0]
+        Rp, RK, RK2, pp, _, Rf, pf = self.newton_constants
+        angles = np.ascontiguousarray(q.T)[:, :, None, None]  # (6, S, 1, 1)
+        local = Rp[:, None] + np.sin(angles) * RK[:, None] + (1 - np.cos(angles)) * RK2[:, None]  # R_k turn_k
         R = np.broadcast_to(R_base, (S, 3, 3))
         p = np.broadcast_to(p_base, (S, 3))
-        origins, axes = np.empty((S, 6, 3)), np.empty((S, 6, 3))
-        # every hinge's rotation at once (Rodrigues: I + sin θ [a]x + (1 - cos θ) [a]x²), hinge-major
-        angles = np.ascontiguousarray(q.T)[:, :, None, None]  # (6, S, 1, 1)
-        K, K2 = self.hats
-        turns = _EYE + np.sin(angles) * K + (1 - np.cos(angles)) * K2  # (6, S, 3, 3)
-        for k, (Rk, pk) in enumerate(self.placements):
-            p = p + R @ pk
-            R = R @ Rk
-            origins[:, k], axes[:, k] = p, R @ self.axes[k]
-            R = R @ turns[k]
-        Rf, pf = self.foot
-        return origins, axes, p + R @ pf, R @ Rf
-
-    def forward(self, p_base, R_base, q):
-        """The foot's origin (S, 3) and orientation (S, 3, 3)."""
-        _, _, p, R = self.frames(p_base, R_base, q)
-        return p, R
-
-    @cached_property
-    def hats(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every hinge's [axis]x and its square, (6, 1, 3, 3) each (Rodrigues' matrices, made once)."""
-        K = np.array([np.cross(a, -_EYE) for a in self.axes])
-        return K[:, None], (K @ K)[:, None]
+        for k in range(6):
+            p = p + R @ pp[k]
+            R = R @ local[k]
+        return p + R @ pf, R @ Rf
 
     @cached_property
     def hip(self) -> np.ndarray:
@@ -175,37 +148,44 @@ class LegChain:
 
     def inverse(self, p_base, R_base, p_foot, R_foot):
         """Angles (S, 6) that put the foot at (p_foot, R_foot); NaN where Newton does not reach it
-        on the seed's knee branch or the leg is stretched (module docstring)."""
+        on the seed's knee branch or the leg is stretched (module docstring). Newton's steps are
+        compiled (``mjtraj.ik.newton``)."""
+        from mjtraj.ik import newton
+
         p_foot = np.atleast_2d(p_foot)
         S = p_foot.shape[0]
-        R_base = np.broadcast_to(R_base, (S, 3, 3))
-        R_foot = np.broadcast_to(R_foot, (S, 3, 3))
-        q = np.tile(self.seed, (S, 1))
-        error = np.full(S, np.inf)
-        for _ in range(NEWTON_ITERATIONS):
-            origins, axes, p, R = self.frames(p_base, R_base, q)
-            e = np.concatenate([p_foot - p, log3(R_foot @ np.swapaxes(R, 1, 2))], axis=1)
-            error = np.abs(e).max(axis=1)
-            if error.max() < NEWTON_TOLERANCE:
-                break
-            J = self.jacobian(origins, axes, p)
-            with np.errstate(all="ignore"):
-                step = np.linalg.solve(J + 1e-12 * np.eye(6), e[:, :, None])[:, :, 0]
-            big = np.abs(step).max(axis=1, keepdims=True)
-            q = q + step * np.minimum(1.0, 0.5 / np.maximum(big, 1e-300))  # at most 0.5 rad a step
-        else:  # not converged: the frames at the last step's angles (else the last iteration's are)
-            origins, axes, p, _ = self.frames(p_base, R_base, q)
-        sigma = np.linalg.svd(self.jacobian(origins, axes, p), compute_uv=False)[:, -1]
+
+        def batch(x, shape):
+            return np.ascontiguousarray(np.broadcast_to(x, (S, *shape)), dtype=float)
+
+        q, error, J = newton.solve(
+            self.seed,
+            *self.newton_constants,
+            batch(p_base, (3,)),
+            batch(R_base, (3, 3)),
+            batch(p_foot, (3,)),
+            batch(R_foot, (3, 3)),
+            NEWTON_ITERATIONS,
+            NEWTON_TOLERANCE,
+            NEWTON_STEP,
+        )
+        sigma = np.full(S, np.nan)  # NaN where the pose is (LAPACK's SVD raises on NaN)
+        finite = np.isfinite(J).all(axis=(1, 2))
+        sigma[finite] = np.linalg.svd(J[finite], compute_uv=False)[:, -1]
         ok = (error < 1e-10) & (np.sign(q[:, KNEE]) == np.sign(self.seed[KNEE])) & (sigma > SINGULAR_FLOOR)
         return np.where(ok[:, None], q, np.nan)
 
-    @staticmethod
-    def jacobian(origins, axes, p_foot) -> np.ndarray:
-        """The foot's geometric Jacobian (S, 6, 6) in the world: rows (linear, angular)."""
-        J = np.empty((origins.shape[0], 6, 6))
-        J[:, :3] = np.swapaxes(cross(axes, p_foot[:, None] - origins), 1, 2)
-        J[:, 3:] = np.swapaxes(axes, 1, 2)
-        return J
+    @cached_property
+    def newton_constants(self) -> tuple[np.ndarray, ...]:
+        """The chain as ``mjtraj.ik.newton.solve`` takes it: per hinge R_k, R_k [a_k]x, R_k [a_k]x²
+        (R_k times Rodrigues' I + sin θ [a]x + (1 - cos θ) [a]x²), p_k and R_k a_k; the foot's R and p."""
+        Rp = np.array([R for R, _ in self.placements])
+        K = np.array([np.cross(a, -np.eye(3)) for a in self.axes])
+        axes = np.einsum("kij,kj->ki", Rp, self.axes)
+        pp = np.array([p for _, p in self.placements])
+        Rf, pf = self.foot
+        arrays = (Rp, Rp @ K, Rp @ K @ K, pp, axes, Rf, pf)
+        return tuple(np.ascontiguousarray(a, dtype=float) for a in arrays)
 
     # --- the closed form ------------------------------------------------------------------------
     def closed_form(self) -> Leg6 | None:
