@@ -608,43 +608,9 @@ def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray
     through, or a basis (``_basis``). Where (14) is barely feasible (t* = 0, a vertex: e.g. a foot
     at its load cap with both points at f_min and a cone edge), more rows are active than f has
     unknowns; with all of them the KKT matrix is singular and its solve returned derivatives of
-    1e17. Without the dependent ones it gives a one-sided derivative.
+    1e17. Without the dependent ones it gives a one-sided derivative. Greedy Gram-Schmidt, each
+    problem in compiled code (``mjtraj.linalg.independent_rows``)."""
+    from mjtraj.linalg import independent_rows
 
-    Greedy Gram-Schmidt (projected out twice) for the whole batch at once, one row position at a
-    time: a row is kept where its distance to the span of E and the rows kept before it exceeds
-    1e-9 times the largest of their lengths and its own."""
-    B, ne, n = E.shape
-    order = np.zeros(active.shape, dtype=int)  # each problem's active rows by decreasing z, first
-    counts = active.sum(axis=1)
-    for b in range(B):
-        rows = np.flatnonzero(active[b])
-        order[b, : rows.size] = rows[np.argsort(-z[b, rows])]
-    Q = np.zeros((B, n, n))  # orthonormal columns of the span so far, zero columns beyond it
-    k = np.zeros(B, dtype=int)
-    batch = np.arange(B)
-    keep = np.zeros_like(active)
-    norms_E = np.linalg.norm(E, axis=2)
-    scale = norms_E.max(axis=1, initial=0.0)
-    tol_E = scale * max(ne, n) * np.finfo(float).eps  # E's rank as numpy's matrix_rank counts it
-
-    def residual(g):
-        r = g - np.einsum("bnk,bk->bn", Q, np.einsum("bnk,bn->bk", Q, g))
-        r -= np.einsum("bnk,bk->bn", Q, np.einsum("bnk,bn->bk", Q, r))
-        return r, np.linalg.norm(r, axis=1)
-
-    def extend(r, length, on):
-        Q[batch[on], :, k[on]] = r[on] / length[on, None]
-        k[on] += 1
-
-    for j in range(ne):
-        r, length = residual(E[:, j])
-        extend(r, length, (length > tol_E) & (k < n))
-    for j in range(counts.max(initial=0)):
-        g = G[batch, order[:, j]]
-        size = np.linalg.norm(g, axis=1)
-        r, length = residual(g)
-        on = (j < counts) & (k < n) & (length > 1e-9 * np.maximum(scale, size))
-        extend(r, length, on)
-        keep[batch[on], order[on, j]] = True
-        scale = np.where(on, np.maximum(scale, size), scale)
-    return keep
+    arrays = (np.ascontiguousarray(x, dtype=float) for x in (E, G, z))
+    return independent_rows(*arrays, np.ascontiguousarray(active, dtype=bool))
