@@ -204,54 +204,40 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def spatial_points(points, q: np.ndarray, order: int = 2):
     """Positions (S, 3P), Jacobians (S, 3P, nv) and, for order 2, dJ (S, 3P, nv, nv) of several
     SpatialPoints of one model (rows 3i..3i+2: point i), with SpatialPoint's formulas: one forward
-    kinematics per sample for all of them, and the columns' algebra batched over the points that
-    share a chain (a sole's corners)."""
+    kinematics per sample for all of them, and the columns' algebra per chain that points share
+    (a sole's corners) in compiled code (``mjtraj.point_jacobians``)."""
+    from mjtraj.point_jacobians import chain_points
+
     q = np.atleast_2d(q)
     model = points[0].model
     S, nv, P = q.shape[0], model.nv, len(points)
     joints = sorted({j for pt in points for j in pt.chain} | {model.frames[pt.frame_id].parentJoint for pt in points})
     slot = {j: i for i, j in enumerate(joints)}
-    H = joint_placements(model, q)[:, joints]  # forward kinematics per sample; the algebra below is batched
-    R, T = H[:, :, :3, :3], H[:, :, :3, 3]
+    H = joint_placements(model, q)[:, joints]  # forward kinematics per sample
+    R, T = np.ascontiguousarray(H[:, :, :3, :3]), np.ascontiguousarray(H[:, :, :3, 3])
     p_all = np.zeros((S, 3 * P))
     J_all = np.zeros((S, 3 * P, nv))
-    dJ_all = np.zeros((S, 3 * P, nv, nv)) if order >= 2 else None
+    dJ_all = np.zeros((S, 3 * P, nv, nv)) if order >= 2 else np.zeros((1, 1, 1, 1))
     groups: dict[tuple[int, ...], list[int]] = {}
     for i, pt in enumerate(points):
         groups.setdefault(pt.chain, []).append(i)
     for chain, members in groups.items():
         index, slide, owner, local = points[members[0]].columns
-        cols = [slot[j] for j in owner]
-        A = np.einsum("snij,nj->sni", R[:, cols], local)  # (S, n, 3) world axes
-        O = T[:, cols]  # (S, n, 3) world origins
-        # the points' positions: each frame's offset in its parent joint's frame
-        parents = [slot[model.frames[points[i].frame_id].parentJoint] for i in members]
-        offsets = np.array([model.frames[points[i].frame_id].placement.translation for i in members])
-        p = np.einsum("skij,kj->ski", R[:, parents], offsets) + T[:, parents]  # (S, K, 3)
-        lever = p[:, :, None] - O[:, None]  # (S, K, n, 3)
-        columns = np.where(slide[None, None, :, None], A[:, None], cross(A[:, None], lever))  # (S, K, n, 3)
-        rows = np.array([[3 * i + r for r in range(3)] for i in members])  # (K, 3)
-        p_all[:, rows.ravel()] = p.reshape(S, -1)
-        J_all[:, rows.ravel()[:, None], index[None, :]] = np.swapaxes(columns, 2, 3).reshape(S, -1, len(index))
-        if order < 2:
-            continue
-        # direction t (axis 1) moves column j (axis 2): all of the robot for the base's
-        # directions, what lies downstream of t for a joint
-        n = len(index)
-        base = np.arange(n) < (6 if model.joints[chain[0]].shortname() == "JointModelFreeFlyer" else 0)
-        turned = base[:, None] | (np.arange(n)[None, :] > np.arange(n)[:, None])  # (t, j)
-        a_t, a_j = A[:, :, None], A[:, None, :]  # (S, n, 1, 3), (S, 1, n, 3)
-        o_t, o_j = O[:, :, None], O[:, None, :]
-        mask = turned[None, :, :, None]
-        slide_t = slide[None, :, None, None]
-        da = np.where(slide_t, 0.0, cross(a_t, a_j) * mask)  # (S, t, j, 3), the same for every point
-        do = np.where(slide_t, a_t * mask, cross(a_t, o_j - o_t) * mask)
-        dp = columns[:, :, :, None]  # (S, K, t, 1, 3): the point moved along t
-        value = np.where(
-            slide[None, None, None, :, None],
-            da[:, None],
-            cross(da[:, None], p[:, :, None, None] - o_j[:, None]) + cross(a_j[:, None], dp - do[:, None]),
-        )  # (S, K, t, j, 3)
-        block = np.transpose(value, (0, 1, 4, 3, 2)).reshape(S, 3 * len(members), n, n)  # (S, 3K, j, t)
-        dJ_all[:, rows.ravel()[:, None, None], index[None, :, None], index[None, None, :]] = block
-    return p_all, J_all, dJ_all
+        frames = [model.frames[points[i].frame_id] for i in members]
+        chain_points(
+            R,
+            T,
+            np.array([slot[j] for j in owner]),
+            np.ascontiguousarray(local, dtype=float),
+            np.ascontiguousarray(slide, dtype=bool),
+            np.array([slot[f.parentJoint] for f in frames]),
+            np.array([f.placement.translation for f in frames]),
+            3 * np.array(members),
+            np.ascontiguousarray(index),
+            6 if model.joints[chain[0]].shortname() == "JointModelFreeFlyer" else 0,
+            order,
+            p_all,
+            J_all,
+            dJ_all,
+        )
+    return p_all, J_all, dJ_all if order >= 2 else None
