@@ -554,52 +554,37 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
     system P x + q + Aᵀy + G_rowsᵀz = 0, A x = b, G_rows x = h_rows. A solution is the optimum, and
     returned, only if the system is solved (residual within 1e-10 of its right side), every other
     row holds (to ``tolerance``) and every z ≥ 0 (the KKT conditions of a convex QP); else None.
-    Problems with as many rows are solved together; with more rows and equalities than unknowns
-    the system is singular and not tried. The optimizer's trial points lie close together, so a
-    sample's active set seldom changes between calls: this is a tenth of an interior-point
-    solve's time."""
+    With more rows and equalities than unknowns the system is singular and not tried. The
+    optimizer's trial points lie close together, so a sample's active set seldom changes between
+    calls: this is a tenth of an interior-point solve's time. Each problem in compiled code
+    (``mjtraj.linalg.kkt_on_rows``)."""
+    from mjtraj.linalg import kkt_on_rows
+
     g = G.shape[0]
-    if P.ndim == 2:
-        P = np.broadcast_to(P, (g, *P.shape))
-    if q.ndim == 1:
-        q = np.broadcast_to(q, (g, q.size))
-    n, ne = P.shape[1], A.shape[1]
-    out: list[QPSolution | None] = [None] * g
-    sizes: dict[int, list[int]] = {}
+    if g == 0:
+        return []
+    n = P.shape[-1]
+    counts = np.array([-1 if r is None else r.size for r in rows], dtype=np.int64)
+    table = np.zeros((g, max(int(counts.max()), 1)), dtype=np.int64)
     for k, r in enumerate(rows):
-        if r is not None and r.size + ne <= n:
-            sizes.setdefault(r.size, []).append(k)
-    pending = [(na, np.array(group)) for na, group in sizes.items()]
-    while pending:
-        na, idx = pending.pop()
-        R = np.array([rows[k] for k in idx], dtype=int).reshape(idx.size, na)
-        at = idx[:, None]
-        G_rows = G[at, R]  # (g, na, n)
-        M = np.concatenate([A[idx], G_rows], axis=1)
-        K = np.zeros((idx.size, n + ne + na, n + ne + na))
-        K[:, :n, :n], K[:, :n, n:], K[:, n:, :n] = P[idx], M.transpose(0, 2, 1), M
-        rhs = np.concatenate([-q[idx], b[idx], h[at, R]], axis=1)
-        try:
-            sol = np.linalg.solve(K, rhs[:, :, None])[:, :, 0]
-        except np.linalg.LinAlgError:  # one of them singular: each on its own
-            if idx.size > 1:
-                pending += [(na, idx[j : j + 1]) for j in range(idx.size)]
-            continue
-        x, y, z_rows = sol[:, :n], sol[:, n : n + ne], sol[:, n + ne :]
-        residual = np.abs((K @ sol[:, :, None])[:, :, 0] - rhs).max(axis=1)
-        slack = (G[idx] @ x[:, :, None])[:, :, 0] - h[idx]
-        slack[np.arange(idx.size)[:, None], R] = 0.0
-        # z ≥ 0 to rounding: a basis of a degenerate vertex (``_basis``) leaves some multipliers 0
-        z_floor = -1e-12 * np.maximum(1.0, np.abs(z_rows).max(axis=1, initial=0.0))
-        ok = np.all(np.isfinite(sol), axis=1) & (np.min(z_rows, axis=1, initial=0.0) >= z_floor)
-        ok &= residual <= 1e-10 * (1.0 + np.abs(rhs).max(axis=1))
-        ok &= np.max(slack, axis=1, initial=-np.inf) <= tolerance
-        for j, k in enumerate(idx):
-            if ok[j]:
-                z = np.zeros(G.shape[1])
-                z[R[j]] = z_rows[j]
-                out[k] = QPSolution(True, x[j], z, y[j])
-    return out
+        if r is not None:
+            table[k, : r.size] = r
+
+    def batch(x, shape):
+        return np.ascontiguousarray(np.broadcast_to(x, (g, *shape)), dtype=float)
+
+    ok, x, y, z = kkt_on_rows(
+        batch(P, (n, n)),
+        batch(q, (n,)),
+        batch(A, A.shape[1:]),
+        batch(b, b.shape[1:]),
+        batch(G, G.shape[1:]),
+        batch(h, h.shape[1:]),
+        table,
+        counts,
+        tolerance,
+    )
+    return [QPSolution(True, x[k], z[k], y[k]) if ok[k] else None for k in range(g)]
 
 
 def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray) -> np.ndarray:

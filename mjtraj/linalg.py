@@ -59,3 +59,107 @@ def independent_rows(E, G, z, active):
                     keep[b, order[t - ne]] = True
                     scale = max(scale, size)
     return keep
+
+
+@njit(cache=True)
+def _lu_solve(K, rhs):
+    """x with K x = rhs by Gaussian elimination with partial pivoting (K and rhs overwritten);
+    False where a pivot is exactly zero (K singular), as LAPACK's getrf reports it."""
+    m = K.shape[0]
+    for col in range(m):
+        piv = col
+        for r in range(col + 1, m):
+            if abs(K[r, col]) > abs(K[piv, col]):
+                piv = r
+        if K[piv, col] == 0.0:
+            return False
+        if piv != col:
+            for j in range(m):
+                K[col, j], K[piv, j] = K[piv, j], K[col, j]
+            rhs[col], rhs[piv] = rhs[piv], rhs[col]
+        for r in range(col + 1, m):
+            f = K[r, col] / K[col, col]
+            if f != 0.0:
+                for j in range(col, m):
+                    K[r, j] -= f * K[col, j]
+                rhs[r] -= f * rhs[col]
+    for r in range(m - 1, -1, -1):
+        acc = rhs[r]
+        for j in range(r + 1, m):
+            acc -= K[r, j] * rhs[j]
+        rhs[r] = acc / K[r, r]
+    return True
+
+
+@njit(cache=True)
+def kkt_on_rows(P, q, A, b, G, h, rows, counts, tolerance):
+    """Per problem k of a batch: min ½xᵀPx + qᵀx s.t. Ax = b, Gx ≤ h solved as if exactly the rows
+    ``rows[k, :counts[k]]`` of G were active (``counts[k]`` < 0: not tried), from the KKT system
+    P x + q + Aᵀy + G_rowsᵀz = 0, A x = b, G_rows x = h_rows. ``ok[k]`` where that system is
+    regular and solved (residual within 1e-10 of its right side), every other row holds to
+    ``tolerance`` and z ≥ -1e-12 max(1, |z|) (the KKT conditions of a convex QP, z to rounding);
+    then x (g, n), y (g, ne) and z (g, rows of G), zero off the set, hold its solution."""
+    g, n = q.shape
+    ne, nr = A.shape[1], G.shape[1]
+    ok = np.zeros(g, dtype=np.bool_)
+    X, Y, Z = np.zeros((g, n)), np.zeros((g, ne)), np.zeros((g, nr))
+    for k in range(g):
+        na = counts[k]
+        if na < 0 or na + ne > n:
+            continue
+        m = n + ne + na
+        K = np.zeros((m, m))
+        rhs = np.empty(m)
+        K[:n, :n] = P[k]
+        for i in range(ne):
+            for j in range(n):
+                K[n + i, j] = K[j, n + i] = A[k, i, j]
+            rhs[n + i] = b[k, i]
+        for i in range(na):
+            row = rows[k, i]
+            for j in range(n):
+                K[n + ne + i, j] = K[j, n + ne + i] = G[k, row, j]
+            rhs[n + ne + i] = h[k, row]
+        for j in range(n):
+            rhs[j] = -q[k, j]
+        K0, rhs0 = K.copy(), rhs.copy()
+        if not _lu_solve(K, rhs):
+            continue
+        sol = rhs
+        if not np.all(np.isfinite(sol)):
+            continue
+        residual, size = 0.0, 0.0
+        for i in range(m):
+            acc = -rhs0[i]
+            for j in range(m):
+                acc += K0[i, j] * sol[j]
+            residual = max(residual, abs(acc))
+            size = max(size, abs(rhs0[i]))
+        if residual > 1e-10 * (1.0 + size):
+            continue
+        zmax = 0.0
+        for i in range(na):
+            zmax = max(zmax, abs(sol[n + ne + i]))
+        floor = -1e-12 * max(1.0, zmax)
+        good = True
+        for i in range(na):
+            if sol[n + ne + i] < floor:
+                good = False
+        held = np.zeros(nr, dtype=np.bool_)
+        for i in range(na):
+            held[rows[k, i]] = True
+        for r in range(nr):
+            if good and not held[r]:
+                acc = -h[k, r]
+                for j in range(n):
+                    acc += G[k, r, j] * sol[j]
+                if acc > tolerance:
+                    good = False
+        if not good:
+            continue
+        ok[k] = True
+        X[k] = sol[:n]
+        Y[k] = sol[n : n + ne]
+        for i in range(na):
+            Z[k, rows[k, i]] = sol[n + ne + i]
+    return ok, X, Y, Z
