@@ -1,9 +1,16 @@
-"""Small dense linear algebra that the contact model runs per sample, compiled (numba).
+"""Small dense linear algebra that the contact model runs per problem of a batch, compiled (numba):
+the largest independent set of active rows (``independent_rows``), QP (14)'s and the margin LP's
+KKT systems on given active rows (``kkt_on_rows``), and the elimination they and the legs'
+Newton steps (``mjtraj.ik.newton``) solve with (``lu_solve``).
 
 A batch's problems each have a handful of rows (a sole's corners: up to ~30 active rows in 25
-unknowns); as numpy operations over the batch, one row position at a time, the Python and
-allocation overhead of each small operation was the cost (1.6 ms a call on the G1 walk, 6 % of
-its solve). Here each problem is a plain loop: ~0.09 ms a call.
+unknowns); as numpy operations over the batch, the Python and allocation overhead of each small
+operation was the cost (on the G1 walk: 1.6 ms and 0.87 ms a call, 13 % of its solve between
+them). Here each problem is a plain loop: ~0.08 ms and ~0.2 ms a call.
+
+numba caches compiled code beside each module and checks only that module's file: after editing
+this one, the kernels of other modules that call ``lu_solve`` (``mjtraj.ik.newton``) keep their
+cached copy until their own file changes or their ``__pycache__`` entries are removed.
 """
 
 from __future__ import annotations
@@ -62,7 +69,7 @@ def independent_rows(E, G, z, active):
 
 
 @njit(cache=True)
-def _lu_solve(K, rhs):
+def lu_solve(K, rhs):
     """x with K x = rhs by Gaussian elimination with partial pivoting (K and rhs overwritten);
     False where a pivot is exactly zero (K singular), as LAPACK's getrf reports it."""
     m = K.shape[0]
@@ -123,7 +130,7 @@ def kkt_on_rows(P, q, A, b, G, h, rows, counts, tolerance):
         for j in range(n):
             rhs[j] = -q[k, j]
         K0, rhs0 = K.copy(), rhs.copy()
-        if not _lu_solve(K, rhs):
+        if not lu_solve(K, rhs):
             continue
         sol = rhs
         if not np.all(np.isfinite(sol)):

@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from mjtraj.linalg import lu_solve
+
 
 @njit(cache=True, error_model="numpy")
 def _frames(q, p_base, R_base, Rp, RK, RK2, pp, bp, Rf, pf, origins, axes, R_foot_out):
@@ -53,34 +55,6 @@ def _jacobian(origins, axes, foot, J):
         a0, a1, a2 = axes[k, 0], axes[k, 1], axes[k, 2]
         J[0, k], J[1, k], J[2, k] = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
         J[3, k], J[4, k], J[5, k] = a0, a1, a2
-
-
-@njit(cache=True, error_model="numpy")
-def _solve6(A, b):
-    """x with A x = b (6x6) by Gaussian elimination with partial pivoting; A and b are overwritten
-    (a singular A gives inf or NaN, not an exception)."""
-    n = 6
-    for col in range(n):
-        piv = col
-        for r in range(col + 1, n):
-            if abs(A[r, col]) > abs(A[piv, col]):
-                piv = r
-        if piv != col:
-            for j in range(n):
-                A[col, j], A[piv, j] = A[piv, j], A[col, j]
-            b[col], b[piv] = b[piv], b[col]
-        for r in range(col + 1, n):
-            f = A[r, col] / A[col, col]
-            for j in range(col, n):
-                A[r, j] -= f * A[col, j]
-            b[r] -= f * b[col]
-    x = np.empty(n)
-    for r in range(n - 1, -1, -1):
-        acc = b[r]
-        for j in range(r + 1, n):
-            acc -= A[r, j] * x[j]
-        x[r] = acc / A[r, r]
-    return x
 
 
 @njit(cache=True, error_model="numpy")
@@ -132,7 +106,9 @@ def solve(seed, Rp, RK, RK2, pp, bp, Rf, pf, p_base, R_base, p_foot, R_foot, ite
             _jacobian(origins, axes, foot, J)
             for i in range(6):
                 J[i, i] += 1e-12
-            step = _solve6(J, e.copy())
+            step = e.copy()
+            if not lu_solve(J, step):  # singular: the sample fails
+                step[:] = np.nan
             factor = min(1.0, max_step / max(_absmax(step), 1e-300))
             for i in range(6):
                 q[i] += step[i] * factor
