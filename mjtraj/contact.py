@@ -558,7 +558,7 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
     optimizer's trial points lie close together, so a sample's active set seldom changes between
     calls: this is a tenth of an interior-point solve's time. Each problem in compiled code
     (``mjtraj.linalg.kkt_on_rows``)."""
-    from mjtraj.linalg import kkt_on_rows
+    from mjtraj.linalg import kkt_on_rows, stacked
 
     g = G.shape[0]
     if g == 0:
@@ -570,16 +570,13 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
         if r is not None:
             table[k, : r.size] = r
 
-    def batch(x, shape):
-        return np.ascontiguousarray(np.broadcast_to(x, (g, *shape)), dtype=float)
-
     ok, x, y, z = kkt_on_rows(
-        batch(P, (n, n)),
-        batch(q, (n,)),
-        batch(A, A.shape[1:]),
-        batch(b, b.shape[1:]),
-        batch(G, G.shape[1:]),
-        batch(h, h.shape[1:]),
+        stacked(P, g, (n, n)),
+        stacked(q, g, (n,)),
+        stacked(A, g, A.shape[1:]),
+        stacked(b, g, b.shape[1:]),
+        stacked(G, g, G.shape[1:]),
+        stacked(h, g, h.shape[1:]),
         table,
         counts,
         tolerance,
@@ -595,7 +592,7 @@ def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray
     unknowns; with all of them the KKT matrix is singular and its solve returned derivatives of
     1e17. Without the dependent ones it gives a one-sided derivative. Greedy Gram-Schmidt, each
     problem in compiled code (``mjtraj.linalg.independent_rows``)."""
-    from mjtraj.linalg import independent_rows
+    from mjtraj.linalg import independent_rows, stacked
 
-    arrays = (np.ascontiguousarray(x, dtype=float) for x in (E, G, z))
+    arrays = (stacked(x, x.shape[0], x.shape[1:]) for x in (E, G, z))
     return independent_rows(*arrays, np.ascontiguousarray(active, dtype=bool))

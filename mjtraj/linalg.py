@@ -8,15 +8,31 @@ unknowns); as numpy operations over the batch, the Python and allocation overhea
 operation was the cost (on the G1 walk: 1.6 ms and 0.87 ms a call, 13 % of its solve between
 them). Here each problem is a plain loop: ~0.08 ms and ~0.2 ms a call.
 
+``cross3`` (a cross product of scalars) and ``stacked`` (a batch's arrays as the kernels take
+them) serve the other kernel modules too.
+
 numba caches compiled code beside each module and checks only that module's file: after editing
-this one, the kernels of other modules that call ``lu_solve`` (``mjtraj.ik.newton``) keep their
-cached copy until their own file changes or their ``__pycache__`` entries are removed.
+this one, the kernels of other modules that call ``lu_solve`` or ``cross3`` (``mjtraj.ik.newton``,
+``mjtraj.point_jacobians``) keep their cached copy until their own file changes or their
+``__pycache__`` entries are removed.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+
+def stacked(x, count: int, shape: tuple) -> np.ndarray:
+    """x broadcast to (count, *shape) as a contiguous float array: the layout the kernels are
+    compiled for (a shared matrix, or a batch's slice, becomes one C array)."""
+    return np.ascontiguousarray(np.broadcast_to(x, (count, *shape)), dtype=float)
+
+
+@njit(cache=True, inline="always")
+def cross3(a0, a1, a2, b0, b1, b2):
+    """a × b of two 3-vectors given by their components."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
 @njit(cache=True)

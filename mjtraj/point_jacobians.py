@@ -13,10 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True, inline="always")
-def _cross(a0, a1, a2, b0, b1, b2):
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+from mjtraj.linalg import cross3
 
 
 @njit(cache=True)
@@ -50,7 +47,7 @@ def chain_points(R, T, cols, local, slide, parents, offsets, rows, index, base, 
                 if slide[c]:
                     C[k, c, 0], C[k, c, 1], C[k, c, 2] = A[c, 0], A[c, 1], A[c, 2]
                 else:
-                    C[k, c, 0], C[k, c, 1], C[k, c, 2] = _cross(
+                    C[k, c, 0], C[k, c, 1], C[k, c, 2] = cross3(
                         A[c, 0], A[c, 1], A[c, 2], P[k, 0] - O[c, 0], P[k, 1] - O[c, 1], P[k, 2] - O[c, 2]
                     )
                 for r in range(3):
@@ -67,8 +64,8 @@ def chain_points(R, T, cols, local, slide, parents, offsets, rows, index, base, 
                     da[t, j, 0] = da[t, j, 1] = da[t, j, 2] = 0.0
                     do[t, j, 0], do[t, j, 1], do[t, j, 2] = A[t, 0], A[t, 1], A[t, 2]
                 else:
-                    da[t, j, 0], da[t, j, 1], da[t, j, 2] = _cross(A[t, 0], A[t, 1], A[t, 2], A[j, 0], A[j, 1], A[j, 2])
-                    do[t, j, 0], do[t, j, 1], do[t, j, 2] = _cross(
+                    da[t, j, 0], da[t, j, 1], da[t, j, 2] = cross3(A[t, 0], A[t, 1], A[t, 2], A[j, 0], A[j, 1], A[j, 2])
+                    do[t, j, 0], do[t, j, 1], do[t, j, 2] = cross3(
                         A[t, 0], A[t, 1], A[t, 2], O[j, 0] - O[t, 0], O[j, 1] - O[t, 1], O[j, 2] - O[t, 2]
                     )
         for k in range(K):
@@ -77,7 +74,7 @@ def chain_points(R, T, cols, local, slide, parents, offsets, rows, index, base, 
                     if slide[j]:
                         v0, v1, v2 = da[t, j, 0], da[t, j, 1], da[t, j, 2]
                     else:
-                        x0, x1, x2 = _cross(
+                        x0, x1, x2 = cross3(
                             da[t, j, 0],
                             da[t, j, 1],
                             da[t, j, 2],
@@ -85,7 +82,7 @@ def chain_points(R, T, cols, local, slide, parents, offsets, rows, index, base, 
                             P[k, 1] - O[j, 1],
                             P[k, 2] - O[j, 2],
                         )
-                        y0, y1, y2 = _cross(
+                        y0, y1, y2 = cross3(
                             A[j, 0],
                             A[j, 1],
                             A[j, 2],

@@ -151,20 +151,17 @@ class LegChain:
         on the seed's knee branch or the leg is stretched (module docstring). Newton's steps are
         compiled (``mjtraj.ik.newton``)."""
         from mjtraj.ik import newton
+        from mjtraj.linalg import stacked
 
         p_foot = np.atleast_2d(p_foot)
         S = p_foot.shape[0]
-
-        def batch(x, shape):
-            return np.ascontiguousarray(np.broadcast_to(x, (S, *shape)), dtype=float)
-
         q, error, J = newton.solve(
             self.seed,
             *self.newton_constants,
-            batch(p_base, (3,)),
-            batch(R_base, (3, 3)),
-            batch(p_foot, (3,)),
-            batch(R_foot, (3, 3)),
+            stacked(p_base, S, (3,)),
+            stacked(R_base, S, (3, 3)),
+            stacked(p_foot, S, (3,)),
+            stacked(R_foot, S, (3, 3)),
             NEWTON_ITERATIONS,
             NEWTON_TOLERANCE,
             NEWTON_STEP,

@@ -3,8 +3,8 @@
 Newton's method on the foot pose, sample by sample, in one compiled loop (numba): the forward
 model, the orientation error, the geometric Jacobian and its 6x6 solve cost a few microseconds a
 step here, where the same steps as numpy operations on a batch cost ~300 µs for 16 samples (the
-G1 walk spent a fifth of its solve in them). Each sample stops at its own tolerance, so its
-angles depend on its pose alone, not on the other samples of the call.
+G1 walk spent a fifth of its solve in them). Each sample stops one step after its own
+tolerance, so its angles depend on its pose alone, not on the other samples of the call.
 
 The chain comes as constant arrays (``LegChain.newton_constants``): per hinge its placement's
 rotation R_k, its Rodrigues terms R_k [a_k]x and R_k [a_k]x², its offset p_k and its axis after the
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from mjtraj.linalg import lu_solve
+from mjtraj.linalg import cross3, lu_solve
 
 
 @njit(cache=True, error_model="numpy")
@@ -51,9 +51,10 @@ def _frames(q, p_base, R_base, Rp, RK, RK2, pp, bp, Rf, pf, origins, axes, R_foo
 def _jacobian(origins, axes, foot, J):
     """The foot's geometric Jacobian (6, 6) in the world: rows (linear, angular), a column per hinge."""
     for k in range(6):
-        r0, r1, r2 = foot[0] - origins[k, 0], foot[1] - origins[k, 1], foot[2] - origins[k, 2]
         a0, a1, a2 = axes[k, 0], axes[k, 1], axes[k, 2]
-        J[0, k], J[1, k], J[2, k] = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
+        J[0, k], J[1, k], J[2, k] = cross3(
+            a0, a1, a2, foot[0] - origins[k, 0], foot[1] - origins[k, 1], foot[2] - origins[k, 2]
+        )
         J[3, k], J[4, k], J[5, k] = a0, a1, a2
 
 
