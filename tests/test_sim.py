@@ -12,7 +12,8 @@ from mjtraj.contact import GRAVITY, ContactDynamics
 from mjtraj.model import load_robot
 from mjtraj.run import trajectory_arrays
 from mjtraj.sim.plan import Plan
-from mjtraj.sim.simulation import SimOptions, contact_model, read_contacts, simulate
+from mjtraj.sim.simulation import SimOptions, contact_model, simulate
+from mjtraj.sim.stepping import add_velocity_product, record_contacts
 from mjtraj.sim.validation import validate
 from mjtraj.task import ValidationSpec
 
@@ -47,7 +48,8 @@ def standing_plan(robot, duration=1.0) -> Plan:
 
 
 def test_recorded_contact_forces_are_mj_contactForce(biped):
-    """The forces read from efc_force are what mj_contactForce returns, contact by contact."""
+    """The contacts the simulation's loop records after a step (its force read from efc_force) are
+    what mj_contactForce returns, contact by contact."""
     m = contact_model(biped, 0.8, SimOptions())
     d = mujoco.MjData(m)
     d.qpos[:] = m.key("stand").qpos
@@ -55,7 +57,8 @@ def test_recorded_contact_forces_are_mj_contactForce(biped):
         mujoco.mj_step(m, d)
     mujoco.mj_forward(m, d)
     assert d.ncon >= 4
-    geoms, _, frames, forces = read_contacts(d)
+    geoms, _, frames, forces = record_contacts(m, d)
+    assert len(forces) == d.ncon
     wrench = np.zeros(6)
     for i in range(d.ncon):
         mujoco.mj_contactForce(m, d, i, wrench)
@@ -144,6 +147,32 @@ def test_a_floor_more_slippery_than_planned_fails(shipped_run, biped):
     assert validate(biped, plan, SimOptions(mu=0.8), THRESHOLDS).passed
 
 
+def test_the_loop_gives_the_same_run_where_it_hands_steps_to_python(biped, monkeypatch):
+    """The compiled loop stops where a step needs Python and goes on from there: a contact record
+    with room for one contact (grown at every stop) gives the same simulation bit for bit, and a
+    QP controller whose active set never settles a step (piqp solves all of them, no fallback)
+    gives the active set's steps within piqp's tolerance."""
+    import functools
+
+    from mjtraj.sim import simulation, stepping
+    from mjtraj.sim.controllers import WholeBodyQP
+
+    plan = standing_plan(biped, duration=0.3)
+    reference = simulate(biped, plan)
+    assert reference.kkt_steps == len(reference.t) and reference.controller_failures == 0
+    empty = stepping.empty_record
+    monkeypatch.setattr(stepping, "empty_record", lambda T, m, capacity: empty(T, m, 1))
+    cramped = simulate(biped, plan)
+    np.testing.assert_array_equal(cramped.q, reference.q)
+    np.testing.assert_array_equal(cramped.point_force, reference.point_force)
+    monkeypatch.setattr(stepping, "empty_record", empty)
+    monkeypatch.setitem(simulation.CONTROLLERS, "qp", functools.partial(WholeBodyQP, active_set_rounds=0))
+    by_piqp = simulate(biped, plan)
+    assert by_piqp.kkt_steps == 0 and by_piqp.controller_failures == 0
+    np.testing.assert_allclose(by_piqp.q, reference.q, atol=1e-6)
+    np.testing.assert_allclose(by_piqp.force, reference.force, atol=1e-2 * biped.total_mass)
+
+
 @pytest.mark.parametrize("torque_scale", [1.0, 0.2])
 def test_qp_controller_active_set_solve_is_piqps_optimum(shipped_run, biped, torque_scale):
     """Where the controller's active-set KKT solves settle a step, they give the QP's solution:
@@ -165,23 +194,24 @@ def test_qp_controller_active_set_solve_is_piqps_optimum(shipped_run, biped, tor
     for k in range(len(times)):
         d.qpos[:], d.qvel[:] = plan.q[40 * k] + 1e-3, plan.v[40 * k]  # a little off the plan
         mujoco.mj_step1(m, d)
-        controller(m, d, k)  # fills the QP's matrices for this state, sets the working set
-        shortcut = controller._active_set()
+        controller.build(m, d, k)  # the QP's matrices at this state
+        shortcut = controller.solve_active_set()  # from the last state's working set, as in a simulation
         if shortcut is None:
             continue
         # the forces' weight w_f = 1e-5 is weak: the objective barely moves with f, and piqp's 1e-10
         # tolerance leaves f uncertain by ~1e-4 N; the shortcut is feasible and no worse than piqp's
-        ref = controller._piqp()
-        P, c, A, G = controller._P, controller._c, controller._A, controller._G
+        ref = controller.solve_piqp()
+        qp = controller.qp
+        P, c, A, G = controller._P, qp.c, qp.A, qp.G
         cost, cost_ref = (0.5 * x @ P @ x + c @ x for x in (shortcut, ref))
-        np.testing.assert_allclose(A @ shortcut, controller._b, atol=1e-8)
-        assert np.all(G @ shortcut >= controller._h_l - 1e-8) and np.all(G @ shortcut <= controller._h_u + 1e-8)
+        np.testing.assert_allclose(A @ shortcut, qp.b, atol=1e-8)
+        assert np.all(G @ shortcut >= qp.h_l - 1e-8) and np.all(G @ shortcut <= qp.h_u + 1e-8)
         assert cost <= cost_ref + 1e-10 * (1.0 + abs(cost_ref))
         nv = m.nv
         np.testing.assert_allclose(shortcut[:nv], ref[:nv], atol=1e-6, rtol=1e-6)
         np.testing.assert_allclose(shortcut[nv:], ref[nv:], atol=1e-3, rtol=1e-6)
         compared += 1
-        active += controller._working.size > 0
+        active += qp.working.any()
     assert compared >= len(times) // 2
     if torque_scale < 1.0:
         assert active >= len(times) // 3
@@ -193,8 +223,6 @@ def test_the_velocity_product_is_each_contact_points_jdot_qdot(biped, rng):
     the contact frame. Checked against J̇ q̇ by differences: the Jacobian of the same material
     point of the foot at q and at q + h q̇, with the planar biped's legs moving while its feet
     stay on the floor, where the term is not small."""
-    from mjtraj.sim.simulation import add_velocity_product
-
     m = contact_model(biped, 0.8, SimOptions())
     d = mujoco.MjData(m)
     d.qpos[:] = m.key("stand").qpos
@@ -211,7 +239,7 @@ def test_the_velocity_product_is_each_contact_points_jdot_qdot(biped, rng):
     mujoco.mj_fwdVelocity(m, d)
     assert d.ncon == 8  # the two box soles' corners
     aref = d.efc_aref.copy()
-    add_velocity_product(m, d, np.zeros((2, 3, m.nv)))  # fewer rows than contacts: it grows them
+    add_velocity_product(m, d)
     h = 1e-7
     moved = mujoco.MjData(m)
     moved.qpos[:] = d.qpos

@@ -17,7 +17,8 @@ to approximate the planner's rigid, Coulomb contacts:
   1-2 m/s² and shifts where the contact comes to rest by J̇ q̇ / K: once R f < J̇ q̇ (a corner
   carrying less than ~45 N on the planar walk's rear toe) the corner leaves the floor while the
   plan, and the force balance, still load it, and the foot's CoP jumps to its other end.
-  ``add_velocity_product`` subtracts J̇ q̇ from a_ref, so the law holds on the true acceleration.
+  The loop subtracts J̇ q̇ from a_ref (``stepping.velocity_product``), so the law holds on the true
+  acceleration.
 
 The plan (in pinocchio's coordinates, as planned) is turned into MuJoCo's (free joints differ:
 Robot.to_mujoco). The simulation starts from the planned initial state (floating base and
@@ -27,12 +28,13 @@ and runs for the plan's duration plus ``hold`` seconds at the final reference. M
 and every clip is recorded. Per step it records q, q̇, the applied torques, the world-frame force
 the floor exerts on each body that touches it and at each contact point (the force
 ``mj_contactForce`` gives, in the world frame), each body's centre of pressure, and the positions
-of the planned contact points.
+of the planned contact points. The steps run in a compiled loop (mjtraj.sim.stepping), MuJoCo
+called from it without Python in between; its wall time is the real-time factor's (the first
+simulation of a process loads the compiled loop first, a fraction of a second, not counted).
 """
 
 from __future__ import annotations
 
-import collections
 import copy
 import time
 from dataclasses import dataclass
@@ -43,6 +45,7 @@ import numpy as np
 from mjtraj.contact import GRAVITY
 from mjtraj.errors import ModelError
 from mjtraj.model import Robot
+from mjtraj.sim import mjc, stepping
 from mjtraj.sim.controllers import FeedforwardPD, Scheduled, WholeBodyQP
 from mjtraj.sim.plan import Plan
 
@@ -166,34 +169,6 @@ def _check_contacts(m: mujoco.MjModel) -> None:
         raise ModelError(f"colliding geoms have condim {sorted(dims)}; the simulation records condim 3 only")
 
 
-def add_velocity_product(m: mujoco.MjModel, d: mujoco.MjData, jdot: np.ndarray) -> np.ndarray:
-    """Make every contact's reference acceleration act on the contact point's true relative
-    acceleration J q̈ + J̇ q̇ instead of MuJoCo's J q̈: subtract J̇ q̇ (in the contact frame) from
-    efc_aref, between mj_step1 (which sets it) and mj_step2 (which solves with it).
-
-    ``jdot`` is a work array (K, 3, nv) for the contacts' J̇ (geom2's point relative to geom1's,
-    one mj_jacDot per moving side); a larger one is returned when there are more than K
-    contacts. About 14 µs a step on the planar biped (mj_step itself: 10 µs)."""
-    n = d.ncon
-    if jdot.shape[0] < n:
-        jdot = np.zeros((2 * n, 3, m.nv))
-    con = d.contact
-    pos = con.pos
-    for i, (body0, body1) in enumerate(m.geom_bodyid[con.geom].tolist()):
-        if body1:
-            mujoco.mj_jacDot(m, d, jdot[i], None, pos[i], body1)
-        else:
-            jdot[i] = 0.0
-        if body0:  # both move (the world does not)
-            other = np.zeros((3, m.nv))
-            mujoco.mj_jacDot(m, d, other, None, pos[i], body0)
-            jdot[i] -= other
-    rows = con.efc_address  # (normal, t1, t2) of each contact (_check_contacts)
-    acc = jdot[:n] @ d.qvel
-    d.efc_aref[(rows[:, None] + np.arange(3)).ravel()] -= (con.frame.reshape(-1, 3, 3) @ acc[:, :, None]).ravel()
-    return jdot
-
-
 def preload(m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, iterations: int = 3) -> float:
     """Move the initial configuration (by µm) so that every contact is compressed as MuJoCo's
     soft contact is at rest under its planned load: its distance from the contact surface
@@ -242,61 +217,78 @@ def _perturb_model(m: mujoco.MjModel, p: Perturbation) -> None:
     m.geom_pos[floor, 2] += p.floor_height
 
 
-class _Disturbance:
+def _disturbance(m: mujoco.MjModel, p: Perturbation, times: np.ndarray) -> stepping.Disturbance:
     """A trial's disturbances in the loop: the controller reads noisy joints, its torques act late
     and noisy, and the base is pushed."""
-
-    def __init__(self, m: mujoco.MjModel, p: Perturbation, times: np.ndarray):
-        rng = np.random.default_rng(p.seed)
-        joints = m.actuator_trnid[:, 0]  # the motors' joints: what the encoders read
-        self._qa, self._va = m.jnt_qposadr[joints], m.jnt_dofadr[joints]
-        T = len(times)
-        noisy = p.encoder_noise or p.velocity_noise
-        self._q_noise = rng.normal(0.0, p.encoder_noise, (T, len(joints))) if noisy else None
-        self._v_noise = rng.normal(0.0, p.velocity_noise, (T, len(joints))) if noisy else None
-        self._u_noise = rng.normal(0.0, 1.0, (T, m.nu)) * p.torque_noise
-        self._sent = collections.deque(maxlen=p.delay_steps + 1)  # the last commands; the oldest acts
-        self._push = (times >= p.push_start) & (times < p.push_start + p.push_duration)
-        self._force = np.asarray(p.push, dtype=float)
-        self._base = int(m.jnt_bodyid[0]) if m.njnt else 0  # the root joint's body
-
-    def step(self, m: mujoco.MjModel, d: mujoco.MjData, k: int, controller) -> np.ndarray:
-        if self._q_noise is not None:
-            q, v = d.qpos.copy(), d.qvel.copy()
-            d.qpos[self._qa] += self._q_noise[k]
-            d.qvel[self._va] += self._v_noise[k]
-            command = np.array(controller(m, d, k))
-            d.qpos[:], d.qvel[:] = q, v
-        else:
-            command = np.array(controller(m, d, k))
-        self._sent.append(command)
-        applied = self._sent[0]  # delay_steps old, or the first command until there are that many
-        d.xfrc_applied[self._base, :3] = self._force if self._push[k] else 0.0
-        return applied + self._u_noise[k]
+    rng = np.random.default_rng(p.seed)
+    joints = m.actuator_trnid[:, 0]  # the motors' joints: what the encoders read
+    T = len(times)
+    noisy = bool(p.encoder_noise or p.velocity_noise)
+    shape = (T, len(joints))
+    q_noise = rng.normal(0.0, p.encoder_noise, shape) if noisy else np.zeros(shape)
+    v_noise = rng.normal(0.0, p.velocity_noise, shape) if noisy else np.zeros(shape)
+    return stepping.Disturbance(
+        noisy,
+        m.jnt_qposadr[joints].astype(np.int64),
+        m.jnt_dofadr[joints].astype(np.int64),
+        q_noise,
+        v_noise,
+        np.zeros((T, m.nu)),  # the commands; the one delay_steps old acts
+        int(p.delay_steps),
+        np.ascontiguousarray(rng.normal(0.0, 1.0, (T, m.nu)) * p.torque_noise),
+        (times >= p.push_start) & (times < p.push_start + p.push_duration),
+        np.asarray(p.push, dtype=float),
+        int(m.jnt_bodyid[0]) if m.njnt else 0,  # the root joint's body
+    )
 
 
-def read_contacts(d: mujoco.MjData):
-    """Geoms (n, 2), positions (n, 3), frames (n, 9) and forces in the contact frame (n, 3: normal,
-    t1, t2) of the current contacts, as copies (the contact arrays are views that the next step
-    overwrites). With elliptic cones and condim 3 (``_check_contacts``), contact i's rows of
-    efc_force are its (normal, t1, t2) force, what ``mj_contactForce`` returns, and the contacts'
-    rows are contiguous."""
-    con, n = d.contact, d.ncon
-    first = con.efc_address[0]
-    forces = d.efc_force[first : first + 3 * n].reshape(n, 3).copy()
-    return con.geom.copy(), con.pos.copy(), con.frame.copy(), forces
+def _run(m, d, controller, T: int, disturbance, velocity_product: bool, load: bool = False) -> stepping.Record:
+    """The loop (mjtraj.sim.stepping.advance) over each run of steps with one controller, piqp
+    solving the QPs the active set leaves, the contact record grown where it is full. ``load``:
+    no step, only the compiled loop loaded for each controller (numba's cache)."""
+    views = stepping.views(m, d)
+    record = stepping.empty_record(T, m, 8 * T)
+    command = np.zeros(m.nu)
+    for start, stop, control in controller.segments(T):
+        k, entry = start, stepping.START
+        while True:
+            k, why = stepping.advance(
+                views,
+                k,
+                start if load else stop,
+                entry,
+                command,
+                control.pd,
+                control.qp,
+                disturbance,
+                record,
+                velocity_product,
+            )
+            if why == stepping.DONE:
+                break
+            if why == stepping.NEED_QP:
+                x = control.solve_piqp()
+                if x is None:  # command holds controller (a)'s torques
+                    control.failures += 1
+                else:
+                    control.qp.x[:] = x
+                    stepping.qp_torques(control.qp, command)
+                entry = stepping.APPLY
+            elif why == stepping.FULL:
+                record = stepping.grown(record)
+                entry = stepping.RECORD
+    return record
 
 
-def _gather(records, T: int, body_ids: list[int], points: list[tuple[int, int]], m, sites_xpos, loaded: float):
+def _gather(records: tuple, T: int, body_ids: list[int], points: list[tuple[int, int]], m, sites_xpos, loaded: float):
     """World forces on each body (T, B, 3) and at each contact point (T, P, 3), CoP x per body
     (T, B). A MuJoCo contact counts for the point of its body nearest to it: a planned contact
     site (the four corners of a box foot gather at its heel and toe, as in the plan) or, on a
     body the plan does not put in contact, the body itself."""
     force, moment_x = np.zeros((T, len(body_ids), 3)), np.zeros((T, len(body_ids)))
     point_force = np.zeros((T, len(points), 3))
-    if records:
-        step = np.concatenate([np.full(len(r[1]), r[0]) for r in records])
-        geoms, pos, frames, local = (np.concatenate([r[i] for r in records]) for i in range(1, 5))
+    step, geoms, pos, frames, local = records
+    if len(step):
         world = np.einsum("cji,cj->ci", frames.reshape(-1, 3, 3), local)  # on geom2, from geom1
         column = np.full(m.nbody, -1)
         column[body_ids] = np.arange(len(body_ids))
@@ -354,40 +346,26 @@ def simulate(
     body_ids = sorted({int(m.geom_bodyid[g]) for g in range(m.ngeom) if m.geom_contype[g] and m.geom_bodyid[g]})
     site_ids = {s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s) for s in plan.sites}
     T = len(times)
-    out_q, out_v = np.empty((T, m.nq)), np.empty((T, m.nv))
-    out_u = np.empty((T, m.nu))  # commanded, then clipped after the loop as MuJoCo did
-    out_sites = np.empty((T, m.nsite, 3))
-    jdot = np.zeros((16, 3, m.nv))  # add_velocity_product's work array
-    records = []  # per step with contacts: (k, geoms, positions, frames, forces in the contact frame)
-    # the loop does only what must happen per step; everything else is vectorized after it
-    disturb = None if perturbation is None else _Disturbance(m, perturbation, times)
+    disturbance = None if perturbation is None else _disturbance(m, perturbation, times)
+    mjc.Layout.of_installed().check(m, d)
+    _run(m, d, controller, T, disturbance, options.velocity_product, load=True)  # not timed
     start = time.perf_counter()
-    for k in range(T):
-        mujoco.mj_step1(m, d)
-        if options.velocity_product and d.ncon:
-            jdot = add_velocity_product(m, d, jdot)
-        out_q[k], out_v[k], out_sites[k] = d.qpos, d.qvel, d.site_xpos
-        if disturb is None:
-            d.ctrl[:] = out_u[k] = controller(m, d, k)  # MuJoCo clips it to ±u_max (contact_model)
-        else:
-            d.ctrl[:] = out_u[k] = disturb.step(m, d, k, controller)
-        mujoco.mj_step2(m, d)
-        if d.ncon:  # the contacts of the state at t_k, with the forces the step just solved for
-            records.append((k, *read_contacts(d)))
+    record = _run(m, d, controller, T, disturbance, options.velocity_product)
     wall = time.perf_counter() - start
-    out_clip = np.abs(out_u) > limit
-    out_u = np.clip(out_u, -limit, limit)  # what the motors applied
+    out_sites = record.sites
+    out_clip = np.abs(record.u) > limit
+    out_u = np.clip(record.u, -limit, limit)  # what the motors applied
     # contact points: the planned sites, then every other body that touches the floor
     points = [(int(m.site_bodyid[sid]), sid) for sid in site_ids.values()]
     planned_bodies = {b for b, _ in points}
     points += [(b, -1) for b in body_ids if b not in planned_bodies]
-    force, point_force, cop_x = _gather(records, T, body_ids, points, m, out_sites, 0.01 * weight)
+    force, point_force, cop_x = _gather(stepping.contacts(record), T, body_ids, points, m, out_sites, 0.01 * weight)
     point_names = list(site_ids) + [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b, s in points if s < 0]
     positions = {s: out_sites[:, sid] for s, sid in site_ids.items()}
     return SimResult(
         times,
-        out_q,
-        out_v,
+        record.q,
+        record.v,
         out_u,
         out_clip,
         tuple(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in body_ids),
