@@ -147,6 +147,24 @@ def test_a_floor_more_slippery_than_planned_fails(shipped_run, biped):
     assert validate(biped, plan, SimOptions(mu=0.8), THRESHOLDS).passed
 
 
+def test_the_compiled_loop_reads_mjdata_where_the_bindings_do(biped):
+    """The offsets the compiled loop reads mjData's arena at (mujoco.introspect's layout) pass the
+    check against the bindings' own values with contacts present; an offset one int off fails it
+    with a one-line error instead of reading the wrong memory."""
+    from mjtraj.sim.mjc import Layout
+
+    m = contact_model(biped, 0.8, SimOptions())
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.key("stand").qpos
+    mujoco.mj_forward(m, d)
+    assert d.ncon
+    layout = Layout.of_installed()
+    layout.check(m, d)
+    for field in ("ncon", "contact", "efc_aref", "efc_force", "size", "pos", "frame", "geom", "efc_address"):
+        with pytest.raises(RuntimeError, match="layout differs"):
+            dataclasses.replace(layout, **{field: getattr(layout, field) + 4}).check(m, d)
+
+
 def test_the_loop_gives_the_same_run_where_it_hands_steps_to_python(biped, monkeypatch):
     """The compiled loop stops where a step needs Python and goes on from there: a contact record
     with room for one contact (grown at every stop) gives the same simulation bit for bit, and a

@@ -105,15 +105,23 @@ class Layout:
 
     def check(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """Raise where the offsets do not read what the bindings read (a MuJoCo whose struct does
-        not match its introspection): the qpos pointer, ncon and the first contact's fields."""
-        raw = _struct("mjData").from_address(d._address)
-        fine = raw.qpos == d.qpos.ctypes.data and raw.ncon == d.ncon == _read_int(d._address + self.ncon)
+        not match its introspection), comparing addresses only, nothing dereferenced: ncon, the
+        pointers of qpos, efc_aref, efc_force and of the contacts, and the contacts' stride and
+        fields (the bindings' contact arrays are strided views of mjContact)."""
+        at = d._address
+        fine = _read_pointer(at + _struct("mjData").qpos.offset) == d.qpos.ctypes.data
+        fine = fine and _read_int(at + self.ncon) == d.ncon
         if fine and d.ncon:
-            first = _struct("mjContact").from_address(_read_pointer(d._address + self.contact))
+            contact = d.contact
+            base = _read_pointer(at + self.contact)
             fine = (
-                np.array_equal(first.pos, d.contact.pos[0])
-                and first.efc_address == d.contact.efc_address[0]
-                and _read_pointer(d._address + self.efc_force) == d.efc_force.ctypes.data
+                contact.pos.strides[0] == self.size
+                and all(
+                    getattr(contact, name).ctypes.data - base == getattr(self, name)
+                    for name in ("pos", "frame", "geom", "efc_address")
+                )
+                and _read_pointer(at + self.efc_aref) == d.efc_aref.ctypes.data
+                and _read_pointer(at + self.efc_force) == d.efc_force.ctypes.data
             )
         if not fine:
             raise RuntimeError(f"MuJoCo {mujoco.__version__}: mjData's layout differs from mujoco.introspect's")
