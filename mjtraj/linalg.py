@@ -1,7 +1,9 @@
 """Small dense linear algebra that the contact model runs per problem of a batch, compiled (numba):
 the largest independent set of active rows (``independent_rows``), QP (14)'s and the margin LP's
 KKT systems on given active rows (``kkt_on_rows``), and the elimination they and the legs'
-Newton steps (``mjtraj.ik.newton``) solve with (``lu_solve``).
+Newton steps (``mjtraj.ik.newton``) solve with (``lu_solve``); the Cholesky factor and its
+solves (``cholesky``, ``cholesky_solve``, ``forward_solve``) of the simulation's QP controller
+(``mjtraj.sim.stepping``) and of step 3's primal active-set method (``mjtraj.solver.active_set``).
 
 A batch's problems each have a handful of rows (a sole's corners: up to ~30 active rows in 25
 unknowns); as numpy operations over the batch, the Python and allocation overhead of each small
@@ -14,7 +16,8 @@ them) serve the other kernel modules too.
 numba caches compiled code beside each module and checks only that module's file: after editing
 this one, the kernels of other modules that call ``lu_solve`` or ``cross3`` (``mjtraj.ik.newton``,
 ``mjtraj.point_jacobians``) keep their cached copy until their own file changes or their
-``__pycache__`` entries are removed.
+``__pycache__`` entries are removed (also ``mjtraj.sim.stepping`` and ``mjtraj.solver.active_set``,
+which call the Cholesky functions).
 """
 
 from __future__ import annotations
@@ -112,6 +115,48 @@ def lu_solve(K, rhs):
             acc -= K[r, j] * rhs[j]
         rhs[r] = acc / K[r, r]
     return True
+
+
+@njit(cache=True)
+def cholesky(S, L) -> bool:
+    """S's lower Cholesky factor into L (S symmetric, read below its diagonal; L may be S, the
+    factor then in place); False where a pivot is not positive (S singular or indefinite), as
+    LAPACK's potrf reports it."""
+    n = S.shape[0]
+    for j in range(n):
+        s = S[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > 0.0:
+            return False
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = S[i, j]
+            for p in range(j):
+                s -= L[i, p] * L[j, p]
+            L[i, j] = s / L[j, j]
+    return True
+
+
+@njit(cache=True)
+def forward_solve(L, r):
+    """y with L y = r (L lower triangular), r overwritten by y."""
+    for i in range(r.size):
+        s = r[i]
+        for p in range(i):
+            s -= L[i, p] * r[p]
+        r[i] = s / L[i, i]
+
+
+@njit(cache=True)
+def cholesky_solve(L, r):
+    """x with L Lᵀ x = r (L from ``cholesky``), r overwritten by x."""
+    forward_solve(L, r)
+    for i in range(r.size - 1, -1, -1):
+        s = r[i]
+        for p in range(i + 1, r.size):
+            s -= L[p, i] * r[p]
+        r[i] = s / L[i, i]
 
 
 @njit(cache=True)

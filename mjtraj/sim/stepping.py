@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from mjtraj.linalg import cholesky, cholesky_solve
 from mjtraj.sim.mjc import (
     DIFFERENTIATE_POS,
     FULL_M,
@@ -170,36 +171,6 @@ def _copy(to, values):
 
 
 @njit(cache=True)
-def _cholesky_solve(S, r) -> bool:
-    """Solve S y = r in place (r becomes y) for a symmetric positive definite S, overwritten by its
-    Cholesky factor. False where a pivot is not positive (S singular or indefinite)."""
-    n = S.shape[0]
-    for j in range(n):
-        s = S[j, j]
-        for p in range(j):
-            s -= S[j, p] * S[j, p]
-        if not s > 0.0:
-            return False
-        S[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            s = S[i, j]
-            for p in range(j):
-                s -= S[i, p] * S[j, p]
-            S[i, j] = s / S[j, j]
-    for i in range(n):
-        s = r[i]
-        for p in range(i):
-            s -= S[i, p] * r[p]
-        r[i] = s / S[i, i]
-    for i in range(n - 1, -1, -1):
-        s = r[i]
-        for p in range(i + 1, n):
-            s -= S[p, i] * r[p]
-        r[i] = s / S[i, i]
-    return True
-
-
-@njit(cache=True)
 def pd_torques(pd, views, k, u):
     for i in range(u.size):
         u[i] = pd.feedforward[k, i] - pd.kp * views.qpos[pd.qa[i]] - pd.kd * views.qvel[pd.va[i]]
@@ -252,7 +223,8 @@ def _swing_targets(qp, views, k, a_des):
                 for j in range(leg.size):
                     s_ += J[r, j] * J[c, j]
                 JJ[r, c] = JJ[c, r] = s_
-        _cholesky_solve(JJ, task)
+        if cholesky(JJ, JJ):  # J Jᵀ + 1e-6 I is positive definite but for NaN
+            cholesky_solve(JJ, task)
         for j in range(leg.size):
             s_ = 0.0
             for r in range(n):
@@ -365,8 +337,9 @@ def active_set(qp) -> bool:
                 for j in range(n):
                     s += E[i, j] * p_inv[j] * E[l, j]
                 S[i, l] = S[l, i] = s
-        if size and not _cholesky_solve(S, y):
+        if size and not cholesky(S, S):
             break
+        cholesky_solve(S, y)
         for j in range(n):
             s = -c[j]
             for i in range(size):

@@ -16,7 +16,8 @@ wrong sign dropped, the terms that changed side put at their kink (or moved off 
 rounds (primal-dual: fast where the last set is close, but it need not converge, and on the
 walks a third of the solves do not, the kink terms flipping back and forth). Then a primal
 active-set method (``_primal``), which does converge: from a feasible point, each step lowers the
-objective, so a working set never comes back; its final set is checked as the rounds' are. Where
+objective, so a working set never comes back; its final set is checked as the rounds' are (its
+steps compiled with numba: ``_primal_steps``). Where
 neither gets there (or the rows are dependent), the caller solves the QP by piqp and gives its
 active set (``adopt``) to the next solve.
 
@@ -34,8 +35,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sl
-from scipy.linalg.lapack import dpotrs as _potrs
-from scipy.linalg.lapack import dtrtrs as _trtrs
+from numba import njit
+
+from mjtraj.linalg import cholesky, cholesky_solve, forward_solve
 
 ON, AT, OFF = 1, 0, -1  # a kink term's state
 
@@ -101,7 +103,7 @@ class ActiveSetQP:
         self.settled = 0  # solves that settled (for benchmarks)
         self.primal_settled = 0  # of them, by the primal method's working set
         # the primal method, where the rounds do not settle: at most n/2 steps (the walks' QPs take
-        # 40-90, ~0.25 ms each, where piqp takes 15-20 ms; a single support's 150-900) and n/8
+        # 40-90, ~0.05 ms each compiled, where piqp takes 15-20 ms; a single support's 150-900) and n/8
         # bounds met (the walks' meet 0-3, the single supports' 50-170: one step each), and while
         # it ends within them rarely (below one half), every 16th time only
         self.primal = True
@@ -265,74 +267,122 @@ def _primal(B, Li, c, G, h, K, a, lo, hi, start=None, tol: float = 1e-9, max_ste
     need to balance c and every kink term at once; they must end held or inside (else None: no
     step satisfies them, as where margins exclude every step).
     """
+    args = (np.ascontiguousarray(x, dtype=float) for x in (B, Li, c, G, h, K, a, lo, hi))
+    first = np.zeros(c.size) if start is None else np.ascontiguousarray(start, dtype=float)
+    found, R, state, bound = _primal_steps(*args, first, start is not None, tol, max_steps or 0)
+    return (R, state, bound) if found else None
+
+
+@njit(cache=True)
+def _factor(Yt, m):
+    """The lower Cholesky factor of S = Y Yᵀ's first m rows' Gram matrix (Y's columns as the rows
+    of Yt), or None where S is singular or nearly (cond ≳ 1e20), as ``_cholesky``."""
+    Y = Yt[:m]
+    S = Y @ Y.T
+    if not cholesky(S, S):
+        return False, S
+    d_min, d_max = np.inf, 0.0
+    for i in range(m):
+        d_min, d_max = min(d_min, abs(S[i, i])), max(d_max, abs(S[i, i]))
+    return (m == 0 or d_min > 1e-10 * d_max), S
+
+
+@njit(cache=True)
+def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps):
+    """``_primal``, compiled: (found, R, kink states, bound states)."""
     n, nk = c.size, a.size
     soft, hard = np.flatnonzero(h < 0.0), np.flatnonzero(h >= 0.0)
     Gh, hh = G[hard], h[hard]
-    # the penalized rows as kink terms after the criterion's; a row's multiplier balances the
-    # gradient's other terms: |c| and at most every kink's |K_k|
-    Kx = np.vstack([K, G[soft]])
-    ax = np.concatenate([a, -h[soft]])
+    Kx = np.vstack((K, G[soft]))
+    ax = np.concatenate((a, -h[soft]))
     M = 10.0 * (np.linalg.norm(c) + np.linalg.norm(np.abs(K).sum(axis=0)))
-    w = np.concatenate([np.ones(nk), M / np.maximum(np.linalg.norm(G[soft], axis=1), 1e-300)])
-    delta, bound = np.zeros(n), np.zeros(n, dtype=int)
-    if start is not None:
-        d = np.clip(start, lo, hi)
+    w = np.ones(Kx.shape[0])
+    for i in range(soft.size):
+        w[nk + i] = M / max(np.linalg.norm(G[soft[i]]), 1e-300)
+    delta, bound = np.zeros(n), np.zeros(n, dtype=np.int64)
+    R_none = np.zeros(G.shape[0], dtype=np.bool_)
+    if has_start:
+        d = np.minimum(np.maximum(start, lo), hi)
         Gd = Gh @ d
         over = Gd > hh
-        scale = float(np.min(hh[over] / Gd[over])) if over.any() else 1.0  # δ = 0 keeps the rows
+        scale = np.min(hh[over] / Gd[over]) if over.any() else 1.0  # δ = 0 keeps the rows
         d *= scale
         e0 = ax + Kx @ d
         value = 0.5 * d @ (B @ d) + c @ d + w @ np.maximum(e0, 0.0)
         if value < w @ np.maximum(ax, 0.0):
             delta = d
             if scale == 1.0:
-                bound[(d >= hi) & (hi > 0.0)], bound[(d <= lo) & (lo < 0.0)] = 1, -1
+                for j in range(n):
+                    if d[j] >= hi[j] and hi[j] > 0.0:
+                        bound[j] = 1
+                    if d[j] <= lo[j] and lo[j] < 0.0:
+                        bound[j] = -1
     e = ax + Kx @ delta
-    state = np.where(e > 0.0, ON, OFF)
-    held = np.zeros(hard.size, dtype=bool)
-    # the working set: (kind 0 row, 1 kink, 2 bound; index), and L⁻¹ Aᵀ of its rows (a bound's signed)
-    members: list[tuple[int, int]] = [(2, int(j)) for j in np.flatnonzero(bound)]
-    Y = Li[:, bound != 0] * bound[bound != 0]
-    Ls = _cholesky(Y.T @ Y) if members else np.zeros((0, 0))  # of S = YᵀY, updated as members come and go
-    if Ls is None:
-        return None
-    Bd = B @ delta  # B δ
-    on_sum = w[state == ON] @ Kx[state == ON]  # Σ_on w_k K_k
-    Gd = Gh @ delta  # G δ on the hard rows
-    A, nh = np.vstack([Gh, Kx]), hard.size  # the hard rows and the kinks' rows, one product a step
+    state = np.where(e > 0.0, ON, OFF).astype(np.int64)
+    held = np.zeros(hard.size, dtype=np.bool_)
+    # the working set: kinds (0 row, 1 kink, 2 bound) and indices, and L⁻¹ Aᵀ of its members as the
+    # rows of Yt (a bound's signed); Ls the factor of S = YᵀY, updated as members come and go
+    capacity = n + 1
+    kinds, idx = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
+    Yt = np.empty((capacity, n))
+    m = 0
+    for j in range(n):
+        if bound[j] != 0:
+            kinds[m], idx[m] = 2, j
+            Yt[m] = Li[:, j] * bound[j]
+            m += 1
+    ok, Ls = _factor(Yt, m)
+    if not ok:
+        return False, R_none, state[:nk].copy(), bound
+    Bd = B @ delta
+    on_sum = np.zeros(n)  # Σ_on w_k K_k
+    for k in range(Kx.shape[0]):
+        if state[k] == ON:
+            on_sum += w[k] * Kx[k]
+    Gd = Gh @ delta
+    A, nh = np.vstack((Gh, Kx)), hard.size
     ties = tol * (1.0 + np.abs(ax))
-    minimizer = False  # δ is the minimizer on the working set's face (the last step reached it)
-    boxed = 0  # bounds the steps met
-    for _ in range(max_steps or 2 * (n + Kx.shape[0] + hard.size)):
+    minimizer = False
+    boxed = 0
+    steps = max_steps if max_steps > 0 else 2 * (n + Kx.shape[0] + hard.size)
+    for _ in range(steps):
         gradient = Bd + c + on_sum
         u = Li @ gradient
-        if members:
-            mu = -_potrs(Ls, Y.T @ u, lower=1)[0]
-            p = -Li.T @ (u + Y @ mu)
+        if m:
+            mu = Yt[:m] @ u
+            cholesky_solve(Ls, mu)
+            mu = -mu
+            p = -(Li.T @ (u + Yt[:m].T @ mu))
         else:
-            mu, p = np.zeros(0), -Li.T @ u
-        size = float(np.abs(p).max())
-        if minimizer or size <= tol * max(1.0, float(np.max(np.abs(delta)))):
+            mu, p = np.zeros(0), -(Li.T @ u)
+        size = np.max(np.abs(p))
+        if minimizer or size <= tol * max(1.0, np.max(np.abs(delta))):
             minimizer = False
-            # the face's minimizer: rows' and bounds' multipliers ≥ 0, kinks' in [0, w]
-            kinds = np.array([k for k, _ in members], dtype=int)
-            idx = np.array([i for _, i in members], dtype=int)
             bad = -mu
-            kink = kinds == 1
-            bad[kink] = np.maximum(-mu[kink], mu[kink] - w[idx[kink]]) / np.maximum(w[idx[kink]], 1.0)
-            if not members or bad.max() <= tol * max(1.0, float(np.max(np.abs(mu)))):
-                if np.any(state[nk:] == ON):
-                    return None  # a row still broken: no step keeps it (or M too small)
-                R = np.zeros(G.shape[0], dtype=bool)
-                R[hard[held]] = True
-                R[soft[state[nk:] == AT]] = True
-                return R, state[:nk].copy(), bound
+            for i in range(m):
+                if kinds[i] == 1:
+                    wi = w[idx[i]]
+                    bad[i] = max(-mu[i], mu[i] - wi) / max(wi, 1.0)
+            if m == 0 or bad.max() <= tol * max(1.0, np.max(np.abs(mu))):
+                for k in range(nk, Kx.shape[0]):
+                    if state[k] == ON:
+                        return False, R_none, state[:nk].copy(), bound  # a row still broken
+                R = np.zeros(G.shape[0], dtype=np.bool_)
+                for i in range(hard.size):
+                    R[hard[i]] = held[i]
+                for i in range(soft.size):
+                    if state[nk + i] == AT:
+                        R[soft[i]] = True
+                return True, R, state[:nk].copy(), bound
             i = int(np.argmax(bad))
-            kind, j = members.pop(i)
-            Y = np.delete(Y, i, axis=1)
-            Ls = _cholesky(Y.T @ Y) if members else np.zeros((0, 0))
-            if Ls is None:
-                return None
+            kind, j = kinds[i], idx[i]
+            for r in range(i, m - 1):
+                kinds[r], idx[r] = kinds[r + 1], idx[r + 1]
+                Yt[r] = Yt[r + 1]
+            m -= 1
+            ok, Ls = _factor(Yt, m)
+            if not ok:
+                return False, R_none, state[:nk].copy(), bound
             if kind == 0:
                 held[j] = False
             elif kind == 1:
@@ -345,55 +395,64 @@ def _primal(B, Li, c, G, h, K, a, lo, hi, start=None, tol: float = 1e-9, max_ste
         # the longest step along p that keeps the rows and the box, the first member to block it
         Ap = A @ p
         Gp, Kp = Ap[:nh], Ap[nh:]
-        limit, block = 1.0, None
-        if nh:
-            ahead = (Gp > tol * size) & ~held
-            r = np.where(ahead, np.maximum(hh - Gd, 0.0), np.inf) / np.where(ahead, Gp, 1.0)
-            i = int(r.argmin())
-            if r[i] < limit:
-                limit, block = float(r[i]), (0, i)
-        moving = (bound == 0) & (np.abs(p) > tol * size)
-        r = np.where(moving, np.maximum(np.where(p > 0.0, hi - delta, delta - lo), 0.0), np.inf) / np.where(
-            moving, np.abs(p), 1.0
-        )
-        j = int(r.argmin())
-        if r[j] < limit:
-            limit, block = float(r[j]), (2, j)
+        limit, block_kind, block_index = 1.0, -1, -1
+        best, at_best = np.inf, -1
+        for i in range(nh):
+            if Gp[i] > tol * size and not held[i]:
+                r = max(hh[i] - Gd[i], 0.0) / Gp[i]
+                if r < best:
+                    best, at_best = r, i
+        if at_best >= 0 and best < limit:
+            limit, block_kind, block_index = best, 0, at_best
+        best, at_best = np.inf, -1
+        for j in range(n):
+            if bound[j] == 0 and abs(p[j]) > tol * size:
+                r = max(hi[j] - delta[j] if p[j] > 0.0 else delta[j] - lo[j], 0.0) / abs(p[j])
+                if r < best:
+                    best, at_best = r, j
+        if at_best >= 0 and best < limit:
+            limit, block_kind, block_index = best, 2, at_best
         # the kinks crossed before it, in order: each raises the slope by w |K p|; the step ends
         # where the slope reaches 0, before a kink or at one (then held)
-        crossing = state * Kp < 0.0  # on and falling, off and rising (at: K p = 0)
-        at = np.where(crossing, np.abs(e), np.inf) / np.where(crossing, np.abs(Kp), 1.0)
+        at = np.full(Kx.shape[0], np.inf)
+        for k in range(Kx.shape[0]):
+            if state[k] * Kp[k] < 0.0:  # on and falling, off and rising (at: K p = 0)
+                at[k] = abs(e[k]) / abs(Kp[k])
         ahead = np.flatnonzero(at < limit)
-        ahead = ahead[np.argsort(at[ahead], kind="stable")]
+        ahead = ahead[np.argsort(at[ahead], kind="mergesort")]
         Bp = B @ p
-        curvature = float(p @ Bp)
+        curvature = p @ Bp
         if not curvature > 0.0:
-            return None  # B not positive definite along p (numerically): piqp
-        slope = float(gradient @ p)  # at α = 0
-        jumps = np.cumsum(w[ahead] * np.abs(Kp[ahead]))
-        before = slope + np.concatenate([[0.0], jumps[:-1]]) + at[ahead] * curvature  # slope just before each
-        after = before + w[ahead] * np.abs(Kp[ahead])
-        stop = np.flatnonzero((before >= 0.0) | (after >= 0.0))
-        add = None
-        if stop.size:
-            k = int(stop[0])
-            flipped = ahead[:k]
-            if before[k] >= 0.0:
-                alpha = -(before[k] - at[ahead[k]] * curvature) / curvature
-            else:
-                alpha, add = float(at[ahead[k]]), (1, int(ahead[k]))
-        else:
-            flipped = ahead
-            rest = slope + (jumps[-1] if jumps.size else 0.0)
+            return False, R_none, state[:nk].copy(), bound  # B not positive definite along p
+        slope = gradient @ p  # at α = 0
+        add_kind, add_index = -1, -1
+        jump = 0.0  # the slope's rise from the kinks crossed so far
+        count = ahead.size  # kinks crossed (flipped)
+        stopped = False
+        for t in range(ahead.size):
+            k = ahead[t]
+            before = slope + jump + at[k] * curvature  # the slope just before kink k
+            rise = w[k] * abs(Kp[k])
+            if before >= 0.0 or before + rise >= 0.0:
+                count, stopped = t, True
+                if before >= 0.0:
+                    alpha = -(before - at[k] * curvature) / curvature
+                else:
+                    alpha, add_kind, add_index = at[k], 1, k
+                break
+            jump += rise
+        if not stopped:
+            rest = slope + jump
             if rest + limit * curvature > 0.0:
                 alpha = -rest / curvature
             else:
-                alpha, add = limit, block
+                alpha, add_kind, add_index = limit, block_kind, block_index
         # a step that ends inside the face without crossing a kink ends at its minimizer
-        minimizer = add is None and not flipped.size
-        if flipped.size:
-            on_sum -= (state[flipped] * w[flipped]) @ Kx[flipped]  # on: -w K, off: +w K
-            state[flipped] = -state[flipped]
+        minimizer = add_kind < 0 and count == 0
+        for t in range(count):
+            k = ahead[t]
+            on_sum -= (state[k] * w[k]) * Kx[k]  # on: -w K, off: +w K
+            state[k] = -state[k]
         alpha = max(alpha, 0.0)
         delta += alpha * p
         Bd += alpha * Bp
@@ -401,17 +460,17 @@ def _primal(B, Li, c, G, h, K, a, lo, hi, start=None, tol: float = 1e-9, max_ste
         e += alpha * Kp
         # a term on at its kink (a tie: the rows of a sole's corners are one row four times) is
         # taken off: the same value, and a step that raises it crosses it at once
-        tie = np.flatnonzero((state == ON) & (e <= ties))
-        if tie.size:
-            on_sum -= w[tie] @ Kx[tie]
-            state[tie] = OFF
-        if add is not None:
-            kind, j = add
-            members.append(add)
-            if kind == 0:
+        for k in range(Kx.shape[0]):
+            if state[k] == ON and e[k] <= ties[k]:
+                on_sum -= w[k] * Kx[k]
+                state[k] = OFF
+        if add_kind >= 0:
+            j = add_index
+            kinds[m], idx[m] = add_kind, j
+            if add_kind == 0:
                 held[j] = True
                 column = Li @ Gh[j]
-            elif kind == 1:
+            elif add_kind == 1:
                 if state[j] == ON:
                     on_sum -= w[j] * Kx[j]
                 state[j] = AT
@@ -420,19 +479,23 @@ def _primal(B, Li, c, G, h, K, a, lo, hi, start=None, tol: float = 1e-9, max_ste
             else:
                 boxed += 1
                 if boxed > n // 8:
-                    return None  # the box holds many: this path meets them one at a time, piqp is faster
+                    return False, R_none, state[:nk].copy(), bound  # many bounds: piqp is faster
                 bound[j] = 1 if p[j] > 0.0 else -1
                 delta[j] = hi[j] if p[j] > 0.0 else lo[j]
                 column = Li[:, j] * bound[j]
             # the factor of S grown by the new member's row (a member independent of the others:
             # its row moved along p, theirs did not)
-            m = Y.shape[1]
-            row = _trtrs(Ls, Y.T @ column, lower=1)[0] if m else np.zeros(0)
-            pivot = float(column @ column - row @ row)
-            if pivot <= 1e-14 * float(column @ column):
-                return None
+            row = Yt[:m] @ column
+            forward_solve(Ls, row)
+            norm2 = column @ column
+            pivot = norm2 - row @ row
+            if pivot <= 1e-14 * norm2:
+                return False, R_none, state[:nk].copy(), bound
             grown = np.zeros((m + 1, m + 1))
-            grown[:m, :m], grown[m, :m], grown[m, m] = Ls, row, np.sqrt(pivot)
+            grown[:m, :m] = Ls
+            grown[m, :m] = row
+            grown[m, m] = np.sqrt(pivot)
             Ls = grown
-            Y = np.column_stack([Y, column])
-    return None
+            Yt[m] = column
+            m += 1
+    return False, R_none, state[:nk].copy(), bound
