@@ -128,7 +128,7 @@ class WholeBodyQP:
     _solver: piqp.DenseSolver | None = field(default=None, repr=False)
 
     def reset(self, robot: Robot, m: mujoco.MjModel, d: mujoco.MjData, plan: Plan, times) -> None:
-        qa, va = _actuated(m)
+        _, va = _actuated(m)
         ref = References.of(plan, times)
         nv, T = m.nv, len(times)
         root = np.setdiff1d(np.arange(nv), va).astype(np.int64)
@@ -169,7 +169,6 @@ class WholeBodyQP:
         legs = [leg for _, leg, _, _, _ in swing]
         forces = ref.f.reshape(T, -1) if ref.f is not None else np.zeros((T, n_f))
         self.qp = QPTables(
-            qa,
             va,
             root,
             sites,

@@ -84,7 +84,6 @@ class PDTables(NamedTuple):
 class QPTables(NamedTuple):
     """WholeBodyQP's constants, references, QP matrices and work arrays (controllers.WholeBodyQP.reset)."""
 
-    qa: np.ndarray
     va: np.ndarray  # actuated dofs, actuator order
     root: np.ndarray  # unactuated dofs
     sites: np.ndarray  # planned contact sites on the floor
@@ -149,8 +148,9 @@ class Disturbance(NamedTuple):
 
 
 class Record(NamedTuple):
-    """What the loop records: per step q, q̇, site positions, commanded torques; per contact after
-    each step (``count[0]`` so far): its step, geoms, position, frame and force in its frame."""
+    """What the loop records: per step q, q̇, site positions and the torques sent (MuJoCo clips
+    them); per contact after each step (``count[0]`` so far): its step, geoms, position, frame
+    and force in its frame."""
 
     q: np.ndarray
     v: np.ndarray
@@ -389,7 +389,7 @@ def qp_torques(qp, u):
 @njit(cache=True)
 def velocity_product(views):
     """Subtract each contact's J̇ q̇ (in its frame; geom2's point relative to geom1's) from its rows
-    of efc_aref, between mj_step1 and mj_step2 (simulation.add_velocity_product)."""
+    of efc_aref, between mj_step1 and mj_step2 (mjtraj.sim.simulation's docstring: why)."""
     fns, m, d, off = views.functions, views.m, views.d, views.offsets
     nv = views.qvel.size
     n = ints(d + off[0], 1)[0]

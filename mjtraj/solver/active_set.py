@@ -293,12 +293,15 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
     n, nk = c.size, a.size
     soft, hard = np.flatnonzero(h < 0.0), np.flatnonzero(h >= 0.0)
     Gh, hh = G[hard], h[hard]
-    Kx = np.vstack((K, G[soft]))
-    ax = np.concatenate((a, -h[soft]))
-    M = 10.0 * (np.linalg.norm(c) + np.linalg.norm(np.abs(K).sum(axis=0)))
+    Kx = np.empty((nk + soft.size, n))  # the kinks' rows, then the penalized rows'
+    ax = np.empty(nk + soft.size)
+    Kx[:nk], ax[:nk] = K, a
+    column_sums = np.abs(K).sum(axis=0)
+    M = 10.0 * (np.sqrt(c @ c) + np.sqrt(column_sums @ column_sums))
     w = np.ones(Kx.shape[0])
     for i in range(soft.size):
-        w[nk + i] = M / max(np.linalg.norm(G[soft[i]]), 1e-300)
+        Kx[nk + i], ax[nk + i] = G[soft[i]], -h[soft[i]]
+        w[nk + i] = M / max(np.sqrt(Kx[nk + i] @ Kx[nk + i]), 1e-300)
     delta, bound = np.zeros(n), np.zeros(n, dtype=np.int64)
     R_none = np.zeros(G.shape[0], dtype=np.bool_)
     if has_start:
@@ -318,7 +321,9 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
                     if d[j] <= lo[j] and lo[j] < 0.0:
                         bound[j] = -1
     e = ax + Kx @ delta
-    state = np.where(e > 0.0, ON, OFF).astype(np.int64)
+    state = np.empty(e.size, dtype=np.int64)
+    for k in range(e.size):
+        state[k] = ON if e[k] > 0.0 else OFF
     held = np.zeros(hard.size, dtype=np.bool_)
     # the working set: kinds (0 row, 1 kink, 2 bound) and indices, and L⁻¹ Aᵀ of its members as the
     # rows of Yt (a bound's signed); Ls the factor of S = YᵀY, updated as members come and go
@@ -340,7 +345,9 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
         if state[k] == ON:
             on_sum += w[k] * Kx[k]
     Gd = Gh @ delta
-    A, nh = np.vstack((Gh, Kx)), hard.size
+    nh = hard.size
+    A = np.empty((nh + Kx.shape[0], n))  # the hard rows and the kinks' rows, one product a step
+    A[:nh], A[nh:] = Gh, Kx
     ties = tol * (1.0 + np.abs(ax))
     minimizer = False
     boxed = 0
@@ -414,12 +421,19 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
             limit, block_kind, block_index = best, 2, at_best
         # the kinks crossed before it, in order: each raises the slope by w |K p|; the step ends
         # where the slope reaches 0, before a kink or at one (then held)
-        at = np.full(Kx.shape[0], np.inf)
+        at = np.empty(Kx.shape[0])
+        ahead = np.empty(Kx.shape[0], dtype=np.int64)
+        count = 0
         for k in range(Kx.shape[0]):
-            if state[k] * Kp[k] < 0.0:  # on and falling, off and rising (at: K p = 0)
-                at[k] = abs(e[k]) / abs(Kp[k])
-        ahead = np.flatnonzero(at < limit)
-        ahead = ahead[np.argsort(at[ahead], kind="mergesort")]
+            at[k] = abs(e[k]) / abs(Kp[k]) if state[k] * Kp[k] < 0.0 else np.inf  # on and falling, off and rising
+            if at[k] < limit:  # in the order they are crossed, ties by index (insertion, stable)
+                t = count
+                while t > 0 and at[ahead[t - 1]] > at[k]:
+                    ahead[t] = ahead[t - 1]
+                    t -= 1
+                ahead[t] = k
+                count += 1
+        ahead = ahead[:count]
         Bp = B @ p
         curvature = p @ Bp
         if not curvature > 0.0:
