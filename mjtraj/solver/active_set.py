@@ -274,6 +274,13 @@ def _primal(B, Li, c, G, h, K, a, lo, hi, start=None, tol: float = 1e-9, max_ste
 
 
 @njit(cache=True)
+def _add_row(y, alpha, x):
+    """y += alpha x, in place."""
+    for j in range(y.size):
+        y[j] += alpha * x[j]
+
+
+@njit(cache=True)
 def _factor(Yt, m):
     """The lower Cholesky factor of S = Y Yᵀ's first m rows' Gram matrix (Y's columns as the rows
     of Yt), or None where S is singular or nearly (cond ≳ 1e20), as ``_cholesky``."""
@@ -305,14 +312,23 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
     delta, bound = np.zeros(n), np.zeros(n, dtype=np.int64)
     R_none = np.zeros(G.shape[0], dtype=np.bool_)
     if has_start:
-        d = np.minimum(np.maximum(start, lo), hi)
+        d = np.empty(n)
+        for j in range(n):
+            d[j] = min(max(start[j], lo[j]), hi[j])
         Gd = Gh @ d
-        over = Gd > hh
-        scale = np.min(hh[over] / Gd[over]) if over.any() else 1.0  # δ = 0 keeps the rows
-        d *= scale
-        e0 = ax + Kx @ d
-        value = 0.5 * d @ (B @ d) + c @ d + w @ np.maximum(e0, 0.0)
-        if value < w @ np.maximum(ax, 0.0):
+        scale = np.inf
+        for i in range(hard.size):
+            if Gd[i] > hh[i]:
+                scale = min(scale, hh[i] / Gd[i])
+        scale = 1.0 if scale == np.inf else scale  # δ = 0 keeps the rows
+        for j in range(n):
+            d[j] *= scale
+        e0 = Kx @ d
+        positive, positive0 = np.empty(ax.size), np.empty(ax.size)
+        for k in range(ax.size):
+            positive[k], positive0[k] = max(ax[k] + e0[k], 0.0), max(ax[k], 0.0)
+        value = 0.5 * d @ (B @ d) + c @ d + w @ positive
+        if value < w @ positive0:
             delta = d
             if scale == 1.0:
                 for j in range(n):
@@ -320,9 +336,10 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
                         bound[j] = 1
                     if d[j] <= lo[j] and lo[j] < 0.0:
                         bound[j] = -1
-    e = ax + Kx @ delta
+    e = Kx @ delta
     state = np.empty(e.size, dtype=np.int64)
     for k in range(e.size):
+        e[k] = ax[k] + e[k]
         state[k] = ON if e[k] > 0.0 else OFF
     held = np.zeros(hard.size, dtype=np.bool_)
     # the working set: kinds (0 row, 1 kink, 2 bound) and indices, and L⁻¹ Aᵀ of its members as the
@@ -334,7 +351,8 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
     for j in range(n):
         if bound[j] != 0:
             kinds[m], idx[m] = 2, j
-            Yt[m] = Li[:, j] * bound[j]
+            for r in range(n):
+                Yt[m, r] = Li[r, j] * bound[j]
             m += 1
     ok, Ls = _factor(Yt, m)
     if not ok:
@@ -343,34 +361,48 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
     on_sum = np.zeros(n)  # Σ_on w_k K_k
     for k in range(Kx.shape[0]):
         if state[k] == ON:
-            on_sum += w[k] * Kx[k]
+            _add_row(on_sum, w[k], Kx[k])
     Gd = Gh @ delta
     nh = hard.size
     A = np.empty((nh + Kx.shape[0], n))  # the hard rows and the kinks' rows, one product a step
     A[:nh], A[nh:] = Gh, Kx
-    ties = tol * (1.0 + np.abs(ax))
+    ties = np.empty(ax.size)
+    for k in range(ax.size):
+        ties[k] = tol * (1.0 + abs(ax[k]))
     minimizer = False
     boxed = 0
     steps = max_steps if max_steps > 0 else 2 * (n + Kx.shape[0] + hard.size)
     for _ in range(steps):
-        gradient = Bd + c + on_sum
+        gradient = np.empty(n)
+        for j in range(n):
+            gradient[j] = Bd[j] + c[j] + on_sum[j]
         u = Li @ gradient
         if m:
             mu = Yt[:m] @ u
             cholesky_solve(Ls, mu)
-            mu = -mu
-            p = -(Li.T @ (u + Yt[:m].T @ mu))
-        else:
-            mu, p = np.zeros(0), -(Li.T @ u)
-        size = np.max(np.abs(p))
-        if minimizer or size <= tol * max(1.0, np.max(np.abs(delta))):
-            minimizer = False
-            bad = -mu
             for i in range(m):
+                mu[i] = -mu[i]
+            v = Yt[:m].T @ mu
+            for j in range(n):
+                v[j] = u[j] + v[j]
+        else:
+            mu, v = np.zeros(0), u
+        p = Li.T @ v
+        size, reach = 0.0, 0.0
+        for j in range(n):
+            p[j] = -p[j]
+            size, reach = max(size, abs(p[j])), max(reach, abs(delta[j]))
+        if minimizer or size <= tol * max(1.0, reach):
+            minimizer = False
+            bad = np.empty(m)
+            largest = 0.0
+            for i in range(m):
+                bad[i] = -mu[i]
                 if kinds[i] == 1:
                     wi = w[idx[i]]
                     bad[i] = max(-mu[i], mu[i] - wi) / max(wi, 1.0)
-            if m == 0 or bad.max() <= tol * max(1.0, np.max(np.abs(mu))):
+                largest = max(largest, abs(mu[i]))
+            if m == 0 or bad.max() <= tol * max(1.0, largest):
                 for k in range(nk, Kx.shape[0]):
                     if state[k] == ON:
                         return False, R_none, state[:nk].copy(), bound  # a row still broken
@@ -395,7 +427,7 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
             elif kind == 1:
                 state[j] = ON if mu[i] > w[j] else OFF
                 if state[j] == ON:
-                    on_sum += w[j] * Kx[j]
+                    _add_row(on_sum, w[j], Kx[j])
             else:
                 bound[j] = 0
             continue
@@ -465,18 +497,18 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
         minimizer = add_kind < 0 and count == 0
         for t in range(count):
             k = ahead[t]
-            on_sum -= (state[k] * w[k]) * Kx[k]  # on: -w K, off: +w K
+            _add_row(on_sum, -(state[k] * w[k]), Kx[k])  # on: -w K, off: +w K
             state[k] = -state[k]
         alpha = max(alpha, 0.0)
-        delta += alpha * p
-        Bd += alpha * Bp
-        Gd += alpha * Gp
-        e += alpha * Kp
+        _add_row(delta, alpha, p)
+        _add_row(Bd, alpha, Bp)
+        _add_row(Gd, alpha, Gp)
+        _add_row(e, alpha, Kp)
         # a term on at its kink (a tie: the rows of a sole's corners are one row four times) is
         # taken off: the same value, and a step that raises it crosses it at once
         for k in range(Kx.shape[0]):
             if state[k] == ON and e[k] <= ties[k]:
-                on_sum -= w[k] * Kx[k]
+                _add_row(on_sum, -w[k], Kx[k])
                 state[k] = OFF
         if add_kind >= 0:
             j = add_index
@@ -486,7 +518,7 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
                 column = Li @ Gh[j]
             elif add_kind == 1:
                 if state[j] == ON:
-                    on_sum -= w[j] * Kx[j]
+                    _add_row(on_sum, -w[j], Kx[j])
                 state[j] = AT
                 e[j] = 0.0
                 column = Li @ Kx[j]
@@ -496,7 +528,9 @@ def _primal_steps(B, Li, c, G, h, K, a, lo, hi, start, has_start, tol, max_steps
                     return False, R_none, state[:nk].copy(), bound  # many bounds: piqp is faster
                 bound[j] = 1 if p[j] > 0.0 else -1
                 delta[j] = hi[j] if p[j] > 0.0 else lo[j]
-                column = Li[:, j] * bound[j]
+                column = np.empty(n)
+                for r in range(n):
+                    column[r] = Li[r, j] * bound[j]
             # the factor of S grown by the new member's row (a member independent of the others:
             # its row moved along p, theirs did not)
             row = Yt[:m] @ column
