@@ -45,6 +45,8 @@ from mjtraj.sim.mjc import (
 )
 
 DONE, NEED_QP, FULL = 0, 1, 2  # why advance returned
+# Views.offsets: mjc.Layout's offsets, in this order
+NCON, CONTACT, EFC_AREF, EFC_FORCE, SIZE, POS, FRAME, GEOM, EFC_ADDRESS = range(9)
 START, APPLY, RECORD = 0, 1, 2  # where advance enters its first step
 
 
@@ -392,18 +394,18 @@ def velocity_product(views):
     of efc_aref, between mj_step1 and mj_step2 (mjtraj.sim.simulation's docstring: why)."""
     fns, m, d, off = views.functions, views.m, views.d, views.offsets
     nv = views.qvel.size
-    n = ints(d + off[0], 1)[0]
-    contacts = read_pointer(d + off[1])
-    aref = read_pointer(d + off[2])
+    n = ints(d + off[NCON], 1)[0]
+    contacts = read_pointer(d + off[CONTACT])
+    aref = read_pointer(d + off[EFC_AREF])
     jdot = np.empty((3, nv))
     acc = np.empty(3)
     for i in range(n):
-        con = contacts + off[4] * i
-        row = ints(con + off[8], 1)[0]
+        con = contacts + off[SIZE] * i
+        row = ints(con + off[EFC_ADDRESS], 1)[0]
         if row < 0:
             continue
-        geoms = ints(con + off[7], 2)
-        pos = con + off[5]
+        geoms = ints(con + off[GEOM], 2)
+        pos = con + off[POS]
         acc[:] = 0.0
         for side in range(2):
             body = views.geom_body[geoms[side]]
@@ -418,7 +420,7 @@ def velocity_product(views):
                 for j in range(nv):
                     s += jdot[a, j] * views.qvel[j]
                 acc[a] += sign * s
-        frame = doubles(con + off[6], 9)
+        frame = doubles(con + off[FRAME], 9)
         target = doubles(aref + 8 * row, 3)
         for a in range(3):
             target[a] -= frame[3 * a] * acc[0] + frame[3 * a + 1] * acc[1] + frame[3 * a + 2] * acc[2]
@@ -429,32 +431,23 @@ def _record_contacts(views, record, k) -> bool:
     """The contacts after the step and their forces (efc_force: normal, t1, t2; what
     mj_contactForce gives with elliptic cones and condim 3). False where the record is full."""
     d, off = views.d, views.offsets
-    n = ints(d + off[0], 1)[0]
+    n = ints(d + off[NCON], 1)[0]
     count = record.count[0]
     if count + n > record.step.size:
         return False
-    contacts = read_pointer(d + off[1])
-    force = read_pointer(d + off[3])
+    contacts = read_pointer(d + off[CONTACT])
+    force = read_pointer(d + off[EFC_FORCE])
     for i in range(n):
-        con = contacts + off[4] * i
-        row = ints(con + off[8], 1)[0]
+        con = contacts + off[SIZE] * i
+        row = ints(con + off[EFC_ADDRESS], 1)[0]
         if row < 0:
             continue
         j = record.count[0]
         record.step[j] = k
-        geom, pos, frame, f = (
-            ints(con + off[7], 2),
-            doubles(con + off[5], 3),
-            doubles(con + off[6], 9),
-            doubles(force + 8 * row, 3),
-        )
-        for a in range(9):
-            if a < 2:
-                record.geom[j, a] = geom[a]
-            if a < 3:
-                record.pos[j, a] = pos[a]
-                record.force[j, a] = f[a]
-            record.frame[j, a] = frame[a]
+        _copy(record.geom[j], ints(con + off[GEOM], 2))
+        _copy(record.pos[j], doubles(con + off[POS], 3))
+        _copy(record.frame[j], doubles(con + off[FRAME], 9))
+        _copy(record.force[j], doubles(force + 8 * row, 3))
         record.count[0] = j + 1
     return True
 
@@ -523,20 +516,8 @@ def advance(views, k, stop, entry, command, pd, qp, disturbance, record, with_ve
 def views(m, d) -> Views:
     """The Views of a model and its data (mjc.Layout.check first where the layout is in doubt)."""
     layout = Layout.of_installed()
-    offsets = np.array(
-        [
-            layout.ncon,
-            layout.contact,
-            layout.efc_aref,
-            layout.efc_force,
-            layout.size,
-            layout.pos,
-            layout.frame,
-            layout.geom,
-            layout.efc_address,
-        ],
-        dtype=np.int64,
-    )
+    fields = ("ncon", "contact", "efc_aref", "efc_force", "size", "pos", "frame", "geom", "efc_address")
+    offsets = np.array([getattr(layout, f) for f in fields], dtype=np.int64)  # in the order of NCON ...
     return Views(
         m._address,
         d._address,
