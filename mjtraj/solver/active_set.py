@@ -18,8 +18,8 @@ walks a third of the solves do not, the kink terms flipping back and forth). The
 active-set method (``_primal``), which does converge: from a feasible point, each step lowers the
 objective, so a working set never comes back; its final set is checked as the rounds' are (its
 steps compiled with numba: ``_primal_steps``). Where
-neither gets there (or the rows are dependent), the caller solves the QP by piqp and gives its
-active set (``adopt``) to the next solve.
+neither gets there (or the rows are dependent), the caller solves the QP by the interior point
+(mjtraj.solver.interior_point) or piqp and gives its active set (``adopt``) to the next solve.
 
 The SQP solves several QPs per iteration with one B (margins relaxed, kink terms added,
 corrections) and the next iteration's differs little: their active sets are the last one's, up to

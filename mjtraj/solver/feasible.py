@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import sparse
 
+from mjtraj.solver import interior_point
 from mjtraj.solver.active_set import ActiveSetQP
 from mjtraj.solver.qp import QPSolution, solve_qp
 from mjtraj.solver.result import STATUSES
@@ -277,8 +278,11 @@ class FeasibleSQP(SQPCore):
 
         The margins η are relaxed (to zero at the end) until the QP is consistent and its step
         descends, so they never hide a descent direction nor fake a stationary point. Each QP is
-        solved by the active-set method where enabled, else (or where it does not settle) by
-        piqp, whose active set starts the next one; without ``fallback``, None where it does not settle.
+        solved by the active-set method where enabled; where it does not settle (or is not
+        enabled), by the interior point in δ alone (mjtraj.solver.interior_point) from
+        ``interior_point.MIN_SIZE`` parameters, else or where that does not converge by piqp. The
+        solution's active set starts the next one; without ``fallback``, None where neither the
+        active-set method nor the interior point gets there.
         """
         n, m = pt.y.size, kr.size
         G = np.vstack([pt.D[dr], pt.C[cr]])
@@ -292,6 +296,11 @@ class FeasibleSQP(SQPCore):
         qp, active = None, self._uses_active_set(pt)
         while True:
             found = self.active_set.solve(B, g, G, h - margin, keys, K, e, kr, lo, hi) if active else None
+            if found is None and n >= interior_point.MIN_SIZE:
+                found = interior_point.solve(B, g, G, h - margin, K, e, lo, hi)
+                if found is not None and active:
+                    d = found.delta
+                    self.active_set.adopt(d, e + K @ d, found.z_rows, found.z_kinks, keys, kr, lo, hi)
             if found is not None:
                 x = np.concatenate([found.delta, found.s])
                 sol = QPSolution(True, x, np.concatenate([found.z_rows, found.z_kinks]), np.zeros(0))

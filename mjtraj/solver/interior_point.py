@@ -1,0 +1,249 @@
+"""Step 3's QP by a primal-dual interior point in the step δ alone (Mehrotra's predictor-corrector),
+where the active-set method (mjtraj.solver.active_set) does not settle:
+
+    min ½δᵀBδ + cᵀδ + Σ_k max(a_k + K_k δ, 0)   s.t.   G δ ≤ h,   lo ≤ δ ≤ hi.
+
+A kink term is a variable s_k with s_k ≥ a_k + K_k δ and s_k ≥ 0, and s_k in the objective: its two
+multipliers sum to one (the term's subgradient θ_k), and the Newton system's block of s is
+diagonal. Eliminated, each term adds K_kᵀK_k with the weight D₂D₃/(D₂+D₃) (D = multiplier / slack
+of its two rows) to the normal matrix B + Gᵀ D₁ G + D_box, which stays n × n whatever the number
+of terms; piqp factors the KKT system of (δ, s) and the rows, whose dense part is (n + m)-square
+(on a humanoid's single support: 325 parameters and up to 500 terms). A row of G or K depends on
+the knots near its sample only, 10-25 % of the columns, and a sample's rows share them: the
+normal matrix is summed by groups of rows with the same columns, a dense product each (on the
+humanoid 29 groups of 800 rows).
+
+The inequalities are one vector of slacks w > 0 and multipliers z > 0, in blocks: G's rows, the
+terms' s ≥ a + Kδ, s ≥ 0, the upper bounds, the lower bounds (finite ones only).
+
+Near the end the normal matrix's condition reaches 1e20 and the last digits of the stationarity
+residual go: a solve that has come within ``STALL_TOLERANCE`` times the tests and then makes no
+better point for ``STALL`` iterations ends at its best point. Where it does not converge within
+``max_iterations`` (an inconsistent QP, as margins can make one) or the normal matrix is not
+positive definite, ``solve`` returns None and the caller solves by piqp. The SQP calls it from
+``MIN_SIZE`` parameters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from mjtraj.linalg import cholesky_solve
+from mjtraj.solver.active_set import StepSolution
+
+# from this many parameters: below, piqp's solve costs what this one's does (planar single support,
+# 163 parameters: 13-17 ms against 14 ms a solve), and its last digits move the G1 walk, whose
+# segments have 136-181, to another of its optima (52.16 J against 51.89 J; its stopping point moves
+# 0.3-0.5 % with any change of rounding). On a humanoid's single support (253-325) it takes 45-100 ms
+# where piqp takes 60-220 ms, all its kink terms in one solve.
+MIN_SIZE = 200
+STALL = 3  # iterations without a better point, once within STALL_TOLERANCE, before the solve stops
+STALL_TOLERANCE = 10.0  # a stalled solve's best point counts where it is within this many times the tests
+
+
+def solve(B, c, G, h, K, a, lo, hi, tolerance: float = 1e-8, max_iterations: int = 40) -> StepSolution | None:
+    """The QP's optimum (δ, s, the rows' multipliers z ≥ 0, the terms' θ ∈ [0, 1]), or None.
+
+    Converged by piqp's tests with its defaults (ε_abs = ``tolerance``, ε_rel = ``tolerance`` / 10):
+    the inequalities' residual, the stationarity residual and the duality gap w·z each within
+    ε_abs + ε_rel times the size of the terms they sum."""
+    args = [np.ascontiguousarray(x, dtype=float) for x in (B, c, G, h, K, a, lo, hi)]
+    groups = _patterns(np.vstack([args[2], args[4]]))
+    ok, delta, z_rows, theta = _interior_point(*args, groups, tolerance, max_iterations)
+    if not ok:
+        return None
+    s = np.maximum(a + K @ delta, 0.0)
+    return StepSolution(delta, s, np.maximum(z_rows, 0.0), np.clip(theta, 0.0, 1.0))
+
+
+def _patterns(A):
+    """A's rows grouped by their nonzero columns: per group its rows, its columns and the block
+    A[rows, cols] (and its transpose), concatenated, with the groups' offsets into each."""
+    keys = np.packbits(A != 0.0, axis=1)
+    index: dict[bytes, list[int]] = {}
+    for i, key in enumerate(keys):
+        index.setdefault(key.tobytes(), []).append(i)
+    order = np.array([i for rows in index.values() for i in rows], dtype=np.int64)
+    rows_at = np.cumsum([0] + [len(rows) for rows in index.values()]).astype(np.int64)
+    cols, cols_at, blocks, blocks_t, blocks_at = [], [0], [], [], [0]
+    for g in range(rows_at.size - 1):
+        rows = order[rows_at[g] : rows_at[g + 1]]
+        c = np.flatnonzero(A[rows[0]])
+        block = A[rows][:, c]
+        cols.append(c)
+        blocks.append(block.ravel())
+        blocks_t.append(block.T.ravel())
+        cols_at.append(cols_at[-1] + c.size)
+        blocks_at.append(blocks_at[-1] + block.size)
+    join = lambda parts, dtype: np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)  # noqa: E731
+    return (
+        order,
+        rows_at,
+        join(cols, np.int64),
+        np.array(cols_at, dtype=np.int64),
+        join(blocks, float),
+        join(blocks_t, float),
+        np.array(blocks_at, dtype=np.int64),
+    )
+
+
+@njit(cache=True)
+def _normal_matrix(M, B, weight, order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at):
+    """M = B + Σ_i weight_i A_iᵀA_i, a dense product per group of rows with the same columns."""
+    M[:] = B
+    for g in range(rows_at.size - 1):
+        nr, nc = rows_at[g + 1] - rows_at[g], cols_at[g + 1] - cols_at[g]
+        block = blocks[blocks_at[g] : blocks_at[g + 1]].reshape(nr, nc)
+        block_t = blocks_t[blocks_at[g] : blocks_at[g + 1]].reshape(nc, nr)
+        scaled = np.empty((nr, nc))
+        for i in range(nr):
+            w = weight[order[rows_at[g] + i]]
+            for j in range(nc):
+                scaled[i, j] = w * block[i, j]
+        product = block_t @ scaled
+        c = cols[cols_at[g] : cols_at[g + 1]]
+        for i in range(nc):
+            for j in range(nc):
+                M[c[i], c[j]] += product[i, j]
+
+
+@njit(cache=True)
+def _largest(x):
+    """max |x_i| over x's finite entries (0 for none)."""
+    out = 0.0
+    for v in x:
+        if abs(v) < np.inf:
+            out = max(out, abs(v))
+    return out
+
+
+@njit(cache=True)
+def _factor(M):
+    """M's lower Cholesky factor; where M is not positive definite in floating point (B's condition
+    with the multipliers' weights near convergence), M + ε max(diag M) I for ε = 1e-14, 1e-12;
+    else an empty array."""
+    scale = np.max(np.diag(M)) if M.shape[0] else 0.0
+    for eps in (0.0, 1e-14, 1e-12):
+        Mr = M.copy()
+        for i in range(M.shape[0]):
+            Mr[i, i] += eps * scale
+        try:
+            return np.linalg.cholesky(Mr)
+        except Exception:  # noqa: BLE001 (numba raises no exception classes)
+            pass
+    return np.empty((0, 0))
+
+
+@njit(cache=True)
+def _interior_point(B, c, G, h, K, a, lo, hi, groups, tol, max_iterations):
+    """``solve``, compiled: (converged, δ, z of G's rows, θ); ``groups`` from ``_patterns``."""
+    n, r, m = c.size, h.size, a.size
+    A = np.empty((r + m, n))
+    A[:r], A[r:] = G, K
+    At, Kt = np.ascontiguousarray(A.T), np.ascontiguousarray(K.T)
+    upper, lower = np.flatnonzero(np.isfinite(hi)), np.flatnonzero(np.isfinite(lo))
+    # the blocks of the inequality vector: G's rows, s ≥ a + Kδ, s ≥ 0, upper, lower bounds
+    b1, b2, b3, b4 = r, r + m, r + 2 * m, r + 2 * m + upper.size
+    total = b4 + lower.size
+    bound = np.concatenate((h, -a, np.zeros(m), hi[upper], -lo[lower]))
+
+    def inequalities(d, s):  # the left-hand sides of the inequality vector at (δ, s)
+        y = np.empty(total)
+        y[:b2] = A @ d
+        y[b1:b2] -= s
+        y[b2:b3] = -s
+        y[b3:b4] = d[upper]
+        y[b4:] = -d[lower]
+        return y
+
+    def transposed(y):  # the inequality vector's Jacobian transposed, times y: (in δ, in s)
+        x = At @ y[:b2]
+        x[upper] += y[b3:b4]
+        x[lower] -= y[b4:]
+        return x, -y[b1:b2] - y[b2:b3]
+
+    # start: δ = 0 in the box, s above both of its rows, every slack ≥ 1, multipliers ½ or 1
+    d = np.minimum(np.maximum(np.zeros(n), lo), hi)
+    s = np.maximum(a + K @ d, 0.0) + 1.0
+    w = np.maximum(bound - inequalities(d, s), 1.0)
+    z = np.ones(total)
+    z[b1:b3] = 0.5
+    M = np.empty((n, n))
+    weight = np.empty(b2)
+    best, best_d, best_z, since = np.inf, d.copy(), z.copy(), 0
+    for _ in range(max_iterations):
+        zd, zs = transposed(z)
+        Bd = B @ d
+        rd = Bd + c + zd  # stationarity in δ, in s
+        rs = 1.0 + zs
+        lhs = inequalities(d, s)
+        rp = lhs + w - bound
+        mu = (w @ z) / max(total, 1)
+        primal = _largest(rp)
+        dual = max(_largest(rd), _largest(rs))
+        if not (np.isfinite(primal) and np.isfinite(dual) and np.isfinite(mu)):
+            return False, d, z[:b1], z[b1:b2]
+        # piqp's tests with its defaults: absolute tol + relative tol / 10 of the terms' sizes
+        quadratic, linear = d @ Bd, c @ d + np.sum(s)
+        merit = max(
+            primal / (tol * (1.0 + 0.1 * max(_largest(lhs), _largest(bound)))),
+            dual / (tol * (1.0 + 0.1 * max(_largest(Bd), _largest(c), _largest(zd), 1.0))),
+            (w @ z) / (tol * (1.0 + 0.1 * max(abs(quadratic), abs(linear)))),
+        )
+        if merit <= 1.0:
+            return True, d, z[:b1], z[b1:b2]
+        if merit < best:
+            best, best_d, best_z, since = merit, d.copy(), z.copy(), 0
+        elif best <= STALL_TOLERANCE:
+            since += 1
+            if since >= STALL:
+                break
+        D = z / w
+        D2, D3 = D[b1:b2], D[b2:b3]
+        inv = 1.0 / (D2 + D3)
+        weight[:b1] = D[:b1]
+        weight[b1:] = D2 * D3 * inv
+        _normal_matrix(M, B, weight, *groups)
+        for i in range(upper.size):
+            M[upper[i], upper[i]] += D[b3 + i]
+        for i in range(lower.size):
+            M[lower[i], lower[i]] += D[b4 + i]
+        L = _factor(M)
+        if L.shape[0] != n:  # not positive definite, even with a regularization at rounding level
+            break
+        # predictor (no centring), then the corrector: Mehrotra's centring and second-order term
+        complementarity = w * z
+        sigma_mu = 0.0
+        for corrector in range(2):
+            t = D * rp - complementarity / w  # Δz = D (JΔx) + t
+            td, ts = transposed(t)
+            rho_s = -rs - ts
+            rhs = -rd - td + Kt @ (D2 * rho_s * inv) if m else -rd - td
+            dd = rhs.copy()
+            cholesky_solve(L, dd)
+            refinement = rhs - M @ dd  # one step of iterative refinement: M's condition reaches 1e20 at the end
+            cholesky_solve(L, refinement)
+            dd += refinement
+            ds = (rho_s + D2 * (K @ dd)) * inv
+            Jdx = inequalities(dd, ds)
+            dz = D * Jdx + t
+            dw = -rp - Jdx
+            alpha = 1.0
+            for i in range(total):
+                if dw[i] < 0.0:
+                    alpha = min(alpha, -w[i] / dw[i])
+                if dz[i] < 0.0:
+                    alpha = min(alpha, -z[i] / dz[i])
+            if not corrector:
+                affine = ((w + alpha * dw) @ (z + alpha * dz)) / max(total, 1)
+                sigma_mu = (affine / mu) ** 3 * mu
+                complementarity = w * z + dw * dz - sigma_mu
+        alpha *= 0.99
+        d += alpha * dd
+        s += alpha * ds
+        w += alpha * dw
+        z += alpha * dz
+    # stalled (the normal matrix's condition reaches 1e20 near the end and the last digits of the
+    # stationarity residual go): the best point where it is within STALL_TOLERANCE times the tests
+    return best <= STALL_TOLERANCE, best_d, best_z[:b1], best_z[b1:b2]
