@@ -29,7 +29,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from mjtraj.linalg import cholesky_solve
 from mjtraj.solver.active_set import StepSolution
 
 # from this many parameters: below, piqp's solve costs what this one's does (planar single support,
@@ -119,18 +118,40 @@ def _largest(x):
 
 
 @njit(cache=True)
+def _cholesky_solve(L, Lt, r):
+    """x with L Lᵀ x = r, from L and its transpose Lt (both solves along contiguous rows)."""
+    x = r.copy()
+    n = x.size
+    for i in range(n):
+        acc = x[i]
+        for p in range(i):
+            acc -= L[i, p] * x[p]
+        x[i] = acc / L[i, i]
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for p in range(i + 1, n):
+            acc -= Lt[i, p] * x[p]
+        x[i] = acc / Lt[i, i]
+    return x
+
+
+@njit(cache=True)
 def _factor(M):
     """M's lower Cholesky factor; where M is not positive definite in floating point (B's condition
     with the multipliers' weights near convergence), M + ε max(diag M) I for ε = 1e-14, 1e-12;
     else an empty array."""
-    scale = np.max(np.diag(M)) if M.shape[0] else 0.0
-    for eps in (0.0, 1e-14, 1e-12):
+    try:
+        return np.linalg.cholesky(M)
+    except Exception:  # noqa: BLE001 (numba raises no exception classes)
+        pass
+    scale = np.max(np.diag(M))
+    for eps in (1e-14, 1e-12):
         Mr = M.copy()
         for i in range(M.shape[0]):
             Mr[i, i] += eps * scale
         try:
             return np.linalg.cholesky(Mr)
-        except Exception:  # noqa: BLE001 (numba raises no exception classes)
+        except Exception:  # noqa: BLE001
             pass
     return np.empty((0, 0))
 
@@ -212,6 +233,7 @@ def _interior_point(B, c, G, h, K, a, lo, hi, groups, tol, max_iterations):
         L = _factor(M)
         if L.shape[0] != n:  # not positive definite, even with a regularization at rounding level
             break
+        Lt = np.ascontiguousarray(L.T)
         # predictor (no centring), then the corrector: Mehrotra's centring and second-order term
         complementarity = w * z
         sigma_mu = 0.0
@@ -220,11 +242,7 @@ def _interior_point(B, c, G, h, K, a, lo, hi, groups, tol, max_iterations):
             td, ts = transposed(t)
             rho_s = -rs - ts
             rhs = -rd - td + Kt @ (D2 * rho_s * inv) if m else -rd - td
-            dd = rhs.copy()
-            cholesky_solve(L, dd)
-            refinement = rhs - M @ dd  # one step of iterative refinement: M's condition reaches 1e20 at the end
-            cholesky_solve(L, refinement)
-            dd += refinement
+            dd = _cholesky_solve(L, Lt, rhs)
             ds = (rho_s + D2 * (K @ dd)) * inv
             Jdx = inequalities(dd, ds)
             dz = D * Jdx + t
