@@ -1,5 +1,6 @@
 """Step 3's QP by a primal-dual interior point in the step δ alone (Mehrotra's predictor-corrector),
-where the active-set method (mjtraj.solver.active_set) does not settle:
+on QPs of ``MIN_SIZE`` parameters or more, where the active-set method (mjtraj.solver.active_set)
+settles too rarely to pay (~30 % on a humanoid's single support):
 
     min ½δᵀBδ + cᵀδ + Σ_k max(a_k + K_k δ, 0)   s.t.   G δ ≤ h,   lo ≤ δ ≤ hi.
 
@@ -20,8 +21,7 @@ Near the end the normal matrix's condition reaches 1e20 and the last digits of t
 residual go: a solve that has come within ``STALL_TOLERANCE`` times the tests and then makes no
 better point for ``STALL`` iterations ends at its best point. Where it does not converge within
 ``max_iterations`` (an inconsistent QP, as margins can make one) or the normal matrix is not
-positive definite, ``solve`` returns None and the caller solves by piqp. The SQP calls it from
-``MIN_SIZE`` parameters.
+positive definite, ``solve`` returns None and the caller solves by piqp.
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ from mjtraj.solver.active_set import StepSolution
 # 163 parameters: 13-17 ms against 14 ms a solve), and its last digits move the G1 walk, whose
 # segments have 136-181, to another of its optima (52.16 J against 51.89 J; its stopping point moves
 # 0.3-0.5 % with any change of rounding). On a humanoid's single support (253-325) it takes 45-100 ms
-# where piqp takes 60-220 ms, all its kink terms in one solve.
+# where piqp takes 60-220 ms, all its kink terms in one solve, and the active-set method's solves
+# that do not settle (70 %) cost about what those that do save.
 MIN_SIZE = 200
 STALL = 3  # iterations without a better point, once within STALL_TOLERANCE, before the solve stops
 STALL_TOLERANCE = 10.0  # a stalled solve's best point counts where it is within this many times the tests
