@@ -111,8 +111,8 @@ def test_a_box_alone_gives_the_clipped_minimizer():
 
 @pytest.mark.parametrize("make", (problems.kinked, *problems.FEASIBLE), ids=lambda f: f.__name__)
 def test_the_sqp_reaches_the_published_optimum_with_it(make, monkeypatch):
-    """Every step QP by the interior point (its size threshold at 0), the active-set method enabled
-    or not (the interior point takes its place): f* to 1e-8 (x to the published solver test's 2e-4)."""
+    """The interior point's size threshold at 0: it takes every step QP without the active-set
+    method, those the method leaves with it; f* to 1e-8 (x to the published solver test's 2e-4)."""
     monkeypatch.setattr(interior_point, "MIN_SIZE", 0)
     solved = []
     original = interior_point.solve

@@ -91,7 +91,15 @@ class _Gate:
 class ActiveSetQP:
     """The active-set solver with its memory: the last settled (or adopted) working set, by key."""
 
-    def __init__(self, rounds: int = 16, tolerance: float = 1e-9, patience: int = 3, min_size: int = 128):
+    def __init__(
+        self,
+        rounds: int = 16,
+        tolerance: float = 1e-9,
+        patience: int = 3,
+        min_size: int = 128,
+        worth: float = 0.25,
+        probe: int = 4,
+    ):
         self.rounds = rounds
         self.patience = patience  # rounds without fewer changes before giving up
         self.tolerance = tolerance
@@ -110,9 +118,9 @@ class ActiveSetQP:
         self._primal_gate = _Gate(0.5, 16)
         self.unsettled = 0
         self.skipped = 0
-        # a solve is tried every 4th time only while fewer than a quarter settle (one that does not
-        # costs a few rounds, piqp's then too)
-        self._gate = _Gate(0.25, 4)
+        # a solve is tried every ``probe``-th time only while fewer than ``worth`` settle (one that
+        # does not costs a few rounds, the fallback's solve then too; piqp's: every 4th below a quarter)
+        self._gate = _Gate(worth, probe)
         # below this many variables, piqp alone: its dense solve takes 0.7 ms on the arm at N = 10
         # (28 parameters), as long as a settled one, and 5 ms at N = 40 (118), where only 16 % of
         # the sets settle and those that do not cost 8 ms

@@ -40,7 +40,12 @@ class FeasibleSQP(SQPCore):
         # how often a line search kept the first trial point it evaluated, by whether its QP was a
         # correction (``_line_search_feasible``): a forgetting average
         self.kept_rate = {False: 0.5, True: 0.5}
-        self.active_set = ActiveSetQP()  # step 3's QPs, warm-started from the last one's active set
+        # step 3's QPs, warm-started from the last one's active set. Where the interior point takes
+        # what it leaves, a solve that does not settle costs about what one that does saves (~30 ms
+        # against ~40 ms on the humanoid's single support, where 30 % settle): tried while half of
+        # them settle, else every 16th time (the 2-step planar walk's, 271 parameters, settle 85-99 %)
+        interior = self.options.interior_point and self.scale.size >= interior_point.MIN_SIZE
+        self.active_set = ActiveSetQP(worth=0.5, probe=16) if interior else ActiveSetQP()
 
     def _run(self, pt: _Point):
         return self._feasible(pt)
@@ -279,10 +284,11 @@ class FeasibleSQP(SQPCore):
 
         The margins η are relaxed (to zero at the end) until the QP is consistent and its step
         descends, so they never hide a descent direction nor fake a stationary point. Each QP is
-        solved from ``interior_point.MIN_SIZE`` parameters by the interior point in δ alone
-        (mjtraj.solver.interior_point), below by the active-set method; where that does not get
-        there (or neither is enabled) by piqp, whose active set starts the active-set method's
-        next solve; without ``fallback``, None where neither of ours gets there.
+        solved by the active-set method where enabled; where it does not settle (or is not
+        enabled), by the interior point in δ alone (mjtraj.solver.interior_point) from
+        ``interior_point.MIN_SIZE`` parameters, else or where that does not converge by piqp. The
+        solution's active set starts the next one; without ``fallback``, None where neither the
+        active-set method nor the interior point gets there.
         """
         n, m = pt.y.size, kr.size
         G = np.vstack([pt.D[dr], pt.C[cr]])
@@ -298,6 +304,9 @@ class FeasibleSQP(SQPCore):
             found = self.active_set.solve(B, g, G, h - margin, keys, K, e, kr, lo, hi) if active else None
             if found is None and self._uses_interior_point(pt):
                 found = interior_point.solve(B, g, G, h - margin, K, e, lo, hi)
+                if found is not None and active:
+                    d = found.delta
+                    self.active_set.adopt(d, e + K @ d, found.z_rows, found.z_kinks, keys, kr, lo, hi)
             if found is not None:
                 x = np.concatenate([found.delta, found.s])
                 sol = QPSolution(True, x, np.concatenate([found.z_rows, found.z_kinks]), np.zeros(0))
@@ -320,17 +329,11 @@ class FeasibleSQP(SQPCore):
                 margin[:] = 0.0
 
     def _uses_active_set(self, pt: _Point) -> bool:
-        """Whether step 3's QPs go to the active-set method first (enabled, large enough, and not
-        the interior point's)."""
-        n = pt.y.size
-        return self.options.active_set and n >= self.active_set.min_size and not self._uses_interior_point(pt)
+        """Whether step 3's QPs go to the active-set method first (enabled, and large enough)."""
+        return self.options.active_set and pt.y.size >= self.active_set.min_size
 
     def _uses_interior_point(self, pt: _Point) -> bool:
-        """Whether step 3's QPs go to the interior point first (enabled, and from its size). Where
-        both could: a solve the active set does not settle costs about what one it settles saves
-        (~30 ms against ~40 ms on the humanoid's single support, where 30 % settle), and the
-        interior point alone takes 23 s of CPU where the active set first took 28 s, the same
-        iterations and energy to 1e-9."""
+        """Whether the interior point takes the QPs the active set leaves (enabled, and from its size)."""
         return self.options.interior_point and pt.y.size >= interior_point.MIN_SIZE
 
     @staticmethod

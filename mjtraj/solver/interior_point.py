@@ -1,6 +1,6 @@
 """Step 3's QP by a primal-dual interior point in the step δ alone (Mehrotra's predictor-corrector),
-on QPs of ``MIN_SIZE`` parameters or more, where the active-set method (mjtraj.solver.active_set)
-settles too rarely to pay (~30 % on a humanoid's single support):
+on QPs of ``MIN_SIZE`` parameters or more that the active-set method (mjtraj.solver.active_set)
+does not settle (70 % on a humanoid's single support):
 
     min ½δᵀBδ + cᵀδ + Σ_k max(a_k + K_k δ, 0)   s.t.   G δ ≤ h,   lo ≤ δ ≤ hi.
 
@@ -35,8 +35,7 @@ from mjtraj.solver.active_set import StepSolution
 # 163 parameters: 13-17 ms against 14 ms a solve), and its last digits move the G1 walk, whose
 # segments have 136-181, to another of its optima (52.16 J against 51.89 J; its stopping point moves
 # 0.3-0.5 % with any change of rounding). On a humanoid's single support (253-325) it takes 45-100 ms
-# where piqp takes 60-220 ms, all its kink terms in one solve, and the active-set method's solves
-# that do not settle (70 %) cost about what those that do save.
+# where piqp takes 60-220 ms, all its kink terms in one solve.
 MIN_SIZE = 200
 STALL = 3  # iterations without a better point, once within STALL_TOLERANCE, before the solve stops
 STALL_TOLERANCE = 10.0  # a stalled solve's best point counts where it is within this many times the tests
