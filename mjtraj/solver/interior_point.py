@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from mjtraj.linalg import forward_solve
 from mjtraj.solver.active_set import StepSolution
 
 # from this many parameters: below, piqp's solve costs what this one's does (planar single support,
@@ -122,11 +123,7 @@ def _cholesky_solve(L, Lt, r):
     """x with L Lᵀ x = r, from L and its transpose Lt (both solves along contiguous rows)."""
     x = r.copy()
     n = x.size
-    for i in range(n):
-        acc = x[i]
-        for p in range(i):
-            acc -= L[i, p] * x[p]
-        x[i] = acc / L[i, i]
+    forward_solve(L, x)
     for i in range(n - 1, -1, -1):
         acc = x[i]
         for p in range(i + 1, n):
