@@ -43,7 +43,7 @@ class FeasibleSQP(SQPCore):
         # step 3's QPs, warm-started from the last one's active set. Where the interior point takes
         # what it leaves, a solve that does not settle costs about what one that does saves (~30 ms
         # against ~40 ms on the humanoid's single support, where 30 % settle): tried while half of
-        # them settle, else every 16th time (the 2-step planar walk's, 271 parameters, settle 85-99 %)
+        # them settle, else every 16th time (the 2-step planar walk, 271 parameters, settles 965 of 967)
         interior = self.options.interior_point and self.scale.size >= interior_point.MIN_SIZE
         self.active_set = ActiveSetQP(worth=0.5, probe=16) if interior else ActiveSetQP()
 
