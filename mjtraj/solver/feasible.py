@@ -44,8 +44,9 @@ class FeasibleSQP(SQPCore):
         # what it leaves, a solve that does not settle costs about what one that does saves (~30 ms
         # against ~40 ms on the humanoid's single support, where 30 % settle): tried while half of
         # them settle, else every 16th time (the 2-step planar walk, 271 parameters, settles 965 of 967)
-        interior = self.options.interior_point and self.scale.size >= interior_point.MIN_SIZE
-        self.active_set = ActiveSetQP(worth=0.5, probe=16) if interior else ActiveSetQP()
+        # whether the interior point takes the QPs the active set leaves (enabled, and from its size)
+        self.uses_interior_point = self.options.interior_point and self.scale.size >= interior_point.MIN_SIZE
+        self.active_set = ActiveSetQP(worth=0.5, probe=16) if self.uses_interior_point else ActiveSetQP()
 
     def _run(self, pt: _Point):
         return self._feasible(pt)
@@ -169,7 +170,7 @@ class FeasibleSQP(SQPCore):
                 dr = self._rows("d", pt.d, pt.D)
                 cr = self._rows("c", pt.c, pt.C)
                 sol = None
-                if (self._uses_active_set(pt) or self._uses_interior_point(pt)) and pt.kinks is not None:
+                if (self._uses_active_set(pt) or self.uses_interior_point) and pt.kinks is not None:
                     # every kink term modelled exactly costs the active-set method nothing where it
                     # settles (a term off or on its side is no row), the interior point one diagonal
                     # weight per term: the rounds below in one QP, the same step (the terms not
@@ -302,7 +303,7 @@ class FeasibleSQP(SQPCore):
         qp, active = None, self._uses_active_set(pt)
         while True:
             found = self.active_set.solve(B, g, G, h - margin, keys, K, e, kr, lo, hi) if active else None
-            if found is None and self._uses_interior_point(pt):
+            if found is None and self.uses_interior_point:
                 found = interior_point.solve(B, g, G, h - margin, K, e, lo, hi)
                 if found is not None and active:
                     d = found.delta
@@ -331,10 +332,6 @@ class FeasibleSQP(SQPCore):
     def _uses_active_set(self, pt: _Point) -> bool:
         """Whether step 3's QPs go to the active-set method first (enabled, and large enough)."""
         return self.options.active_set and pt.y.size >= self.active_set.min_size
-
-    def _uses_interior_point(self, pt: _Point) -> bool:
-        """Whether the interior point takes the QPs the active set leaves (enabled, and from its size)."""
-        return self.options.interior_point and pt.y.size >= interior_point.MIN_SIZE
 
     @staticmethod
     def _piqp_form(B, g, G, h, lo, hi, K, e):

@@ -48,9 +48,9 @@ def solve(B, c, G, h, K, a, lo, hi, tolerance: float = 1e-8, max_iterations: int
     Converged by piqp's tests with its defaults (ε_abs = ``tolerance``, ε_rel = ``tolerance`` / 10):
     the inequalities' residual, the stationarity residual and the duality gap w·z each within
     ε_abs + ε_rel times the size of the terms they sum."""
-    args = [np.ascontiguousarray(x, dtype=float) for x in (B, c, G, h, K, a, lo, hi)]
-    groups = _patterns(np.vstack([args[2], args[4]]))
-    ok, delta, z_rows, theta = _interior_point(*args, groups, tolerance, max_iterations)
+    A = np.ascontiguousarray(np.vstack([G, K]), dtype=float)  # the rows: G's, then the terms'
+    B, c, h, a, lo, hi = (np.ascontiguousarray(x, dtype=float) for x in (B, c, h, a, lo, hi))
+    ok, delta, z_rows, theta = _interior_point(B, c, A, h, a, lo, hi, _patterns(A), tolerance, max_iterations)
     if not ok:
         return None
     s = np.maximum(a + K @ delta, 0.0)
@@ -154,11 +154,11 @@ def _factor(M):
 
 
 @njit(cache=True)
-def _interior_point(B, c, G, h, K, a, lo, hi, groups, tol, max_iterations):
-    """``solve``, compiled: (converged, δ, z of G's rows, θ); ``groups`` from ``_patterns``."""
+def _interior_point(B, c, A, h, a, lo, hi, groups, tol, max_iterations):
+    """``solve``, compiled, on A = [G; K]: (converged, δ, z of G's rows, θ); ``groups`` from
+    ``_patterns``."""
     n, r, m = c.size, h.size, a.size
-    A = np.empty((r + m, n))
-    A[:r], A[r:] = G, K
+    K = np.ascontiguousarray(A[r:])
     At, Kt = np.ascontiguousarray(A.T), np.ascontiguousarray(K.T)
     upper, lower = np.flatnonzero(np.isfinite(hi)), np.flatnonzero(np.isfinite(lo))
     # the blocks of the inequality vector: G's rows, s ≥ a + Kδ, s ≥ 0, upper, lower bounds
