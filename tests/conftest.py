@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import atexit
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -14,8 +16,11 @@ from mjtraj.phases import LinePath
 from mjtraj.task import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
-# hypothesis keeps a cache even without a database: in a temporary folder, not in the checkout
-set_hypothesis_home_dir(tempfile.mkdtemp(prefix="mjtraj-hypothesis-"))
+# hypothesis keeps a cache even without a database: in a temporary folder, not in the checkout,
+# removed when the test run ends (one was left in /tmp per run)
+_HYPOTHESIS_HOME = tempfile.mkdtemp(prefix="mjtraj-hypothesis-")
+atexit.register(shutil.rmtree, _HYPOTHESIS_HOME, ignore_errors=True)
+set_hypothesis_home_dir(_HYPOTHESIS_HOME)
 ARM = ROOT / "assets" / "arm2" / "arm2.xml"
 ARM_TASK = ROOT / "tasks" / "arm2_vertical_line.toml"
 Z_MAX = float(np.sqrt(0.5**2 - 0.363**2))
