@@ -138,9 +138,10 @@ class SpatialFeet:
             out[self.swing] = (z[:, 6:9], pelvis_rotation(z[:, 9], z[:, 10], z[:, 11]))
         return out
 
-    def swing_fixture(self, pose: np.ndarray):
+    def swing_fixture(self, pose: np.ndarray, order: int = 3):
         """The swing foot's fixture coordinates G (S, 6) for its pose (S, 6) = (x, y, z, roll,
-        pitch, yaw), and their derivatives G1 (S, 6, 6), G2 (S, 6, 6, 6), G3 (S, 6, 6, 6, 6)."""
+        pitch, yaw), and their derivatives G1 (S, 6, 6), G2 (S, 6, 6, 6), G3 (S, 6, 6, 6, 6); G3
+        None for ``order`` 2 (the motion without its Jacobians)."""
         S = pose.shape[0]
         roll, pitch, yaw = pose[:, 3], pose[:, 4], pose[:, 5]
         factors = (rot_z(yaw), rot_y(pitch), rot_x(roll))
@@ -156,28 +157,29 @@ class SpatialFeet:
         moving = ((fl, 1), (fl, 2), (bl, 2))
         angle_order = {3: 2, 4: 1, 5: 0}  # pose index -> position in (yaw, pitch, roll) orders
         G = np.zeros((S, 6))
-        G1, G2, G3 = np.zeros((S, 6, 6)), np.zeros((S, 6, 6, 6)), np.zeros((S, 6, 6, 6, 6))
+        G1, G2 = np.zeros((S, 6, 6)), np.zeros((S, 6, 6, 6))
+        G3 = np.zeros((S, 6, 6, 6, 6)) if order >= 3 else None
         G[:, :3] = pose[:, :3]
         G1[:, np.arange(3), np.arange(3)] = 1.0
         R = R_derivative((0, 0, 0))
         for row, (c, k) in enumerate(moving, start=3):
             G[:, row] = pose[:, k] + (R @ c)[:, k]
             G1[:, row, k] = 1.0
-        cache = {}
+        cache = {}  # the derivative's corners, by orders (a derivative's index permutations share them)
         for indices in (
             [(a,) for a in range(3, 6)]
             + [(a, b) for a in range(3, 6) for b in range(3, 6)]
-            + [(a, b, c) for a in range(3, 6) for b in range(3, 6) for c in range(3, 6)]
+            + [(a, b, c) for a in range(3, 6) for b in range(3, 6) for c in range(3, 6) if order >= 3]
         ):
             orders = [0, 0, 0]
             for a in indices:
                 orders[angle_order[a]] += 1
             key = tuple(orders)
             if key not in cache:
-                cache[key] = R_derivative(key)
-            for row, (c, k) in enumerate(moving, start=3):
-                value = (cache[key] @ c)[:, k]
-                (G1, G2, G3)[len(indices) - 1][(slice(None), row, *indices)] = value
+                dR = R_derivative(key)
+                cache[key] = [dR @ c for c, _ in moving]
+            for row, ((_, k), corner) in enumerate(zip(moving, cache[key], strict=True), start=3):
+                (G1, G2, G3)[len(indices) - 1][(slice(None), row, *indices)] = corner[:, k]
         return G, G1, G2, G3
 
     @cached_property
@@ -291,6 +293,21 @@ class SpatialFeet:
             q[:, self.leg_v[side] + 1] = theta[:, 6 + 6 * i : 12 + 6 * i]  # nq = nv + 1: after the quaternion
         return q
 
+    @cached_property
+    def _chain_constants(self):
+        """What ``_chains`` reads of the model: the legs' joints (2, 6); per foot, its fixture
+        points' parent joints and offsets in them (F, 3); the legs' joint axes in their frames (2, 6, 3)."""
+        model, feet = self.robot.pin_model, self.robot.feet
+        fixture = []
+        for s in SIDES:
+            frames = [
+                self.robot.frame_id(feet[s].origin_site if p == "origin" else feet[s].corner_site(p)) for p, _ in FIXTURE
+            ]
+            parents = [model.frames[fid].parentJoint for fid in frames]
+            fixture.append((parents, np.array([model.frames[fid].placement.translation for fid in frames])))
+        joint_ids = np.array([self.chains[side].joint_ids for side in SIDES])
+        return joint_ids, fixture, np.array([self.chains[side].axes for side in SIDES])
+
     def _chains(self, theta: np.ndarray):
         """Per sample and foot: the 12 chain elements' world axis and a point on it (the base's
         three slides and three hinges (yaw, pitch, roll), then the leg's joints), and the fixture
@@ -300,11 +317,7 @@ class SpatialFeet:
         q = self.to_pinocchio(theta)
         axes, origins = np.zeros((S, 2, 12, 3)), np.zeros((S, 2, 12, 3))
         points = np.zeros((S, 2, len(FIXTURE), 3))
-        feet = self.robot.feet
-        frames = [
-            [self.robot.frame_id(feet[s].origin_site if p == "origin" else feet[s].corner_site(p)) for p, _ in FIXTURE]
-            for s in SIDES
-        ]
+        joint_ids, fixture, local = self._chain_constants
         # the base: slides along the world axes, hinges about z, the yawed y, the yawed-pitched x
         Rz, Ry = rot_z(theta[:, 3]), rot_y(theta[:, 4])
         base = np.zeros((S, 6, 3))
@@ -312,16 +325,12 @@ class SpatialFeet:
         base[:, 4] = Rz[:, :, 1]
         base[:, 5] = (Rz @ Ry)[:, :, 0]
         axes[:, :, :6], origins[:, :, :6] = base[:, None], theta[:, None, None, :3]
-        joint_ids = np.array([self.chains[side].joint_ids for side in SIDES])  # (2, 6)
         H = joint_placements(model, q)
         Hj = H[:, joint_ids]  # (S, 2, 6, 4, 4)
         R, T = Hj[..., :3, :3], Hj[..., :3, 3]
-        for i in range(len(SIDES)):  # each fixture point from its joint's placement
-            parents = [model.frames[fid].parentJoint for fid in frames[i]]
-            offsets = np.array([model.frames[fid].placement.translation for fid in frames[i]])  # (F, 3)
+        for i, (parents, offsets) in enumerate(fixture):  # each fixture point from its joint's placement
             Hp = H[:, parents]
             points[:, i] = (Hp[:, :, :3, :3] @ offsets[:, :, None])[..., 0] + Hp[:, :, :3, 3]
-        local = np.array([self.chains[side].axes for side in SIDES])  # (2, 6, 3)
         axes[:, :, 6:] = np.einsum("sikab,ikb->sika", R, local)
         origins[:, :, 6:] = T
         return axes, origins, points
@@ -333,21 +342,15 @@ class SpatialFeet:
         theta = np.atleast_2d(theta)
         S = theta.shape[0]
         axes, origins, points = self._chains(theta)
-        slide = np.zeros(12, dtype=bool)
-        slide[:3] = True
+        slide, I2, point_of, coord_of = _SLIDE, _I2, _POINT_OF, _COORD_OF
         y = np.zeros((S, 18))
         F1, F2 = np.zeros((S, 18, 18)), np.zeros((S, 18, 18, 18))
         y[:, :6] = theta[:, :6]
         F1[:, np.arange(6), np.arange(6)] = 1.0
-        # chain order j ≤ k: the sorted index of every (j, k)
-        I2 = np.sort(np.stack(np.meshgrid(np.arange(12), np.arange(12), indexing="ij"), -1), axis=-1)
-        # the fixture's rows of one foot: (point, coordinate) in FIXTURE order
-        pairs = [(f, c) for f, (_, coords) in enumerate(FIXTURE) for c in coords]
-        point_of, coord_of = np.array([f for f, _ in pairs]), np.array([c for _, c in pairs])
         third = []  # per foot: its rows and columns, and what its rows of F3 are made of
         for i in range(len(SIDES)):
             cols = np.concatenate([np.arange(6), 6 + 6 * i + np.arange(6)])
-            rows = 6 + 6 * i + np.arange(len(pairs))
+            rows = 6 + 6 * i + np.arange(point_of.size)
             a, o = axes[:, i], origins[:, i]  # (S, 12, 3)
             p = points[:, i]  # (S, F, 3)
             # per fixture point (axis 1): d1[k] = a_k × (p - o_k), a slide's a_k
@@ -364,9 +367,7 @@ class SpatialFeet:
             ].transpose(1, 0, 2, 3)
             third.append((rows, cols, a, d1, d2u))
 
-        hinge = (~slide).astype(float)
-        both = hinge[:, None] * hinge[None, :] * np.triu(np.ones((12, 12)))  # (12, 12): j ≤ k, both hinges
-        off_diagonal = (1.0 - np.eye(12))[None, None, :, :, None]
+        hinge, both, off_diagonal = _HINGE, _BOTH, _OFF_DIAGONAL
 
         def F3(w: np.ndarray) -> np.ndarray:
             """F3[·, ·, ·, w] without the tensor: for j ≤ k, Σ_l d3[sort(j, k, l)] w_l splits by
@@ -409,7 +410,7 @@ class SpatialFeet:
         # the swing foot's fixture rows: G(pose) with its derivatives
         S, m = z.shape[0], self.n_z
         rows = 6 + 6 * SIDES.index(self.swing) + np.arange(6)
-        _, G1s, G2s, G3s = self.swing_fixture(z[:, 6:12])
+        _, G1s, G2s, G3s = self.swing_fixture(z[:, 6:12], 3 if jacobian else 2)
         G1 = np.broadcast_to(Y, (S, 18, m)).copy()
         G2 = np.zeros((S, 18, m, m))
         sw = 6 + np.arange(6)
@@ -458,6 +459,16 @@ def euler_rates(yaw, pitch, roll):
     return E, dE, d2E
 
 
+# ``forward_tensors``' constants: a chain's 12 elements (3 slides, then hinges); chain order j ≤ k,
+# the sorted index of every (j, k); the fixture's rows of one foot, (point, coordinate) in FIXTURE
+# order; the pairs j ≤ k of hinges; and the off-diagonal pairs
+_SLIDE = np.arange(12) < 3
+_I2 = np.sort(np.stack(np.meshgrid(np.arange(12), np.arange(12), indexing="ij"), -1), axis=-1)
+_POINT_OF = np.array([f for f, (_, coords) in enumerate(FIXTURE) for _ in coords])
+_COORD_OF = np.array([c for _, coords in FIXTURE for c in coords])
+_HINGE = (~_SLIDE).astype(float)
+_BOTH = _HINGE[:, None] * _HINGE[None, :] * np.triu(np.ones((12, 12)))  # (12, 12): j ≤ k, both hinges
+_OFF_DIAGONAL = (1.0 - np.eye(12))[None, None, :, :, None]
 _HAT = np.cross(np.eye(3)[:, None, :], -np.eye(3)[None])  # [e_k]× for k = 0, 1, 2
 _HAT_POWERS = np.array([[np.linalg.matrix_power(h, k) for k in range(4)] for h in _HAT])  # [e_axis]×^k
 
