@@ -300,9 +300,8 @@ class SpatialFeet:
         model, feet = self.robot.pin_model, self.robot.feet
         fixture = []
         for s in SIDES:
-            frames = [
-                self.robot.frame_id(feet[s].origin_site if p == "origin" else feet[s].corner_site(p)) for p, _ in FIXTURE
-            ]
+            sites = [feet[s].origin_site if p == "origin" else feet[s].corner_site(p) for p, _ in FIXTURE]
+            frames = [self.robot.frame_id(site) for site in sites]
             parents = [model.frames[fid].parentJoint for fid in frames]
             fixture.append((parents, np.array([model.frames[fid].placement.translation for fid in frames])))
         joint_ids = np.array([self.chains[side].joint_ids for side in SIDES])
