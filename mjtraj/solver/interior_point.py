@@ -12,7 +12,7 @@ of terms; piqp factors the KKT system of (δ, s) and the rows, whose dense part 
 (on a humanoid's single support: 325 parameters and up to 500 terms). A row of G or K depends on
 the knots near its sample only, 10-25 % of the columns, and a sample's rows share them: the
 normal matrix is summed by groups of rows with the same columns, a dense product each (on the
-humanoid 29 groups of 800 rows).
+humanoid 29 groups of 800 rows), and every product with the rows is taken by the same groups.
 
 The inequalities are one vector of slacks w > 0 and multipliers z > 0, in blocks: G's rows, the
 terms' s ≥ a + Kδ, s ≥ 0, the upper bounds, the lower bounds (finite ones only).
@@ -50,7 +50,7 @@ def solve(B, c, G, h, K, a, lo, hi, tolerance: float = 1e-8, max_iterations: int
     ε_abs + ε_rel times the size of the terms they sum."""
     A = np.ascontiguousarray(np.vstack([G, K]), dtype=float)  # the rows: G's, then the terms'
     B, c, h, a, lo, hi = (np.ascontiguousarray(x, dtype=float) for x in (B, c, h, a, lo, hi))
-    ok, delta, z_rows, theta = _interior_point(B, c, A, h, a, lo, hi, _patterns(A), tolerance, max_iterations)
+    ok, delta, z_rows, theta = _interior_point(B, c, h, a, lo, hi, _patterns(A), tolerance, max_iterations)
     if not ok:
         return None
     s = np.maximum(a + K @ delta, 0.0)
@@ -109,6 +109,36 @@ def _normal_matrix(M, B, weight, order, rows_at, cols, cols_at, blocks, blocks_t
 
 
 @njit(cache=True)
+def _times(out, x, order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at):
+    """out = A x, a dense product per group of rows with the same columns (A's nonzeros only)."""
+    for g in range(rows_at.size - 1):
+        nr, nc = rows_at[g + 1] - rows_at[g], cols_at[g + 1] - cols_at[g]
+        if nc == 0:
+            for i in range(nr):
+                out[order[rows_at[g] + i]] = 0.0
+            continue
+        block = blocks[blocks_at[g] : blocks_at[g + 1]].reshape(nr, nc)
+        y = block @ x[cols[cols_at[g] : cols_at[g + 1]]]
+        for i in range(nr):
+            out[order[rows_at[g] + i]] = y[i]
+
+
+@njit(cache=True)
+def _times_transposed(out, y, order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at):
+    """out = Aᵀ y, by the same groups."""
+    out[:] = 0.0
+    for g in range(rows_at.size - 1):
+        nr, nc = rows_at[g + 1] - rows_at[g], cols_at[g + 1] - cols_at[g]
+        if nc == 0:
+            continue
+        block_t = blocks_t[blocks_at[g] : blocks_at[g + 1]].reshape(nc, nr)
+        x = block_t @ y[order[rows_at[g] : rows_at[g + 1]]]
+        c = cols[cols_at[g] : cols_at[g + 1]]
+        for i in range(nc):
+            out[c[i]] += x[i]
+
+
+@njit(cache=True)
 def _largest(x):
     """max |x_i| over x's finite entries (0 for none)."""
     out = 0.0
@@ -119,16 +149,16 @@ def _largest(x):
 
 
 @njit(cache=True)
-def _cholesky_solve(L, Lt, r):
-    """x with L Lᵀ x = r, from L and its transpose Lt (both solves along contiguous rows)."""
+def _cholesky_solve(L, r):
+    """x with L Lᵀ x = r: forward along L's rows, then back by taking each solved x_i times row i
+    of L off the rows above (L's rows read in order, no transpose formed)."""
     x = r.copy()
-    n = x.size
     forward_solve(L, x)
-    for i in range(n - 1, -1, -1):
-        acc = x[i]
-        for p in range(i + 1, n):
-            acc -= Lt[i, p] * x[p]
-        x[i] = acc / Lt[i, i]
+    for i in range(x.size - 1, -1, -1):
+        x[i] /= L[i, i]
+        xi = x[i]
+        for p in range(i):
+            x[p] -= L[i, p] * xi
     return x
 
 
@@ -154,21 +184,20 @@ def _factor(M):
 
 
 @njit(cache=True)
-def _interior_point(B, c, A, h, a, lo, hi, groups, tol, max_iterations):
-    """``solve``, compiled, on A = [G; K]: (converged, δ, z of G's rows, θ); ``groups`` from
-    ``_patterns``."""
+def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations):
+    """``solve``, compiled, on A = [G; K] given by its groups of rows (``_patterns``): (converged, δ,
+    z of G's rows, θ)."""
     n, r, m = c.size, h.size, a.size
-    K = np.ascontiguousarray(A[r:])
-    At, Kt = np.ascontiguousarray(A.T), np.ascontiguousarray(K.T)
     upper, lower = np.flatnonzero(np.isfinite(hi)), np.flatnonzero(np.isfinite(lo))
     # the blocks of the inequality vector: G's rows, s ≥ a + Kδ, s ≥ 0, upper, lower bounds
     b1, b2, b3, b4 = r, r + m, r + 2 * m, r + 2 * m + upper.size
     total = b4 + lower.size
     bound = np.concatenate((h, -a, np.zeros(m), hi[upper], -lo[lower]))
+    Ad, Aty = np.empty(b2), np.empty(n)  # A's products, by its groups of rows
 
-    def inequalities(d, s):  # the left-hand sides of the inequality vector at (δ, s)
+    def inequalities(d, s, Ad):  # the left-hand sides of the inequality vector at (δ, s), from A δ
         y = np.empty(total)
-        y[:b2] = A @ d
+        y[:b2] = Ad
         y[b1:b2] -= s
         y[b2:b3] = -s
         y[b3:b4] = d[upper]
@@ -176,15 +205,17 @@ def _interior_point(B, c, A, h, a, lo, hi, groups, tol, max_iterations):
         return y
 
     def transposed(y):  # the inequality vector's Jacobian transposed, times y: (in δ, in s)
-        x = At @ y[:b2]
+        _times_transposed(Aty, y[:b2], *groups)
+        x = Aty.copy()
         x[upper] += y[b3:b4]
         x[lower] -= y[b4:]
         return x, -y[b1:b2] - y[b2:b3]
 
     # start: δ = 0 in the box, s above both of its rows, every slack ≥ 1, multipliers ½ or 1
     d = np.minimum(np.maximum(np.zeros(n), lo), hi)
-    s = np.maximum(a + K @ d, 0.0) + 1.0
-    w = np.maximum(bound - inequalities(d, s), 1.0)
+    _times(Ad, d, *groups)
+    s = np.maximum(a + Ad[b1:], 0.0) + 1.0
+    w = np.maximum(bound - inequalities(d, s, Ad), 1.0)
     z = np.ones(total)
     z[b1:b3] = 0.5
     M = np.empty((n, n))
@@ -195,7 +226,8 @@ def _interior_point(B, c, A, h, a, lo, hi, groups, tol, max_iterations):
         Bd = B @ d
         rd = Bd + c + zd  # stationarity in δ, in s
         rs = 1.0 + zs
-        lhs = inequalities(d, s)
+        _times(Ad, d, *groups)
+        lhs = inequalities(d, s, Ad)
         rp = lhs + w - bound
         mu = (w @ z) / max(total, 1)
         primal = _largest(rp)
@@ -230,18 +262,20 @@ def _interior_point(B, c, A, h, a, lo, hi, groups, tol, max_iterations):
         L = _factor(M)
         if L.shape[0] != n:  # not positive definite, even with a regularization at rounding level
             break
-        Lt = np.ascontiguousarray(L.T)
         # predictor (no centring), then the corrector: Mehrotra's centring and second-order term
         complementarity = w * z
         sigma_mu = 0.0
         for corrector in range(2):
             t = D * rp - complementarity / w  # Δz = D (JΔx) + t
-            td, ts = transposed(t)
-            rho_s = -rs - ts
-            rhs = -rd - td + Kt @ (D2 * rho_s * inv) if m else -rd - td
-            dd = _cholesky_solve(L, Lt, rhs)
-            ds = (rho_s + D2 * (K @ dd)) * inv
-            Jdx = inequalities(dd, ds)
+            rho_s = -rs + t[b1:b2] + t[b2:b3]
+            # the s block eliminated: its part of the right-hand side joins t's on the terms' rows
+            t_kinks = t.copy()
+            t_kinks[b1:b2] -= D2 * rho_s * inv
+            td = transposed(t_kinks)[0]
+            dd = _cholesky_solve(L, -rd - td)
+            _times(Ad, dd, *groups)
+            ds = (rho_s + D2 * Ad[b1:]) * inv
+            Jdx = inequalities(dd, ds, Ad)
             dz = D * Jdx + t
             dw = -rp - Jdx
             alpha = 1.0
