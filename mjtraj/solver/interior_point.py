@@ -32,11 +32,10 @@ from numba import njit
 from mjtraj.linalg import forward_solve
 from mjtraj.solver.active_set import StepSolution
 
-# from this many parameters: below, piqp's solve costs what this one's does (planar single support,
-# 163 parameters: 13-17 ms against 14 ms a solve), and its last digits move the G1 walk, whose
-# segments have 136-181, to another of its optima (52.16 J against 51.89 J; its stopping point moves
-# 0.3-0.5 % with any change of rounding). On a humanoid's single support (253-325) it takes 45-100 ms
-# where piqp takes 60-220 ms, all its kink terms in one solve.
+# from this many parameters. From 128 it took the planar single support (163) from 3.5-4.0 s to 2.9 s
+# but the G1 walk (181) from 340 iterations to 379, 23 s to 31 s: its last digits move G1's path, whose
+# stopping point moves by up to 0.5 % with any change of rounding. On a humanoid's single support
+# (253-325) it takes 40-42 ms a QP where piqp takes 60-220 ms, all its kink terms in one solve.
 MIN_SIZE = 200
 STALL = 3  # iterations without a better point, once within STALL_TOLERANCE, before the solve stops
 STALL_TOLERANCE = 10.0  # a stalled solve's best point counts where it is within this many times the tests
