@@ -70,11 +70,12 @@ def _independent(Y: np.ndarray) -> np.ndarray:
 
 
 class _Gate:
-    """Whether to try a method that may not get there: a forgetting average of how often it did;
-    below ``worth`` it is tried every ``probe``-th time only."""
+    """Whether to try a method that may not get there: a forgetting average of how often it did
+    (each outcome's weight 1 - ``memory``); below ``worth`` it is tried every ``probe``-th time only."""
 
-    def __init__(self, worth: float, probe: int):
+    def __init__(self, worth: float, probe: int, memory: float = 0.8):
         self.rate, self.worth, self.probe, self._since = 1.0, worth, probe, 0
+        self.memory = memory
 
     def open(self) -> bool:
         """Whether to try now (a skip counts towards the next probe)."""
@@ -85,7 +86,7 @@ class _Gate:
         return True
 
     def record(self, success: bool) -> None:
-        self.rate = 0.8 * self.rate + 0.2 * success
+        self.rate = self.memory * self.rate + (1.0 - self.memory) * success
 
 
 class ActiveSetQP:
@@ -99,6 +100,7 @@ class ActiveSetQP:
         min_size: int = 128,
         worth: float = 0.25,
         probe: int = 4,
+        memory: float = 0.8,
     ):
         self.rounds = rounds
         self.patience = patience  # rounds without fewer changes before giving up
@@ -120,7 +122,7 @@ class ActiveSetQP:
         self.skipped = 0
         # a solve is tried every ``probe``-th time only while fewer than ``worth`` settle (one that
         # does not costs a few rounds, the fallback's solve then too; piqp's: every 4th below a quarter)
-        self._gate = _Gate(worth, probe)
+        self._gate = _Gate(worth, probe, memory)
         # below this many variables, piqp alone: its dense solve takes 0.7 ms on the arm at N = 10
         # (28 parameters), as long as a settled one, and 5 ms at N = 40 (118), where only 16 % of
         # the sets settle and those that do not cost 8 ms
