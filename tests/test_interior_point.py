@@ -81,6 +81,24 @@ def test_the_normal_matrix_by_groups_is_the_dense_one():
     np.testing.assert_allclose(M, B + A.T @ (w[:, None] * A), rtol=1e-13, atol=1e-12)
 
 
+def test_the_products_by_groups_are_the_dense_ones():
+    """A x and Aᵀ y by the same groups, with an all-zero row among them, equal the dense products."""
+    rng = np.random.default_rng(13)
+    n, rows = 40, 60
+    A = np.zeros((rows, n))
+    for i in range(1, rows):
+        first = 4 * rng.integers(0, 8)
+        A[i, first : first + 9] = rng.normal(size=9)
+    A = A[rng.permutation(rows)]
+    groups = interior_point._patterns(A)
+    x, y = rng.normal(size=n), rng.normal(size=rows)
+    Ax, Aty = np.full(rows, np.nan), np.full(n, np.nan)
+    interior_point._times(Ax, x, *groups)
+    interior_point._times_transposed(Aty, y, *groups)
+    np.testing.assert_allclose(Ax, A @ x, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(Aty, A.T @ y, rtol=1e-13, atol=1e-13)
+
+
 def test_an_inconsistent_qp_gives_none():
     """G δ ≤ -1 and -G δ ≤ -1 for one row: no δ holds both; the caller then goes to piqp."""
     rng = np.random.default_rng(13)
