@@ -40,14 +40,14 @@ class FeasibleSQP(SQPCore):
         # how often a line search kept the first trial point it evaluated, by whether its QP was a
         # correction (``_line_search_feasible``): a forgetting average
         self.kept_rate = {False: 0.5, True: 0.5}
+        # whether the interior point takes the QPs the active set leaves (enabled, and from its size)
+        self.uses_interior_point = self.options.interior_point and self.scale.size >= interior_point.MIN_SIZE
         # step 3's QPs, warm-started from the last one's active set. Where the interior point takes
         # what it leaves, a solve that does not settle costs about what one that does saves (~30 ms
         # against ~40 ms on the humanoid's single support, where 30 % settle): tried while half of
         # them settle, else every 16th time. Their rate forgets slowly (each outcome weighs 0.1):
         # the 2-step planar walk (271 parameters) settles nearly all, and with weights of 0.2 a burst
         # of 3-4 failures shut the active set out for 90 of its 237 QPs (11.2 s against 7.4 s)
-        # whether the interior point takes the QPs the active set leaves (enabled, and from its size)
-        self.uses_interior_point = self.options.interior_point and self.scale.size >= interior_point.MIN_SIZE
         self.active_set = ActiveSetQP(worth=0.5, probe=16, memory=0.9) if self.uses_interior_point else ActiveSetQP()
 
     def _run(self, pt: _Point):
