@@ -109,7 +109,8 @@ def _normal_matrix(M, B, weight, order, rows_at, cols, cols_at, blocks, blocks_t
 
 @njit(cache=True)
 def _times(out, x, order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at):
-    """out = A x, a dense product per group of rows with the same columns (A's nonzeros only)."""
+    """out = A x, a dense product per group of rows with the same columns (A's nonzeros only);
+    the groups as ``_patterns`` gives them (the transposed blocks unused here)."""
     for g in range(rows_at.size - 1):
         nr, nc = rows_at[g + 1] - rows_at[g], cols_at[g + 1] - cols_at[g]
         if nc == 0:
@@ -124,7 +125,7 @@ def _times(out, x, order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at):
 
 @njit(cache=True)
 def _times_transposed(out, y, order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at):
-    """out = Aᵀ y, by the same groups."""
+    """out = Aᵀ y, by the same groups (the transposed blocks; the others unused here)."""
     out[:] = 0.0
     for g in range(rows_at.size - 1):
         nr, nc = rows_at[g + 1] - rows_at[g], cols_at[g + 1] - cols_at[g]
@@ -192,7 +193,7 @@ def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations):
     b1, b2, b3, b4 = r, r + m, r + 2 * m, r + 2 * m + upper.size
     total = b4 + lower.size
     bound = np.concatenate((h, -a, np.zeros(m), hi[upper], -lo[lower]))
-    Ad, Aty = np.empty(b2), np.empty(n)  # A's products, by its groups of rows
+    Ad = np.empty(b2)  # A δ, by its groups of rows
 
     def inequalities(d, s, Ad):  # the left-hand sides of the inequality vector at (δ, s), from A δ
         y = np.empty(total)
@@ -204,8 +205,8 @@ def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations):
         return y
 
     def transposed(y):  # the inequality vector's Jacobian transposed, times y: (in δ, in s)
-        _times_transposed(Aty, y[:b2], *groups)
-        x = Aty.copy()
+        x = np.empty(n)
+        _times_transposed(x, y[:b2], *groups)
         x[upper] += y[b3:b4]
         x[lower] -= y[b4:]
         return x, -y[b1:b2] - y[b2:b3]
