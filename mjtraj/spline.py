@@ -266,6 +266,57 @@ class Columns:
         """Σ over samples of (S, W): the gradient of a sum of per-sample terms (n_params,)."""
         return np.bincount(self.index.ravel(), local.ravel(), minlength=self.n_params + 1)[:-1]
 
+    def local_rows(self, *locals: np.ndarray) -> LocalRows:
+        """The rows ``rows`` would make of each of ``locals`` (S, ..., W), stacked, kept in the
+        samples' columns until some are read."""
+        blocks = tuple((b.reshape(b.shape[0], -1, b.shape[-1]), self.index) for b in locals)
+        return LocalRows(blocks, self.n_params)
+
+
+@dataclass(frozen=True)
+class LocalRows:
+    """A Jacobian's rows kept in each sample's own columns, made dense only where read: blocks
+    (S, R, W) with the (S, W) index of their columns (Columns), stacked as ``Columns.rows`` stacks
+    them (block by block, sample-major), starting at row ``offset`` of ``n_rows`` (the others zero).
+    The Lagrangian's gradient reads the few rows with a multiplier of thousands, for each of a
+    sample Hessian's gradients, whose samples have columns of their own (S·W of them): the dense
+    matrix would be 30 MB a gradient on a humanoid's single support."""
+
+    blocks: tuple[tuple[np.ndarray, np.ndarray], ...]
+    n_params: int
+    offset: int = 0
+    n_rows: int | None = None  # default: the blocks' own rows
+
+    @property
+    def own_rows(self) -> int:
+        return sum(b.shape[0] * b.shape[1] for b, _ in self.blocks)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.own_rows if self.n_rows is None else self.n_rows), self.n_params
+
+    @property
+    def size(self) -> int:
+        return self.shape[0] * self.shape[1]
+
+    def placed(self, offset: int, n_rows: int) -> LocalRows:
+        """These rows as rows offset, offset + 1, ... of a stack of n_rows."""
+        return LocalRows(self.blocks, self.n_params, self.offset + offset, n_rows)
+
+    def __getitem__(self, rows) -> np.ndarray:
+        """The dense rows ``rows`` (an integer array): (rows, n_params)."""
+        rows = np.asarray(rows) - self.offset
+        out = np.zeros((rows.size, self.n_params + 1))
+        start = 0
+        for block, index in self.blocks:
+            S, R, _ = block.shape
+            mine = np.flatnonzero((rows >= start) & (rows < start + S * R))
+            if mine.size:
+                s, r = np.divmod(rows[mine] - start, R)
+                out[mine[:, None], index[s]] = block[s, r]
+            start += S * R
+        return out[:, :-1]
+
 
 @dataclass(frozen=True)
 class SplineTrajectory:

@@ -101,3 +101,21 @@ def test_hessian_colors_group_parameters_with_disjoint_columns():
         members = np.nonzero(colors == color)[0]
         hits = near[:-1][:, members].sum(axis=1)  # every row but t_f's
         assert hits.max() <= 1, f"color {color} overlaps"
+
+
+def test_local_rows_read_as_the_dense_rows(rng):
+    """LocalRows gives, for any rows asked (in any order, repeated, in several blocks), exactly
+    the rows Columns.rows makes of the same blocks, and zero rows where it is placed among others."""
+    lay = KnotLayout.rest_to_rest(np.zeros(2), np.ones(2), 4)
+    _, J, columns = SplineTrajectory(lay, Grid(4, 3)).evaluate(np.append(rng.standard_normal(lay.n_params - 1), 1.3))
+    first = rng.standard_normal(J.shape[1:3] + (2,) + J.shape[3:])  # (S, n_coord, 2, W)
+    second = rng.standard_normal((J.shape[1], 3, J.shape[3]))
+    dense = np.concatenate([columns.rows(first), columns.rows(second)])
+    local = columns.local_rows(first, second)
+    assert local.shape == dense.shape
+    rows = np.concatenate([rng.permutation(dense.shape[0])[:15], [0, 0, dense.shape[0] - 1]])
+    np.testing.assert_array_equal(local[rows], dense[rows])
+    placed = local.placed(5, dense.shape[0] + 9)
+    assert placed.shape == (dense.shape[0] + 9, lay.n_params)
+    np.testing.assert_array_equal(placed[rows + 5], dense[rows])
+    np.testing.assert_array_equal(placed[np.array([0, 4, dense.shape[0] + 5, dense.shape[0] + 8])], 0.0)

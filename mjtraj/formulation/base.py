@@ -20,7 +20,7 @@ from mjtraj import constraints, criteria
 from mjtraj.dynamics import PhaseDynamics
 from mjtraj.errors import OutOfDomainError
 from mjtraj.phases.protocol import Phase
-from mjtraj.spline import Columns, Grid, KnotLayout, SplineTrajectory, quintic_knots
+from mjtraj.spline import Columns, Grid, KnotLayout, LocalRows, SplineTrajectory, quintic_knots
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,7 @@ class Kinks:
     power changes sign along a step."""
 
     values: np.ndarray  # e (K,)
-    jacobian: np.ndarray  # ∇e (K, n_params)
+    jacobian: np.ndarray | LocalRows  # ∇e (K, n_params)
     slopes: np.ndarray  # φ'(e) (K,): how much of ∇f each term makes
 
 
@@ -200,7 +200,11 @@ class TrajectoryFormulation(ABC):
         h, dh = self.equalities(p, s, jacobian)
         return Evaluation(f, df, c, dc, h, dh, kinks)
 
-    def _criterion_and_inequalities(self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True):
+    def _criterion_and_inequalities(
+        self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True, local: bool = False
+    ):
+        """f, ∇f, c, its Jacobian and the kink terms at the samples s; with ``local`` the rows'
+        Jacobians (c's, the kinks') are LocalRows, made dense only where read."""
         robot = self.robot
         motors = robot.motors
         qa, va = robot.actuated_q_index, robot.actuated_v_index
@@ -221,14 +225,16 @@ class TrajectoryFormulation(ABC):
         per_sample = np.einsum("si,siw->sw", d_du, du) + np.einsum("si,siw->sw", d_dv, dv)
         df = cols.total(h * grid.weights[:, None] * per_sample)
         df[-1] += f / p[-1]
-        kinks = self._kinks(u, v, du, dv, grid, h, delta, cols)
+        kinks = self._kinks(u, v, du, dv, grid, h, delta, cols, local)
         dq = s.dq[:, va]  # tangent (v) rows: with a free flyer, q has one more entry than v
         dlimits = np.concatenate([dq, -dq], axis=1)  # (S, 2nu, W)
         denv = constraints.envelope_jacobian(du, dv, motors.torque_max, motors.speed_max)
-        parts = [cols.rows(dlimits), cols.rows(denv)] + [cols.rows(self._chain(dyn.dextra[n], s)) for n in dyn.extra]
-        return f, df, c, np.concatenate(parts), kinks
+        blocks = [dlimits, denv] + [self._chain(dyn.dextra[n], s) for n in dyn.extra]
+        if local:
+            return f, df, c, cols.local_rows(*blocks), kinks
+        return f, df, c, np.concatenate([cols.rows(b) for b in blocks]), kinks
 
-    def _kinks(self, u, v, du, dv, grid: Grid, h: float, delta: float, columns: Columns) -> Kinks:
+    def _kinks(self, u, v, du, dv, grid: Grid, h: float, delta: float, columns: Columns, local: bool = False) -> Kinks:
         """e = h w_s P_sj per (sample, joint), its Jacobian (t_f = p[-1] also through h) and φ';
         the samples the quadrature weighs only (not the constraint instants certification adds)."""
         weighed = grid.weights > 0.0
@@ -237,7 +243,8 @@ class TrajectoryFormulation(ABC):
         de = (h * w)[..., None] * dP
         de[..., -1] += w * power / self.n_phases  # t_f: the samples' last column
         slopes, _ = criteria.smooth_max0_derivatives(power, delta)
-        jacobian = Columns(columns.index[weighed], columns.n_params).rows(de)
+        weighed_columns = Columns(columns.index[weighed], columns.n_params)
+        jacobian = weighed_columns.local_rows(de) if local else weighed_columns.rows(de)
         return Kinks((h * w * power).ravel(), jacobian, slopes.ravel())
 
     def _power(self, u, v, du, dv) -> tuple[np.ndarray, np.ndarray]:

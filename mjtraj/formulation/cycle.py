@@ -41,7 +41,7 @@ from mjtraj.formulation.base import Counters, Evaluation, JointSamples, Kinks, V
 from mjtraj.formulation.reduced import ReducedFormulation
 from mjtraj.formulation.workers import Workers, each_call
 from mjtraj.phases.walk import Walk
-from mjtraj.spline import KnotLayout, bump_knots, quintic_knots
+from mjtraj.spline import KnotLayout, LocalRows, bump_knots, quintic_knots
 
 
 @dataclass
@@ -466,7 +466,9 @@ def _padded(lagrangian, before: np.ndarray, total: np.ndarray, df, dc, dh, dd, k
     """``lagrangian`` of one segment's Jacobians: its rows c, d and kink terms (counts ``total``
     in the cycle's stack, the segment's from ``before``) among zero rows for the other segments'."""
 
-    def rows(block: np.ndarray, k: int) -> np.ndarray:
+    def rows(block, k: int):
+        if isinstance(block, LocalRows):
+            return block.placed(before[k], total[k])
         out = np.zeros((total[k],) + block.shape[1:])
         out[before[k] : before[k] + block.shape[0]] = block
         return out
