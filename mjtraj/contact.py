@@ -31,8 +31,9 @@ keeps t* ≤ 0 at every sample; where it fails (step 2), u comes from (14) witho
 ``ContactModel`` holds what a motion does not change (the points, the constant rows);
 ``ContactDynamics`` solves (14) and the LP at every sample, as KKT systems for all samples at
 once where one is the optimum (``_on_active_sets``: no row active, or the sample's last active
-set) and by piqp otherwise, differentiates them, and keeps the last two calls' solutions in a
-``SampleCache``.
+set), by the dual active-set method otherwise (``_on_dual_active_set``: its active set, then the
+KKT system on it), by piqp where that fails, differentiates them, and keeps the last two calls'
+solutions in a ``SampleCache``.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ LP_SHIFT = 1e-5  # bound on how far the margin LP's quadratic term moves t* (_ma
 # widenings of (14)'s rows (units w: m g for forces), tried in turn where its feasible set is a
 # sliver that piqp does not find (_energy_qp); the least that piqp solves is kept
 RELAX = (1e-10, 1e-9, 1e-8, 1e-7)
+MAX_DUAL_STEPS = 500  # active-set changes before the dual active-set method hands a QP to piqp
 NO_CAP = 100.0  # a load cap that never binds, in m g (finite: the QP backends take no infinite rows)
 
 
@@ -280,9 +282,9 @@ class ContactDynamics:
     def solve(self, q, v, a, derivatives: bool = True, caps: np.ndarray | None = None) -> ContactSolution:
         """QP (14) and the margin LP at every sample, with their derivatives if asked; ``caps``
         (S, len(load_groups)): each group's load cap per sample, N (constants: no derivative).
-        The QPs are solved for all samples at once where a KKT system does (``_solve_samples``),
-        by piqp sample by sample where not; their derivatives for all samples at once
-        (``_derivatives``)."""
+        The QPs are solved for all samples at once where a KKT system on a known active set does,
+        then by the dual active-set method, by piqp sample by sample where neither does
+        (``_solve_samples``); their derivatives for all samples at once (``_derivatives``)."""
         model, data, spec = self.robot.pin_model, self._data, self.spec
         S = q.shape[0]  # q has nq columns (nq > nv with a free flyer)
         _, J, dJ = self.jacobians(q, order=2 if derivatives else 1)
@@ -326,8 +328,9 @@ class ContactDynamics:
         """The margin LP (in units of m g: x = (f / m g, t)), QP (14) and its active rows at the
         samples ``todo`` of S. Each is first solved as a KKT system, for all of them at once
         (``_on_active_sets``): the LP and (14) on the active sets they had at the same sample in
-        the last call, (14) also with no row active; kept only where it is the optimum. piqp
-        solves the rest, sample by sample (``_margin_lp``, ``_energy_qp``)."""
+        the last call, (14) also with no row active; kept only where it is the optimum. The rest by
+        the dual active-set method, for all of them at once (``_on_dual_active_set``), and what
+        that leaves by piqp, sample by sample (``_margin_lp``, ``_energy_qp``)."""
         spec, n = self.spec, self.n_forces
         weight = spec.w_force[0]
         slots = [(S, int(i)) for i in todo]
@@ -345,10 +348,22 @@ class ContactDynamics:
         h_lp, b_lp = h / w, e / weight
         lps = _on_active_sets(P_lp, q_lp, A_lp, b_lp, G_lp, h_lp, [p[0] for p in previous])
         lp_rows = [p[0] for p in previous]
-        # not the optimum, or the bound t ≥ -1 active: piqp
+        # not the optimum, or the bound t ≥ -1 active: the dual active-set method with the bound as
+        # a row (its multiplier dropped, as piqp's box multipliers are), piqp where it fails
         redo = [k for k, lp in enumerate(lps) if lp is None or lp.x[-1] <= lb[-1]]
-        for k in redo:
-            lps[k] = self._margin_lp(G_lp[k], h_lp[k], A_lp[k], b_lp[k])
+        if redo:
+            bound = np.zeros((len(redo), 1, n + 1))
+            bound[:, 0, n] = -1.0  # -t ≤ 1
+            G_b, h_b = (
+                np.concatenate([G_lp[redo], bound], axis=1),
+                np.concatenate([h_lp[redo], np.ones((len(redo), 1))], axis=1),
+            )
+            for k, lp in zip(redo, _on_dual_active_set(P_lp, q_lp, A_lp[redo], b_lp[redo], G_b, h_b), strict=True):
+                lps[k] = (
+                    QPSolution(True, lp.x, lp.z[:-1], lp.y)
+                    if lp is not None
+                    else self._margin_lp(G_lp[k], h_lp[k], A_lp[k], b_lp[k])
+                )
         if redo:
             # its vertex is degenerate (a point with no tangential load ties its four pyramid
             # facets, three of them independent): kept as a basis, its KKT system is regular
@@ -368,6 +383,11 @@ class ContactDynamics:
         rest = np.array([k for k in tried if qps[k] is None], dtype=int)
         warm = _on_active_sets(P[rest], c[rest], E[rest], e[rest], G[rest], h[rest], [previous[k][1] for k in rest])
         for k, qp in zip(rest, warm, strict=True):
+            qps[k] = qp
+        # the others by the dual active-set method, piqp where it fails
+        cold = np.array([k for k, qp in zip(rest, warm, strict=True) if qp is None], dtype=int)
+        dual = self._dual_energy_qps(P[cold], c[cold], G[cold], h[cold], w, E[cold], e[cold], t[cold])
+        for k, qp in zip(cold, dual, strict=True):
             qps[k] = qp if qp is not None else self._energy_qp(P[k], c[k], G[k], h[k], w, E[k], e[k])
         out = []
         for k, (slot, lp, qp) in enumerate(zip(slots, lps, qps, strict=True)):
@@ -476,13 +496,35 @@ class ContactDynamics:
         dt -= np.einsum("sr,srd->sd", y_lp, dr_lp) / weight
         return df, du, dt
 
+    @staticmethod
+    def _dual_energy_qps(P, c, G, h, w, E, e, t) -> list[QPSolution | None]:
+        """QP (14) at a batch of samples by the dual active-set method; where it finds (14)
+        infeasible, again with every row widened by each of RELAX in turn, as ``_energy_qp`` widens
+        them for piqp. A sample it leaves is None (piqp's then), or not found where (14) is
+        infeasible at every widening and the margin LP says so too (t* > 0: piqp would only
+        confirm it, at 10 ms a sample after all its tries)."""
+        solved, infeasible = _on_dual_active_set(P, c, E, e, G, h, infeasibility=True)
+        left = np.flatnonzero(infeasible)
+        for relax in RELAX:
+            if not left.size:
+                break
+            wider = h[left] + relax * w
+            again, still = _on_dual_active_set(P[left], c[left], E[left], e[left], G[left], wider, infeasibility=True)
+            for k, qp in zip(left, again, strict=True):
+                solved[k] = qp
+            left = left[still]
+        for k in left:
+            if t[k] > 0.0:
+                solved[k] = QPSolution(False)
+        return solved
+
     def _energy_qp(self, P, c, G, h, w, E, e) -> QPSolution:
-        """QP (14) by piqp where no KKT system solved it (``_solve_samples``), and on a failure at
-        the tight tolerance piqp again at 1e-8, then 1e-6, then with every row widened by each of
-        RELAX in turn (in its unit w: m g for forces). Those serve where the optimizer has driven
-        t* to 0: the feasible set is then a sliver (t* = -3e-9 at a G1 walk's touchdown) that
-        piqp's interior point does not find, and without it the forces would come from the
-        balance alone, off the cone by tens of newtons."""
+        """QP (14) by piqp where neither a KKT system nor the dual active-set method solved it
+        (``_solve_samples``), and on a failure at the tight tolerance piqp again at 1e-8, then
+        1e-6, then with every row widened by each of RELAX in turn (in its unit w: m g for
+        forces). Those serve where the optimizer has driven t* to 0: the feasible set is then a sliver
+        (t* = -3e-9 at a G1 walk's touchdown) that piqp's interior point does not find, and without it
+        the forces would come from the balance alone, off the cone by tens of newtons."""
         qp = self._dense("qp").solve(P, c, G, h, E, e)
         for settings in ({"eps_abs": 1e-8, "eps_rel": 1e-8}, {"eps_abs": 1e-6, "eps_rel": 1e-6}):
             if qp.found:
@@ -582,6 +624,33 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
         tolerance,
     )
     return [QPSolution(True, x[k], z[k], y[k]) if ok[k] else None for k in range(g)]
+
+
+def _on_dual_active_set(P, q, A, b, G, h, infeasibility: bool = False):
+    """Per problem of a batch (leading axis; P and q may be shared), min ½xᵀPx + qᵀx s.t. Ax = b,
+    Gx ≤ h (P ≻ 0): its optimal active set by the dual active-set method
+    (``mjtraj.solver.dual_active_set``), the solution from the KKT system on it, as
+    ``_on_active_sets`` solves and tests it; None where either fails. With ``infeasibility``,
+    also which problems the method found infeasible."""
+    from mjtraj.linalg import kkt_on_rows, stacked
+    from mjtraj.solver.dual_active_set import dual_active_set
+
+    g = G.shape[0]
+    if g == 0:
+        return ([], np.zeros(0, dtype=bool)) if infeasibility else []
+    n = P.shape[-1]
+    arrays = (
+        stacked(P, g, (n, n)),
+        stacked(q, g, (n,)),
+        stacked(A, g, A.shape[1:]),
+        stacked(b, g, b.shape[1:]),
+        stacked(G, g, G.shape[1:]),
+        stacked(h, g, h.shape[1:]),
+    )
+    status, rows, counts = dual_active_set(*arrays, MAX_DUAL_STEPS)
+    ok, x, y, z = kkt_on_rows(*arrays, rows, counts, 1e-11)
+    solutions = [QPSolution(True, x[k], z[k], y[k]) if ok[k] else None for k in range(g)]
+    return (solutions, status == 1) if infeasibility else solutions
 
 
 def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray) -> np.ndarray:

@@ -289,3 +289,36 @@ def test_an_active_set_that_is_not_the_optimum_is_refused():
     # more active rows than unknowns (a degenerate vertex): the KKT system is singular, not tried
     G3, h3 = np.vstack([G, [[1.0, 1.0]]]), np.array([0.5, 1.0, 1.5])
     assert _on_active_set(P, q, A, b, G3, h3, np.array([0, 1, 2])) is None
+
+
+def test_the_dual_active_set_method_gives_the_interior_point_solution(biped, rng, monkeypatch):
+    """Where no last active set serves, QP (14) and the margin LP go to the dual active-set method
+    (and the KKT system on the active set it finds): forces, torques, margins and derivatives equal
+    those of a model that hands every such QP to piqp."""
+    from mjtraj import contact as contact_module
+
+    q = standing(pelvis=(0.2, 0.58, 0.05)) + rng.normal(0, 0.01, (6, 9))  # f_min = 80 N: rows bind
+    v, a = rng.normal(0, 0.2, (6, 9)), rng.normal(0, 0.5, (6, 9))
+    solved = []
+    dual = contact_module._on_dual_active_set
+
+    def spy(*args, infeasibility=False):
+        out = dual(*args, infeasibility=infeasibility)
+        solved.extend(sol for sol in (out[0] if infeasibility else out) if sol is not None)
+        return out
+
+    def none(*args, infeasibility=False):
+        out = [None] * args[4].shape[0]
+        return (out, np.zeros(len(out), dtype=bool)) if infeasibility else out
+
+    monkeypatch.setattr(contact_module, "_on_dual_active_set", spy)
+    got = ContactDynamics(biped, FEET, mu=0.8, f_min=80.0).solve(q, v, a)
+    assert len(solved) >= q.shape[0]  # every sample's LP at least
+    monkeypatch.setattr(contact_module, "_on_dual_active_set", none)
+    piqp = ContactDynamics(biped, FEET, mu=0.8, f_min=80.0).solve(q, v, a)
+    assert np.all(got.margin < 0)
+    scale = biped.total_mass * GRAVITY
+    for name in ("f", "u", "df", "du"):
+        np.testing.assert_allclose(getattr(got, name), getattr(piqp, name), atol=1e-7 * scale)
+    np.testing.assert_allclose(got.margin, piqp.margin, atol=1e-9)
+    np.testing.assert_allclose(got.dmargin, piqp.dmargin, atol=1e-6)
