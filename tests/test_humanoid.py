@@ -167,33 +167,43 @@ def test_the_margin_lp_on_a_degenerate_vertex_is_warm_started(humanoid, rng, mon
     """With 3D corners the margin LP's optimum is a degenerate vertex: a corner that carries no
     tangential force ties its four pyramid facets (three independent), more rows than the LP has
     free unknowns. Kept as a basis, that active set solves the LP at nearby states as a KKT
-    system: the second call runs no interior point for it, and its margins and their gradients
-    equal a fresh model's (every LP by piqp)."""
+    system: the second call solves none of them afresh (neither by the dual active-set method nor
+    by piqp), and its margins and their gradients equal a fresh model's."""
     import pinocchio as pin
+
+    from mjtraj import contact as contact_module
 
     model, nv = humanoid.pin_model, humanoid.pin_model.nv
     q0 = humanoid.to_pinocchio(humanoid.mj_model.key("stand").qpos)
     q = np.array([pin.integrate(model, q0, rng.normal(0, 0.01, nv)) for _ in range(4)])
     v, a = rng.normal(0, 0.2, (4, nv)), rng.normal(0, 0.5, (4, nv))
     warm = ContactDynamics(humanoid, CORNERS, mu=0.8, f_min=5.0, dim=3)
-    solved = []
-    exact = ContactDynamics._margin_lp
+    unknowns = 3 * len(CORNERS) + 1  # the LP's: f / m g and t
+    lps, afresh = [], []  # the LPs the dual active-set method solved; any LP by piqp
+    dual, piqp = contact_module._on_dual_active_set, ContactDynamics._margin_lp
 
-    def spy(self, *args):
-        solved.append(args)
-        return exact(self, *args)
+    def spy_dual(P, q, A, b, G, h, infeasibility=False):
+        out = dual(P, q, A, b, G, h, infeasibility=infeasibility)
+        if G.shape[-1] == unknowns:
+            lps.extend((A[k], G[k], h[k], sol) for k, sol in enumerate(out))
+        return out
 
-    monkeypatch.setattr(ContactDynamics, "_margin_lp", spy)
+    def spy_piqp(self, *args):
+        afresh.append(args)
+        return piqp(self, *args)
+
+    monkeypatch.setattr(contact_module, "_on_dual_active_set", spy_dual)
+    monkeypatch.setattr(ContactDynamics, "_margin_lp", spy_piqp)
     warm.solve(q, v, a)
-    assert len(solved) == 4  # the first call: every LP by piqp
-    G_lp, _, A_lp, _ = solved[0]
-    lp = exact(warm, *solved[0])
-    active = np.flatnonzero(lp.z > 1e-9 * lp.z.max())
-    assert active.size + A_lp.shape[0] > G_lp.shape[1]  # degenerate: more rows than unknowns
+    assert len(lps) == 4 and not afresh  # the first call: every LP by the dual active-set method
+    A_lp, G_lp, h_lp, lp = lps[0]
+    tight = np.flatnonzero(np.abs(G_lp @ lp.x - h_lp) <= 1e-9)
+    assert tight.size + A_lp.shape[0] > G_lp.shape[1]  # degenerate: more rows hold than unknowns
     moved = np.array([pin.integrate(model, qi, rng.normal(0, 1e-7, nv)) for qi in q])
     got = warm.solve(moved, v, a)
-    assert len(solved) == 4  # the second: none
-    monkeypatch.setattr(ContactDynamics, "_margin_lp", exact)
+    assert len(lps) == 4 and not afresh  # the second: none afresh
+    monkeypatch.setattr(contact_module, "_on_dual_active_set", dual)
+    monkeypatch.setattr(ContactDynamics, "_margin_lp", piqp)
     fresh = ContactDynamics(humanoid, CORNERS, mu=0.8, f_min=5.0, dim=3).solve(moved, v, a)
     assert np.all(got.margin < 0)
     np.testing.assert_allclose(got.margin, fresh.margin, atol=1e-7)
