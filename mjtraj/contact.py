@@ -632,24 +632,18 @@ def _on_dual_active_set(P, q, A, b, G, h, infeasibility: bool = False):
     (``mjtraj.solver.dual_active_set``), the solution from the KKT system on it, as
     ``_on_active_sets`` solves and tests it; None where either fails. With ``infeasibility``,
     also which problems the method found infeasible."""
-    from mjtraj.linalg import kkt_on_rows, stacked
+    from mjtraj.linalg import stacked
     from mjtraj.solver.dual_active_set import dual_active_set
 
     g = G.shape[0]
     if g == 0:
         return ([], np.zeros(0, dtype=bool)) if infeasibility else []
     n = P.shape[-1]
-    arrays = (
-        stacked(P, g, (n, n)),
-        stacked(q, g, (n,)),
-        stacked(A, g, A.shape[1:]),
-        stacked(b, g, b.shape[1:]),
-        stacked(G, g, G.shape[1:]),
-        stacked(h, g, h.shape[1:]),
-    )
-    status, rows, counts = dual_active_set(*arrays, MAX_DUAL_STEPS)
-    ok, x, y, z = kkt_on_rows(*arrays, rows, counts, 1e-11)
-    solutions = [QPSolution(True, x[k], z[k], y[k]) if ok[k] else None for k in range(g)]
+    shapes = ((n, n), (n,), A.shape[1:], b.shape[1:], G.shape[1:], h.shape[1:])
+    arrays = [stacked(x, g, shape) for x, shape in zip((P, q, A, b, G, h), shapes, strict=True)]
+    status, table, counts = dual_active_set(*arrays, MAX_DUAL_STEPS)
+    rows = [table[k, : counts[k]] if counts[k] >= 0 else None for k in range(g)]
+    solutions = _on_active_sets(*arrays, rows)
     return (solutions, status == 1) if infeasibility else solutions
 
 

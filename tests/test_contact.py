@@ -238,15 +238,24 @@ def test_derivatives_where_the_envelope_binds_match_central_differences(biped, r
     np.testing.assert_allclose(sol.dmargin[0], fd["t"], atol=1e-3)
 
 
+def _no_dual_active_set(*args, infeasibility=False):
+    """The contact model's dual active-set method turned off: every QP it would take left to piqp."""
+    out = [None] * args[4].shape[0]
+    return (out, np.zeros(len(out), dtype=bool)) if infeasibility else out
+
+
 def test_the_active_set_warm_start_gives_the_interior_point_solution(biped, rng, monkeypatch):
     """A second call at nearby states first tries each sample's last active sets (an exact KKT
     solve, kept only where it is the optimum): forces, torques, margins and their derivatives
-    equal those of a model that solves every QP by piqp afresh."""
+    equal those of a model that solves every QP by piqp afresh (both without the dual active-set
+    method, whose sets differ from piqp's at a degenerate optimum, and so the derivatives there)."""
     from mjtraj import contact as contact_module
 
     q0 = standing(pelvis=(0.2, 0.58, 0.05))  # over the front foot: with f_min = 80 N, rows bind
     q = q0 + rng.normal(0, 0.01, (4, 9))
     v, a = rng.normal(0, 0.2, (4, 9)), rng.normal(0, 0.5, (4, 9))
+    # piqp's solutions throughout (the dual active-set method's KKT solves would count as kept)
+    monkeypatch.setattr(contact_module, "_on_dual_active_set", _no_dual_active_set)
     warm = ContactDynamics(biped, FEET, mu=0.8, f_min=80.0)
     warm.solve(q, v, a)
     kept = []
@@ -307,14 +316,10 @@ def test_the_dual_active_set_method_gives_the_interior_point_solution(biped, rng
         solved.extend(sol for sol in (out[0] if infeasibility else out) if sol is not None)
         return out
 
-    def none(*args, infeasibility=False):
-        out = [None] * args[4].shape[0]
-        return (out, np.zeros(len(out), dtype=bool)) if infeasibility else out
-
     monkeypatch.setattr(contact_module, "_on_dual_active_set", spy)
     got = ContactDynamics(biped, FEET, mu=0.8, f_min=80.0).solve(q, v, a)
     assert len(solved) >= q.shape[0]  # every sample's LP at least
-    monkeypatch.setattr(contact_module, "_on_dual_active_set", none)
+    monkeypatch.setattr(contact_module, "_on_dual_active_set", _no_dual_active_set)
     piqp = ContactDynamics(biped, FEET, mu=0.8, f_min=80.0).solve(q, v, a)
     assert np.all(got.margin < 0)
     scale = biped.total_mass * GRAVITY
