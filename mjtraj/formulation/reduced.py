@@ -187,7 +187,7 @@ class ReducedFormulation(TrajectoryFormulation):
         columns = Columns(index, S * W + 1)
         samples = self._joint_samples_at(Z, dZ, columns, True)
         duration = np.array([t_f])  # what the criterion reads of p
-        _, df, _, dc, kinks = self._criterion_and_inequalities(duration, samples, self.grid, self.smoothing, True, True)
+        _, df, _, dc, kinks = self._criterion_and_inequalities(duration, samples, self.grid, self.smoothing, local=True)
         _, grad = self.phase.domain(Z[0])
         dd = columns.local_rows(_times(grad, dZ[0]))
         gradient = lagrangian(df, dc, np.zeros((0, df.size)), dd, kinks)
