@@ -3,7 +3,8 @@ the largest independent set of active rows (``independent_rows``), QP (14)'s and
 KKT systems on given active rows (``kkt_on_rows``), and the elimination they and the legs'
 Newton steps (``mjtraj.ik.newton``) solve with (``lu_solve``); the Cholesky factor and its
 solves (``cholesky``, ``cholesky_solve``, ``forward_solve``) of the simulation's QP controller
-(``mjtraj.sim.stepping``) and of step 3's primal active-set method (``mjtraj.solver.active_set``).
+(``mjtraj.sim.stepping``), of step 3's primal active-set method (``mjtraj.solver.active_set``)
+and of the contact QPs' dual one (``mjtraj.solver.dual_active_set``).
 
 A batch's problems each have a handful of rows (a sole's corners: up to ~30 active rows in 25
 unknowns); as numpy operations over the batch, the Python and allocation overhead of each small
@@ -16,8 +17,8 @@ them) serve the other kernel modules too.
 numba caches compiled code beside each module and checks only that module's file: after editing
 this one, the kernels of other modules that call ``lu_solve`` or ``cross3`` (``mjtraj.ik.newton``,
 ``mjtraj.point_jacobians``) keep their cached copy until their own file changes or their
-``__pycache__`` entries are removed (also ``mjtraj.sim.stepping`` and ``mjtraj.solver.active_set``,
-which call the Cholesky functions).
+``__pycache__`` entries are removed (also ``mjtraj.sim.stepping``, ``mjtraj.solver.active_set`` and
+``mjtraj.solver.dual_active_set``, which call the Cholesky functions).
 """
 
 from __future__ import annotations
