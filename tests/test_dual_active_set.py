@@ -71,3 +71,13 @@ def test_a_degenerate_vertex_is_solved():
     np.testing.assert_allclose(sol.x, [0.0, 0.0, 1.0], atol=1e-12)
     assert np.sum(sol.z) == pytest.approx(11.0)
     _kkt(P[0], q[0], A[0], b[0], G[0], h[0], sol)
+
+
+def test_more_equalities_than_unknowns_are_degenerate_not_solved():
+    """Three equalities on two unknowns: status 2 (dependent), no solution, nothing written out of
+    bounds (numba does not check them)."""
+    P, q = np.eye(2)[None], np.zeros((1, 2))
+    A, b = np.array([[[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]]), np.array([[1.0, 1.0, 2.0]])
+    G, h = np.zeros((1, 0, 2)), np.zeros((1, 0))
+    status, _, counts = dual_active_set(P, q, A, b, G, h, 100)
+    assert status[0] == 2 and counts[0] == -1

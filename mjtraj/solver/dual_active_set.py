@@ -129,7 +129,7 @@ def _solve(P, q, A, b, G, h, max_steps, x, u, active):
     P x + q = Σ u_k n_k with normals n = A_iᵀ and -G_iᵀ; returns (status, iq)."""
     n, ne, m = q.size, A.shape[0], G.shape[0]
     L = np.zeros((n, n))
-    if not cholesky(P, L):
+    if ne > n or not cholesky(P, L):  # more equalities than unknowns: dependent
         return 2, 0
     J = np.zeros((n, n))  # L⁻ᵀ: column j solves Lᵀ J_j = e_j
     for j in range(n):
