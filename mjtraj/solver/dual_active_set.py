@@ -14,9 +14,10 @@ The contact model's QP (14) and margin LP (mjtraj.contact) are of this kind, 12-
 holds. piqp's interior point takes 0.3-2 ms for each, more near a sliver of a feasible set (where
 it then fails at its tight tolerance and is asked again at a looser one); this takes a few tens of
 µs. What it gives is the optimal active set; the solution comes from the KKT system on it
-(``mjtraj.linalg.kkt_on_rows``, which also tests it). The caller keeps its interior point for
-the rest: a QP found infeasible, a degenerate step (a row dependent on the active ones), too
-many steps, or an active set whose KKT system fails the test.
+(``mjtraj.linalg.kkt_on_rows``, which also tests it). The caller (``mjtraj.contact``) keeps
+piqp for the rest: a degenerate step (a row dependent on the active ones), too many steps, an
+active set whose KKT system fails the test, or a QP found infeasible that the margin LP does not
+find infeasible.
 """
 
 from __future__ import annotations
