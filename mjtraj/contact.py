@@ -358,13 +358,13 @@ class ContactDynamics:
                 np.concatenate([G_lp[redo], bound], axis=1),
                 np.concatenate([h_lp[redo], np.ones((len(redo), 1))], axis=1),
             )
-            for k, lp in zip(redo, _on_dual_active_set(P_lp, q_lp, A_lp[redo], b_lp[redo], G_b, h_b), strict=True):
+            dual, _ = _on_dual_active_set(P_lp, q_lp, A_lp[redo], b_lp[redo], G_b, h_b)
+            for k, lp in zip(redo, dual, strict=True):
                 lps[k] = (
                     QPSolution(True, lp.x, lp.z[:-1], lp.y)
                     if lp is not None
                     else self._margin_lp(G_lp[k], h_lp[k], A_lp[k], b_lp[k])
                 )
-        if redo:
             # its vertex is degenerate (a point with no tangential load ties its four pyramid
             # facets, three of them independent): kept as a basis, its KKT system is regular
             x, z = np.array([lps[k].x for k in redo]), np.array([lps[k].z for k in redo])
@@ -385,7 +385,7 @@ class ContactDynamics:
         for k, qp in zip(rest, warm, strict=True):
             qps[k] = qp
         # the others by the dual active-set method, piqp where it fails
-        cold = np.array([k for k, qp in zip(rest, warm, strict=True) if qp is None], dtype=int)
+        cold = np.array([k for k in rest if qps[k] is None], dtype=int)
         dual = self._dual_energy_qps(P[cold], c[cold], G[cold], h[cold], w, E[cold], e[cold], t[cold])
         for k, qp in zip(cold, dual, strict=True):
             qps[k] = qp if qp is not None else self._energy_qp(P[k], c[k], G[k], h[k], w, E[k], e[k])
@@ -503,13 +503,13 @@ class ContactDynamics:
         them for piqp. A sample it leaves is None (piqp's then), or not found where (14) is
         infeasible at every widening and the margin LP says so too (t* > 0: piqp would only
         confirm it, at 10 ms a sample after all its tries)."""
-        solved, infeasible = _on_dual_active_set(P, c, E, e, G, h, infeasibility=True)
+        solved, infeasible = _on_dual_active_set(P, c, E, e, G, h)
         left = np.flatnonzero(infeasible)
         for relax in RELAX:
             if not left.size:
                 break
             wider = h[left] + relax * w
-            again, still = _on_dual_active_set(P[left], c[left], E[left], e[left], G[left], wider, infeasibility=True)
+            again, still = _on_dual_active_set(P[left], c[left], E[left], e[left], G[left], wider)
             for k, qp in zip(left, again, strict=True):
                 solved[k] = qp
             left = left[still]
@@ -626,25 +626,25 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
     return [QPSolution(True, x[k], z[k], y[k]) if ok[k] else None for k in range(g)]
 
 
-def _on_dual_active_set(P, q, A, b, G, h, infeasibility: bool = False):
+def _on_dual_active_set(P, q, A, b, G, h) -> tuple[list[QPSolution | None], np.ndarray]:
     """Per problem of a batch (leading axis; P and q may be shared), min ½xᵀPx + qᵀx s.t. Ax = b,
     Gx ≤ h (P ≻ 0): its optimal active set by the dual active-set method
     (``mjtraj.solver.dual_active_set``), the solution from the KKT system on it, as
-    ``_on_active_sets`` solves and tests it; None where either fails. With ``infeasibility``,
-    also which problems the method found infeasible."""
+    ``_on_active_sets`` solves and tests it, None where either fails; and which problems the
+    method found infeasible."""
     from mjtraj.linalg import stacked
     from mjtraj.solver.dual_active_set import dual_active_set
 
     g = G.shape[0]
     if g == 0:
-        return ([], np.zeros(0, dtype=bool)) if infeasibility else []
+        return [], np.zeros(0, dtype=bool)
     n = P.shape[-1]
     shapes = ((n, n), (n,), A.shape[1:], b.shape[1:], G.shape[1:], h.shape[1:])
     arrays = [stacked(x, g, shape) for x, shape in zip((P, q, A, b, G, h), shapes, strict=True)]
     status, table, counts = dual_active_set(*arrays, MAX_DUAL_STEPS)
     rows = [table[k, : counts[k]] if counts[k] >= 0 else None for k in range(g)]
     solutions = _on_active_sets(*arrays, rows)
-    return (solutions, status == 1) if infeasibility else solutions
+    return solutions, status == 1
 
 
 def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray) -> np.ndarray:

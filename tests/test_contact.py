@@ -238,10 +238,10 @@ def test_derivatives_where_the_envelope_binds_match_central_differences(biped, r
     np.testing.assert_allclose(sol.dmargin[0], fd["t"], atol=1e-3)
 
 
-def _no_dual_active_set(*args, infeasibility=False):
+def _no_dual_active_set(*args):
     """The contact model's dual active-set method turned off: every QP it would take left to piqp."""
-    out = [None] * args[4].shape[0]
-    return (out, np.zeros(len(out), dtype=bool)) if infeasibility else out
+    count = args[4].shape[0]
+    return [None] * count, np.zeros(count, dtype=bool)
 
 
 def test_the_active_set_warm_start_gives_the_interior_point_solution(biped, rng, monkeypatch):
@@ -311,9 +311,9 @@ def test_the_dual_active_set_method_gives_the_interior_point_solution(biped, rng
     solved = []
     dual = contact_module._on_dual_active_set
 
-    def spy(*args, infeasibility=False):
-        out = dual(*args, infeasibility=infeasibility)
-        solved.extend(sol for sol in (out[0] if infeasibility else out) if sol is not None)
+    def spy(*args):
+        out = dual(*args)
+        solved.extend(sol for sol in out[0] if sol is not None)
         return out
 
     monkeypatch.setattr(contact_module, "_on_dual_active_set", spy)

@@ -35,7 +35,8 @@ def test_random_qps_reach_the_optimum_that_piqp_reaches(rng):
     than piqp's at 1e-10 (to 1e-9 relative: piqp's rows hold to its tolerance only), x within
     piqp's tolerance of piqp's."""
     P, q, A, b, G, h = _random_qps(rng, 200)
-    solutions = _on_dual_active_set(P, q, A, b, G, h)
+    solutions, infeasible = _on_dual_active_set(P, q, A, b, G, h)
+    assert not infeasible.any()
     for k, sol in enumerate(solutions):
         assert sol is not None, f"problem {k}"
         _kkt(P[k], q[k], A[k], b[k], G[k], h[k], sol)
@@ -55,7 +56,8 @@ def test_an_infeasible_qp_is_reported_and_not_solved():
     G, h = np.array([[[1.0, 0.0], [-1.0, 0.0]]]), np.array([[-1.0, -1.0]])
     status, _, counts = dual_active_set(P, q, A, b, G, h, 100)
     assert status[0] == 1 and counts[0] == -1
-    assert _on_dual_active_set(P, q, A, b, G, h) == [None]
+    solutions, infeasible = _on_dual_active_set(P, q, A, b, G, h)
+    assert solutions == [None] and infeasible.tolist() == [True]
 
 
 def test_a_degenerate_vertex_is_solved():
@@ -66,7 +68,7 @@ def test_a_degenerate_vertex_is_solved():
     A, b = np.zeros((1, 0, 3)), np.zeros((1, 0))
     G = np.array([[[1.0, 0.0, -1.0], [-1.0, 0.0, -1.0], [0.0, 1.0, -1.0], [0.0, -1.0, -1.0], [0.0, 0.0, -1.0]]])
     h = np.array([[-1.0, -1.0, -1.0, -1.0, -1.0]])
-    (sol,) = _on_dual_active_set(P, q, A, b, G, h)
+    (sol,), _ = _on_dual_active_set(P, q, A, b, G, h)
     assert sol is not None
     np.testing.assert_allclose(sol.x, [0.0, 0.0, 1.0], atol=1e-12)
     assert np.sum(sol.z) == pytest.approx(11.0)

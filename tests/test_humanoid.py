@@ -182,10 +182,10 @@ def test_the_margin_lp_on_a_degenerate_vertex_is_warm_started(humanoid, rng, mon
     lps, afresh = [], []  # the LPs the dual active-set method solved; any LP by piqp
     dual, piqp = contact_module._on_dual_active_set, ContactDynamics._margin_lp
 
-    def spy_dual(P, q, A, b, G, h, infeasibility=False):
-        out = dual(P, q, A, b, G, h, infeasibility=infeasibility)
+    def spy_dual(P, q, A, b, G, h):
+        out = dual(P, q, A, b, G, h)
         if G.shape[-1] == unknowns:
-            lps.extend((A[k], G[k], h[k], sol) for k, sol in enumerate(out))
+            lps.extend((A[k], G[k], h[k], sol) for k, sol in enumerate(out[0]))
         return out
 
     def spy_piqp(self, *args):

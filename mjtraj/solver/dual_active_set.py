@@ -143,16 +143,9 @@ def _solve(P, q, A, b, G, h, max_steps, x, u, active):
     R = np.zeros((n, n))
     d, z, r = np.zeros(n), np.zeros(n), np.zeros(n)
     normal = np.zeros(n)
-    for k in range(n):  # x = -P⁻¹q = -J Jᵀ q
-        acc = 0.0
-        for i in range(n):
-            acc += J[i, k] * q[i]
-        d[k] = acc
+    _directions(J, R, q, 0, d, z, r)  # no row active: z = J Jᵀ q = P⁻¹q
     for i in range(n):
-        acc = 0.0
-        for k in range(n):
-            acc += J[i, k] * d[k]
-        x[i] = -acc
+        x[i] = -z[i]
     r_norm = 1.0
     iq = 0
     for e in range(ne):
