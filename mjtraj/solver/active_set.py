@@ -114,10 +114,12 @@ class ActiveSetQP:
         self.primal_settled = 0  # of them, by the primal method's working set
         # the primal method, where the rounds do not settle: at most n/2 steps (the walks' QPs take
         # 40-90, ~0.05 ms each compiled, where piqp takes 15-20 ms; a single support's 150-900) and n/8
-        # bounds met (the walks' meet 0-3, the single supports' 50-170: one step each), and while
-        # it ends within them rarely (below one half), every 16th time only
+        # bounds met (the walks' meet 0-3, the single supports' 50-170: one step each). A try costs
+        # about a quarter of piqp's solve (the humanoid walk: 4.6 ms against 18 ms), so it is worth
+        # it while a quarter of the tries end: below that, every 4th time only (with the gate at one
+        # half and every 16th, the humanoid walk sent 115 QPs to piqp, 2.4 s; now 29, 0.7 s)
         self.primal = True
-        self._primal_gate = _Gate(0.5, 16)
+        self._primal_gate = _Gate(0.25, 4)
         self.unsettled = 0
         self.skipped = 0
         # a solve is tried every ``probe``-th time only while fewer than ``worth`` settle (one that
