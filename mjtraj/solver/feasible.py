@@ -40,7 +40,8 @@ class FeasibleSQP(SQPCore):
         # how often a line search kept the first trial point it evaluated, by whether its QP was a
         # correction (``_line_search_feasible``): a forgetting average
         self.kept_rate = {False: 0.5, True: 0.5}
-        # whether the interior point takes the QPs the active set leaves (enabled, and from its size)
+        # whether the interior point takes every QP the active set leaves (enabled, and from its size;
+        # below it, while the active set settles few: ``_takes_interior_point``)
         self.uses_interior_point = self.options.interior_point and self.scale.size >= interior_point.MIN_SIZE
         # step 3's QPs, warm-started from the last one's active set. Where the interior point takes
         # what it leaves, a solve that does not settle costs about what one that does saves (~30 ms
@@ -288,8 +289,8 @@ class FeasibleSQP(SQPCore):
         The margins η are relaxed (to zero at the end) until the QP is consistent and its step
         descends, so they never hide a descent direction nor fake a stationary point. Each QP is
         solved by the active-set method where enabled; where it does not settle (or is not
-        enabled), by the interior point in δ alone (mjtraj.solver.interior_point) from
-        ``interior_point.MIN_SIZE`` parameters, else or where that does not converge by piqp. The
+        enabled), by the interior point in δ alone (mjtraj.solver.interior_point) where it takes
+        them (``_takes_interior_point``), else or where that does not converge by piqp. The
         solution's active set starts the next one; without ``fallback``, None where neither the
         active-set method nor the interior point gets there.
         """
@@ -305,7 +306,7 @@ class FeasibleSQP(SQPCore):
         qp, active = None, self._uses_active_set(pt)
         while True:
             found = self.active_set.solve(B, g, G, h - margin, keys, K, e, kr, lo, hi) if active else None
-            if found is None and self.uses_interior_point:
+            if found is None and self._takes_interior_point():
                 found = interior_point.solve(B, g, G, h - margin, K, e, lo, hi)
                 if found is not None and active:
                     d = found.delta
@@ -330,6 +331,17 @@ class FeasibleSQP(SQPCore):
             margin *= 0.25
             if np.max(margin, initial=0.0) < 1e-14:
                 margin[:] = 0.0
+
+    def _takes_interior_point(self) -> bool:
+        """Whether the interior point takes a QP the active-set method leaves: from
+        ``interior_point.MIN_SIZE`` parameters, and from ``MIN_SIZE_UNSETTLED`` while that method
+        settles fewer than half of them."""
+        n = self.scale.size
+        if self.uses_interior_point:
+            return True
+        return (
+            self.options.interior_point and n >= interior_point.MIN_SIZE_UNSETTLED and self.active_set.settle_rate < 0.5
+        )
 
     def _uses_active_set(self, pt: _Point) -> bool:
         """Whether step 3's QPs go to the active-set method first (enabled, and large enough)."""

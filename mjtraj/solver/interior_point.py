@@ -1,6 +1,7 @@
 """Step 3's QP by a primal-dual interior point in the step δ alone (Mehrotra's predictor-corrector),
 on QPs of ``MIN_SIZE`` parameters or more that the active-set method (mjtraj.solver.active_set)
-does not settle (70 % on a humanoid's single support):
+does not settle (70 % on a humanoid's single support), and of ``MIN_SIZE_UNSETTLED`` or more while
+that method settles fewer than half of them:
 
     min ½δᵀBδ + cᵀδ + Σ_k max(a_k + K_k δ, 0)   s.t.   G δ ≤ h,   lo ≤ δ ≤ hi.
 
@@ -37,6 +38,13 @@ from mjtraj.solver.active_set import StepSolution
 # stopping point moves by up to 0.5 % with any change of rounding. On a humanoid's single support
 # (253-325) it takes 40-42 ms a QP where piqp takes 60-220 ms, all its kink terms in one solve.
 MIN_SIZE = 200
+# from this many, while fewer than half of step 3's QPs settle by the active-set method of late (its
+# forgetting average, ``ActiveSetQP.settle_rate``), where piqp's kink rounds would take them: most of a
+# phase's (the humanoid's double support, 163 parameters, settles 1 of 27: 2.5-2.7 s against 4.0 s,
+# the same 21 iterations, energy within 1e-6), the walks' after a burst of failures (85-97 % settle;
+# the humanoid walk gives it 84 QPs: 12.0 s against 13.3-15.2 s). With a quarter in place of a half
+# the G1 walk's path moved to 52.11 J (+0.49 %), the others within 0.02 % (the valley above)
+MIN_SIZE_UNSETTLED = 128
 STALL = 3  # iterations without a better point, once within STALL_TOLERANCE, before the solve stops
 STALL_TOLERANCE = 10.0  # a stalled solve's best point counts where it is within this many times the tests
 
