@@ -31,14 +31,6 @@ def rnea(model: pin.Model, data: pin.Data, q, v, a, damping: np.ndarray | None) 
     return tau if damping is None else tau + damping * v
 
 
-def rnea_derivatives(model: pin.Model, data: pin.Data, q, v, a, damping: np.ndarray | None):
-    """``rnea`` and ∂τ/∂q, ∂τ/∂q̇, A(q) (the upper triangle filled, as pinocchio does) at one state."""
-    dq, dv, mass = pin.computeRNEADerivatives(model, data, q, v, a)
-    if damping is None:
-        return data.tau, dq, dv, mass
-    return data.tau + damping * v, dq, dv + np.diag(damping), mass
-
-
 @dataclass(frozen=True)
 class InverseDynamics:
     """Torques (S, nv) and, when asked, their partial derivatives (S, nv, nv) each."""
@@ -50,19 +42,28 @@ class InverseDynamics:
 
 
 def inverse_dynamics(model: pin.Model, data: pin.Data, q, v, a, derivatives: bool = True) -> InverseDynamics:
-    """RNEA at every sample of q, v, a (S, nv); with ∂u/∂q, ∂u/∂q̇, ∂u/∂q̈ if ``derivatives``."""
+    """RNEA at every sample of q, v, a (S, nv); with ∂u/∂q, ∂u/∂q̇, ∂u/∂q̈ if ``derivatives``.
+
+    The loop only calls pinocchio and stores; the damping b q̇ (and b in ∂u/∂q̇) is added once for
+    the batch: the same sums as ``rnea`` per sample, to the bit."""
     n_samples = q.shape[0]
     u = np.empty((n_samples, model.nv))
     damping = joint_damping(model)
     if not derivatives:
         for i in range(n_samples):
-            u[i] = rnea(model, data, q[i], v[i], a[i], damping)
+            u[i] = pin.rnea(model, data, q[i], v[i], a[i])
+        if damping is not None:
+            u += damping * v
         return InverseDynamics(u)
     du_dq = np.empty((n_samples, model.nv, model.nv))
     du_dv = np.empty_like(du_dq)
     mass = np.empty_like(du_dq)
     for i in range(n_samples):
-        u[i], du_dq[i], du_dv[i], mass[i] = rnea_derivatives(model, data, q[i], v[i], a[i], damping)
+        du_dq[i], du_dv[i], mass[i] = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
+        u[i] = data.tau
+    if damping is not None:
+        u += damping * v
+        du_dv += np.diag(damping)
     mass = np.triu(mass) + np.swapaxes(np.triu(mass, 1), 1, 2)  # pinocchio fills the upper triangle
     return InverseDynamics(u, du_dq, du_dv, mass)
 

@@ -1,5 +1,7 @@
 """Inverse dynamics (1) and its derivatives; energy (28) and constraints (2), (25)."""
 
+import copy
+
 import mujoco
 import numpy as np
 import pytest
@@ -35,6 +37,38 @@ def test_inverse_dynamics_equals_mujoco_inverse(arm, rng):
         d.qpos[:], d.qvel[:], d.qacc[:] = q[i], v[i], a[i]
         mujoco.mj_inverse(arm.mj_model, d)
         np.testing.assert_allclose(u[i], d.qfrc_inverse, atol=1e-10)
+
+
+def test_damped_joints_in_inverse_dynamics_and_derivatives(arm, rng):
+    """With viscous damping b: u = RNEA + b q̇ equals MuJoCo's mj_inverse (whose passive force is
+    -b q̇), ∂u/∂q̇ central differences, and the values-only batch equals pinocchio's RNEA + b q̇
+    sample by sample to the bit."""
+    import pinocchio as pin
+
+    b = np.array([0.3, 0.7])
+    model = pin.Model(arm.pin_model)
+    model.damping = b
+    mj_model = copy.copy(arm.mj_model)
+    mj_model.dof_damping[:] = b
+    data = model.createData()
+    q, v, a = rng.uniform(-1, 1, (3, 6, 2))
+    dyn = inverse_dynamics(model, data, q, v, a)
+    values = inverse_dynamics(model, data, q, v, a, False).u
+    np.testing.assert_allclose(dyn.u, values, atol=1e-12)  # pinocchio's RNEA and its derivatives' τ
+    d = mujoco.MjData(mj_model)
+    step = 1e-6
+    for i in range(6):
+        d.qpos[:], d.qvel[:], d.qacc[:] = q[i], v[i], a[i]
+        mujoco.mj_inverse(mj_model, d)
+        np.testing.assert_allclose(values[i], d.qfrc_inverse, atol=1e-10)
+        np.testing.assert_array_equal(values[i], pin.rnea(model, data, q[i], v[i], a[i]) + b * v[i])
+    for j in range(2):
+        e = np.zeros(2)
+        e[j] = step
+        fd = (
+            inverse_dynamics(model, data, q, v + e, a, False).u - inverse_dynamics(model, data, q, v - e, a, False).u
+        ) / (2 * step)
+        np.testing.assert_allclose(dyn.du_dv[:, :, j], fd, atol=1e-6)
 
 
 def test_static_holding_torque_is_gravity(arm):
