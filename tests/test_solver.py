@@ -62,6 +62,42 @@ def test_the_kinks_of_the_criterion_are_modelled_in_the_qp():
     assert blind.status != "converged" or blind.iterations > 2 * result.iterations
 
 
+def test_the_interior_point_takes_the_qps_below_200_parameters_while_few_settle():
+    """From 128 parameters, the interior point takes what the active set leaves only while that
+    settles fewer than half of its QPs of late; from 200 always; below 128 never. A kinked
+    problem of 150 parameters solved with it is at its optimum."""
+    from mjtraj.solver import interior_point
+    from mjtraj.solver.feasible import FeasibleSQP
+
+    for n, before, after in ((100, False, False), (150, False, True), (250, True, True)):
+        sqp = FeasibleSQP(problems.kinked(n), SQPOptions())
+        assert sqp._takes_interior_point() is before, n
+        while sqp.active_set.settle_rate >= interior_point.UNSETTLED_RATE:
+            sqp.active_set._gate.record(False)
+        assert sqp._takes_interior_point() is after, n
+        assert FeasibleSQP(problems.kinked(n), SQPOptions(interior_point=False))._takes_interior_point() is False
+    # an active set that settles nothing: its rate falls below one half, and the interior point
+    # (not piqp) then takes step 3's QPs, to the optimum
+    from mjtraj.solver.active_set import ActiveSetQP
+
+    calls = []
+    solve_ip, solve_as = interior_point.solve, ActiveSetQP.solve
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return solve_ip(*args, **kwargs)
+
+    interior_point.solve, ActiveSetQP.solve = counted, lambda self, *args: self._fail()
+    try:
+        prob = problems.kinked(150)
+        result = solve(prob, "sqp")
+    finally:
+        interior_point.solve, ActiveSetQP.solve = solve_ip, solve_as
+    assert result.status == "converged", result.log_lines()[-3:]
+    assert result.objective == pytest.approx(prob.f_star, rel=1e-8)
+    assert calls  # after the first four QPs (by piqp, while the rate is above one half)
+
+
 def test_iteration_limit_is_reported():
     result = solve(problems.hs076(), "sqp", SQPOptions(max_iterations=1))
     assert result.status == "iteration_limit" and result.iterations == 1

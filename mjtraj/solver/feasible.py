@@ -336,11 +336,12 @@ class FeasibleSQP(SQPCore):
         """Whether the interior point takes a QP the active-set method leaves: from
         ``interior_point.MIN_SIZE`` parameters, and from ``MIN_SIZE_UNSETTLED`` while that method
         settles fewer than half of them."""
-        n = self.scale.size
         if self.uses_interior_point:
             return True
         return (
-            self.options.interior_point and n >= interior_point.MIN_SIZE_UNSETTLED and self.active_set.settle_rate < 0.5
+            self.options.interior_point
+            and self.scale.size >= interior_point.MIN_SIZE_UNSETTLED
+            and self.active_set.settle_rate < interior_point.UNSETTLED_RATE
         )
 
     def _uses_active_set(self, pt: _Point) -> bool:

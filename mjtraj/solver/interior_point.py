@@ -45,6 +45,7 @@ MIN_SIZE = 200
 # the humanoid walk gives it 84 QPs: 12.0 s against 13.3-15.2 s). With a quarter in place of a half
 # the G1 walk's path moved to 52.11 J (+0.49 %), the others within 0.02 % (the valley above)
 MIN_SIZE_UNSETTLED = 128
+UNSETTLED_RATE = 0.5  # "fewer than half" above: ActiveSetQP.settle_rate below this
 STALL = 3  # iterations without a better point, once within STALL_TOLERANCE, before the solve stops
 STALL_TOLERANCE = 10.0  # a stalled solve's best point counts where it is within this many times the tests
 
