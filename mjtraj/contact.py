@@ -600,30 +600,33 @@ def _on_active_sets(P, q, A, b, G, h, rows: list, tolerance: float = 1e-11) -> l
     optimizer's trial points lie close together, so a sample's active set seldom changes between
     calls: this is a tenth of an interior-point solve's time. Each problem in compiled code
     (``mjtraj.linalg.kkt_on_rows``)."""
-    from mjtraj.linalg import kkt_on_rows, stacked
-
     g = G.shape[0]
     if g == 0:
         return []
-    n = P.shape[-1]
     counts = np.array([-1 if r is None else r.size for r in rows], dtype=np.int64)
     table = np.zeros((g, max(int(counts.max()), 1)), dtype=np.int64)
     for k, r in enumerate(rows):
         if r is not None:
             table[k, : r.size] = r
+    return _on_table(_batch(P, q, A, b, G, h), table, counts, tolerance)
 
-    ok, x, y, z = kkt_on_rows(
-        stacked(P, g, (n, n)),
-        stacked(q, g, (n,)),
-        stacked(A, g, A.shape[1:]),
-        stacked(b, g, b.shape[1:]),
-        stacked(G, g, G.shape[1:]),
-        stacked(h, g, h.shape[1:]),
-        table,
-        counts,
-        tolerance,
-    )
-    return [QPSolution(True, x[k], z[k], y[k]) if ok[k] else None for k in range(g)]
+
+def _batch(P, q, A, b, G, h) -> list[np.ndarray]:
+    """A batch's arrays (leading axis; P and q may be shared) as the kernels take them."""
+    from mjtraj.linalg import stacked
+
+    g, n = G.shape[0], P.shape[-1]
+    shapes = ((n, n), (n,), A.shape[1:], b.shape[1:], G.shape[1:], h.shape[1:])
+    return [stacked(x, g, shape) for x, shape in zip((P, q, A, b, G, h), shapes, strict=True)]
+
+
+def _on_table(arrays, table, counts, tolerance: float = 1e-11) -> list[QPSolution | None]:
+    """``_on_active_sets`` on the rows ``table[k, :counts[k]]`` (counts < 0: not tried) of a
+    ``_batch``: the solutions that pass ``mjtraj.linalg.kkt_on_rows``' test, None elsewhere."""
+    from mjtraj.linalg import kkt_on_rows
+
+    ok, x, y, z = kkt_on_rows(*arrays, table, counts, tolerance)
+    return [QPSolution(True, x[k], z[k], y[k]) if ok[k] else None for k in range(counts.size)]
 
 
 def _on_dual_active_set(P, q, A, b, G, h) -> tuple[list[QPSolution | None], np.ndarray]:
@@ -632,19 +635,13 @@ def _on_dual_active_set(P, q, A, b, G, h) -> tuple[list[QPSolution | None], np.n
     (``mjtraj.solver.dual_active_set``), the solution from the KKT system on it, as
     ``_on_active_sets`` solves and tests it, None where either fails; and which problems the
     method found infeasible."""
-    from mjtraj.linalg import stacked
     from mjtraj.solver.dual_active_set import dual_active_set
 
-    g = G.shape[0]
-    if g == 0:
+    if G.shape[0] == 0:
         return [], np.zeros(0, dtype=bool)
-    n = P.shape[-1]
-    shapes = ((n, n), (n,), A.shape[1:], b.shape[1:], G.shape[1:], h.shape[1:])
-    arrays = [stacked(x, g, shape) for x, shape in zip((P, q, A, b, G, h), shapes, strict=True)]
+    arrays = _batch(P, q, A, b, G, h)
     status, table, counts = dual_active_set(*arrays, MAX_DUAL_STEPS)
-    rows = [table[k, : counts[k]] if counts[k] >= 0 else None for k in range(g)]
-    solutions = _on_active_sets(*arrays, rows)
-    return solutions, status == 1
+    return _on_table(arrays, table, counts), status == 1
 
 
 def _independent(E: np.ndarray, G: np.ndarray, z: np.ndarray, active: np.ndarray) -> np.ndarray:
