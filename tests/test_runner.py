@@ -182,8 +182,10 @@ def _alive(pid: int) -> bool:
 
 def test_workers_die_with_a_batch_parent_that_is_killed(tmp_path):
     """SIGKILL of the batch's parent: its workers stop too (they used to finish their tasks, write
-    complete run directories, then die on a broken pipe), and each removes its partial directory."""
-    tasks = [write_task(tmp_path, "planar_double_support", filename=f"{n}.toml", name=n) for n in "ab"]
+    complete run directories, then die on a broken pipe), and each removes its partial directory.
+    The tasks are planar walks, about 10 s after their first progress line with their certification
+    and simulation: the double support ends about 2 s after it, and once did so before the kill."""
+    tasks = [write_task(tmp_path, "planar_walk", filename=f"{n}.toml", name=n) for n in "ab"]
     out = tmp_path / "runs"
     proc = start_mjtraj("run", *tasks, "-o", out, "-j", "2")
     workers = _children(proc.pid)
