@@ -23,6 +23,7 @@ import traceback
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from mjtraj import stop
 from mjtraj.errors import MjtrajError
 
 
@@ -47,9 +48,9 @@ class Outcome:
 
 def _terminate(signum, frame):
     # once: a second SIGTERM (the parent's death signal, after pool.terminate's) must not break
-    # into the cleanup that the first one started
+    # into the cleanup that the first one started; recorded, in case compiled code loses it
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    raise SystemExit(128 + signum)
+    stop.ask(SystemExit(128 + signum))
 
 
 PR_SET_PDEATHSIG = 1  # prctl(2): the signal a process gets when its parent dies
@@ -104,8 +105,10 @@ def run_one(
         if trials and (block.get("trials"), block.get("seed")) != (trials, seed):
             report = validate_robustness(Path(run_dir), trials, seed)
     except MjtrajError as exc:
+        stop.reraise(exc)  # a failure while the worker is being stopped is that stop (mjtraj.stop)
         return Outcome(task.name if task else Path(task_file).stem, task_file, run_dir, error=str(exc))
     except Exception as exc:  # a bug must not take the other tasks down; say where it happened
+        stop.reraise(exc)
         where = traceback.extract_tb(exc.__traceback__)[-1]
         message = f"internal error: {type(exc).__name__}: {exc} ({Path(where.filename).name}:{where.lineno})"
         return Outcome(task.name if task else Path(task_file).stem, task_file, run_dir, error=message)

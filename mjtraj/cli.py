@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from mjtraj import stop
 from mjtraj.batch import BatchInterrupted
 from mjtraj.errors import MjtrajError
 from mjtraj.task import CONTROLLERS, PHASES_MAX
@@ -553,15 +554,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _terminated(signum, frame):
-    raise SystemExit(128 + signum)
+    stop.ask(SystemExit(128 + signum))
+
+
+def _interrupted(signum, frame):
+    stop.ask(KeyboardInterrupt())
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    previous = signal.signal(signal.SIGTERM, _terminated)  # SIGTERM unwinds like Ctrl-C: cleanup runs
+    # SIGTERM unwinds like Ctrl-C, so that cleanup runs; both are recorded in case compiled code
+    # loses them (mjtraj.stop). Ctrl-C is taken only where it is not ignored (a background job).
+    previous = signal.signal(signal.SIGTERM, _terminated)
+    previous_int = signal.getsignal(signal.SIGINT)
+    if previous_int is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _interrupted)
     try:
-        return args.func(args)
+        try:
+            return args.func(args)
+        except Exception as exc:  # what a stop became in compiled code is that stop
+            stop.reraise(exc)
+            raise
     except MjtrajError as exc:
         print(f"mjtraj: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line, always
         return 2
@@ -581,6 +595,9 @@ def main(argv: list[str] | None = None) -> int:
         raise
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if previous_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, previous_int)
+        stop.clear()
 
 
 if __name__ == "__main__":

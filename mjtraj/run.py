@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mjtraj import stop
 from mjtraj.contact import GRAVITY
 from mjtraj.errors import MjtrajError
 from mjtraj.formulation.cycle import CycleFormulation
@@ -371,13 +372,14 @@ def _console(native: NativeOutput, fn, *args) -> None:
 
 
 def _on_console(native: NativeOutput, fn):
-    """``fn`` (a progress callback) printing to the terminal, not to the libraries' file."""
-    if fn is None:
-        return None
+    """``fn`` (a progress callback, or None) printing to the terminal, not to the libraries' file;
+    each call first raises a stop that compiled code lost (mjtraj.stop)."""
 
     def call(*args):
-        with native.console():
-            fn(*args)
+        stop.check()
+        if fn is not None:
+            with native.console():
+                fn(*args)
 
     return call
 
@@ -392,7 +394,7 @@ def run_task(task: Task, out_dir: Path, force: bool = False, callback=None, stag
     What piqp and MuJoCo print goes to the run's solver.log and MUJOCO_LOG.TXT, not the console."""
     with RunDirectory(out_dir, force, about=f"mjtraj run of {task.file}") as rd:
         with NativeOutput(rd.path / NATIVE_OUTPUT) as native:
-            stage = _on_console(native, stage or (lambda text: None))
+            stage = _on_console(native, stage)
             robot = task_robot(task)
             build_phase(task, robot)  # a task the robot cannot do is its one-line error, before any progress
             stage(f"optimizing {task.name} ({task.optimization.formulation}, {task.phases_label})")

@@ -24,6 +24,7 @@ import stat
 import time
 from pathlib import Path
 
+from mjtraj import stop
 from mjtraj.errors import RunDirectoryError
 
 MARKER = ".mjtraj-run"
@@ -252,6 +253,7 @@ class RunDirectory:
         from mjtraj import __version__
 
         assert self.path is not None
+        stop.check()  # a run stopped by a signal that compiled code lost is not kept (mjtraj.stop)
         (self.path / UNFINISHED).unlink()
         files = sorted(p.name for p in self.path.iterdir()) + [MARKER]
         marker = {"mjtraj": __version__, "task": task_name, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}

@@ -1,0 +1,54 @@
+"""A stop asked by a signal, kept for the rest of the process, so that compiled code cannot lose it.
+
+A signal's handler raises its exception (SystemExit for SIGTERM, KeyboardInterrupt for Ctrl-C) in
+whatever Python code runs at that moment. Inside a call into compiled code the exception can come
+back as another one or not at all: numba's dispatcher, interrupted while it matches a call's
+arguments, returns ``SystemError: CPUDispatcher(...) returned a result with an exception set``,
+which ``except Exception`` takes for an ordinary failure. A run then went on to its end, or a batch's
+worker reported an internal error and waited for its next task, while its pool, terminating, held
+the queue's lock: the batch hung (2 to 4 of 40 batches interrupted during the planar walk).
+
+So the handlers record the stop here (``ask``); the places that must not go on after it raise it
+again (``check``: every progress line and stage of a run, the commit of a run directory), and a
+failure while a stop is asked is that stop (``reraise``). ``clear`` ends it, for a process that goes
+on (the command line's ``main`` called from Python).
+"""
+
+from __future__ import annotations
+
+from typing import NoReturn
+
+_asked: tuple[type[BaseException], tuple] | None = None
+
+
+def ask(stop: BaseException) -> NoReturn:
+    """Record ``stop`` (the first one asked is kept) and raise it."""
+    global _asked
+    if _asked is None:
+        _asked = (type(stop), stop.args)
+    raise stop
+
+
+def asked() -> BaseException | None:
+    """A new instance of the stop asked in this process, or None."""
+    return None if _asked is None else _asked[0](*_asked[1])
+
+
+def check() -> None:
+    """Raise the stop asked in this process, if one was."""
+    stop = asked()
+    if stop is not None:
+        raise stop
+
+
+def reraise(failure: BaseException) -> None:
+    """Raise the stop asked in this process in place of ``failure`` (what the stop became in
+    compiled code), if one was; else return."""
+    stop = asked()
+    if stop is not None:
+        raise stop from failure
+
+
+def clear() -> None:
+    global _asked
+    _asked = None
