@@ -149,9 +149,10 @@ def test_force_replaces_a_run_directory_mjtraj_made(tree, capsys):
 
 def test_a_second_run_to_the_same_directory_is_refused_while_the_first_runs(tmp_path):
     """A second run to the -o of one under way is refused with one line, with --force too (it
-    replaced the first before); the first finishes, its directory whole. The first is a task of
-    ~10 s: a shorter one (the planar double support) can end before the second attempt."""
-    task = write_task(tmp_path, "planar_single_support", name="ds")
+    replaced the first before); the first finishes, its directory whole. The first is the planar
+    walk, about 16 s after its first progress line: the single support, 5 s after it, once ended
+    before the second attempt, which then ran."""
+    task = write_task(tmp_path, "planar_walk", name="ds")
     out = tmp_path / "ds"
     first = start_mjtraj("run", task, "-o", out)
     for force in ([], ["--force"]):
