@@ -2,11 +2,12 @@
 
 A signal's handler raises its exception (SystemExit for SIGTERM, KeyboardInterrupt for Ctrl-C) in
 whatever Python code runs at that moment. Inside a call into compiled code the exception can come
-back as another one or not at all: numba's dispatcher, interrupted while it matches a call's
-arguments, returns ``SystemError: CPUDispatcher(...) returned a result with an exception set``,
-which ``except Exception`` takes for an ordinary failure. A run then went on to its end, or a batch's
-worker reported an internal error and waited for its next task, while its pool, terminating, held
-the queue's lock: the batch hung (2 to 4 of 40 batches interrupted during the planar walk).
+back as another one or not at all: a SIGTERM that lands in a call of a numba function comes back
+as ``SystemError: CPUDispatcher(...) returned a result with an exception set``, which ``except
+Exception`` takes for an ordinary failure. A batch's worker then reported an internal error and
+waited for its next task, while its pool, terminating, held the queue's lock: the batch hung (6 of
+135 batches interrupted during the planar walk). A stop that is dropped outright lets a run go on
+to its end and keep its run directory.
 
 So the handlers record the stop here (``ask``); the places that must not go on after it raise it
 again (``check``: every progress line and stage of a run, the commit of a run directory), and a
