@@ -391,3 +391,37 @@ def test_a_walks_run_directory_reports_each_phase_and_records_the_switches(walke
     cop = np.array([v[0] if v else np.nan for v in cols["/plots/cop/foot_l/planned"]["Scalars:scalars"]])
     assert set(np.unique(on)) == {0.0, 1.0}
     assert len(on) == len(cop) and np.all(np.isnan(cop[on == 0.0]))
+
+
+def test_each_scheduled_controller_has_its_swing_references_at_the_steps_it_controls(walked):
+    """A walk's controllers (one per contact state) compute their swing feet's planned poses at
+    their own steps only: there they equal the computation at every step, and the schedule's
+    segments give every step to the controller that has its references."""
+    import mujoco
+
+    from mjtraj.sim.controllers import References, Scheduled, WholeBodyQP, _actuated
+    from mjtraj.sim.simulation import contact_model
+
+    run, arrays, _, _ = walked
+    robot = run.formulation.robot.nominal
+    plan = Plan.from_arrays(arrays).in_mujoco(robot)
+    options = SimOptions()
+    m = contact_model(robot, 1.0, options)
+    d = mujoco.MjData(m)
+    times = plan.t[0] + options.timestep * np.arange(int(round(plan.duration / options.timestep)) + 1)
+    scheduled = Scheduled(WholeBodyQP)
+    scheduled.reset(robot, m, d, plan, times)
+    owner = np.full(times.size, -1)
+    for start, stop, controller in scheduled.segments(times.size):
+        owner[start:stop] = scheduled._controllers.index(controller)
+    assert np.all(owner >= 0)
+    every, swinging = References.of(plan, times), 0
+    for j, controller in enumerate(scheduled._controllers):
+        np.testing.assert_array_equal(controller.steps, np.flatnonzero(owner == j))
+        for s, name in enumerate(controller.swing):
+            swinging += 1
+            _, _, pos, quat, twist = WholeBodyQP._swing_reference(m, name, _actuated(m)[1], every)
+            for mine, full in ((controller.qp.swing_pos, pos), (controller.qp.swing_quat, quat)):
+                np.testing.assert_array_equal(mine[s, controller.steps], full[controller.steps])
+            np.testing.assert_array_equal(controller.qp.swing_twist[s, controller.steps], twist[controller.steps])
+    assert swinging == 2  # the planar walk's two single supports, a swing foot each

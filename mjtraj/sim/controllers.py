@@ -122,6 +122,9 @@ class WholeBodyQP:
     swing: tuple[str, ...] = ()  # feet off the floor in this contact state (a walk's): tracked in the world
     swing_kp: float = 2500.0  # 1/s², their world-pose PD
     swing_kd: float = 100.0  # 1/s
+    # the steps it controls where a schedule gives it some only (Scheduled): its swing feet's
+    # references are computed at those; None: at every step
+    steps: np.ndarray | None = None
     failures: int = 0
     active_set_rounds: int = 4  # KKT solves a step tries before piqp (stepping.active_set)
     settings: dict = field(default_factory=dict)  # piqp settings
@@ -165,7 +168,7 @@ class WholeBodyQP:
             G[n_act:] = rows
         h_l = np.concatenate([np.zeros(n_act), np.full(n_fr, -np.inf), np.full(len(rows) - n_fr, plan.f_min)])
         h_u = np.concatenate([np.zeros(n_act + n_fr), np.full(len(rows) - n_fr, np.inf)])
-        swing = [self._swing_reference(m, name, va, ref) for name in self.swing]
+        swing = [self._swing_reference(m, name, va, ref, self.steps) for name in self.swing]
         legs = [leg for _, leg, _, _, _ in swing]
         forces = ref.f.reshape(T, -1) if ref.f is not None else np.zeros((T, n_f))
         self.qp = QPTables(
@@ -220,9 +223,10 @@ class WholeBodyQP:
         self.pd = fallback.pd
 
     @staticmethod
-    def _swing_reference(m: mujoco.MjModel, name: str, va: np.ndarray, ref: References):
-        """A swing foot's planned world pose and twist at every step, and the actuated dofs that
-        move it (its leg): (body, leg dofs, position (T, 3), orientation (T, 4), twist (T, 6))."""
+    def _swing_reference(m: mujoco.MjModel, name: str, va: np.ndarray, ref: References, steps=None):
+        """A swing foot's planned world pose and twist at each of ``steps`` (None: every step; zero
+        at the others, which the controller does not control), and the actuated dofs that move it
+        (its leg): (body, leg dofs, position (T, 3), orientation (T, 4), twist (T, 6))."""
         body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
         chain, b = set(), body
         while b > 0:
@@ -233,7 +237,7 @@ class WholeBodyQP:
         T = len(ref.q)
         pos, quat, twist = np.zeros((T, 3)), np.zeros((T, 4)), np.zeros((T, 6))
         jac = np.zeros((6, m.nv))
-        for k in range(T):
+        for k in range(T) if steps is None else steps:
             scratch.qpos[:] = ref.q[k]
             mujoco.mj_kinematics(m, scratch)
             mujoco.mj_comPos(m, scratch)
@@ -289,7 +293,7 @@ class Scheduled:
         self._which = which.ravel()
         self._controllers = []
         site_body = [int(m.site_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s)]) for s in plan.sites]
-        for state in states:
+        for j, state in enumerate(states):
             on = np.flatnonzero(state)
             sub = dataclasses.replace(
                 plan, sites=tuple(plan.sites[i] for i in on), forces=plan.forces[:, on], active=None
@@ -298,7 +302,10 @@ class Scheduled:
             swing = tuple(
                 dict.fromkeys(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in site_body if b not in feet)
             )
-            controller = self.make(swing=swing) if issubclass(self.make, WholeBodyQP) else self.make()
+            if issubclass(self.make, WholeBodyQP):
+                controller = self.make(swing=swing, steps=np.flatnonzero(self._which == j))
+            else:
+                controller = self.make()
             controller.reset(robot, m, d, sub, times)
             self._controllers.append(controller)
 
