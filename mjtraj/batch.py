@@ -123,7 +123,9 @@ def run_one(
 def _star(args) -> dict:
     signal.signal(signal.SIGTERM, _terminate)
     try:
-        return asdict(run_one(*args))
+        outcome = run_one(*args)
+        stop.check()  # a worker stopped by a signal that compiled code lost takes no next task
+        return asdict(outcome)
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
 

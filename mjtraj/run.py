@@ -365,12 +365,6 @@ def simulation_arrays(sim: SimResult) -> dict[str, np.ndarray]:
 NATIVE_OUTPUT = ".native-output"  # what the compiled libraries print, in the directory being assembled
 
 
-def _console(native: NativeOutput, fn, *args) -> None:
-    """Call ``fn`` (a progress callback) printing to the terminal, not to the libraries' file."""
-    with native.console():
-        fn(*args)
-
-
 def _on_console(native: NativeOutput, fn):
     """``fn`` (a progress callback, or None) printing to the terminal, not to the libraries' file;
     each call first raises a stop that compiled code lost (mjtraj.stop)."""
@@ -552,6 +546,7 @@ def _replacing(run_dir: Path):
     written: list = []
     try:
         yield capture, written
+        stop.check()  # a stop that compiled code lost replaces nothing (mjtraj.stop)
     except BaseException:
         for path, _ in written:
             path.unlink(missing_ok=True)
@@ -595,7 +590,7 @@ def validate_robustness(
     with RunLock(run_dir):
         with _replacing(run_dir) as (capture, written):
             with NativeOutput(capture) as native:
-                report = None if progress is None else (lambda *a: _console(native, progress, *a))
+                report = _on_console(native, progress)
                 block, results, worst = monte_carlo(robot, plan, options, robustness, trials, seed, jobs, report, ray)
             summary["robustness"] = block
             files = {

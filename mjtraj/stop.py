@@ -10,8 +10,9 @@ waited for its next task, while its pool, terminating, held the queue's lock: th
 to its end and keep its run directory.
 
 So the handlers record the stop here (``ask``); the places that must not go on after it raise it
-again (``check``: every progress line and stage of a run, the commit of a run directory), and a
-failure while a stop is asked is that stop (``reraise``). ``clear`` ends it, for a process that goes
+again (``check``: every progress line and stage of a run and of a Monte Carlo validation, the
+commit of a run directory and the files that replace some of one, a batch worker's next task), and
+a failure while a stop is asked is that stop (``reraise``). ``clear`` ends it, for a process that goes
 on (the command line's ``main`` called from Python).
 """
 

@@ -99,3 +99,43 @@ def test_the_command_line_says_interrupted_for_a_lost_ctrl_c_and_forgets_it_afte
     monkeypatch.undo()
     assert main(["run", str(ARM_TASK), "-o", str(tmp_path / "arm"), "-q"]) == 0
     assert (tmp_path / "arm" / "report.json").is_file()
+
+
+def test_a_batch_worker_whose_stop_was_lost_in_a_task_that_ended_takes_no_next_task(tmp_path, monkeypatch):
+    """The stop dropped outright and the task ended well (a Monte Carlo validation, say): the
+    worker stops instead of going back to the pool's queue for another task."""
+    report = {
+        "optimization": {"status": "converged", "iterations": 1, "seconds": 0.0, "energy": 1.0},
+        "validation": {"passed": True, "failed": []},
+    }
+    lost = []
+
+    def ended(task, run_dir, **kwargs):
+        if lost:
+            _lose(SystemExit(128 + signal.SIGTERM))
+        return report
+
+    monkeypatch.setattr("mjtraj.run.run_task", ended)
+    work = (str(ARM_TASK), str(tmp_path / "arm"), False, True, 0, 0, False)
+    assert batch._star(work)["status"] == "converged"  # no stop: the outcome, for the next task
+    lost.append(True)
+    with pytest.raises(SystemExit) as exc_info:
+        batch._star(work)
+    assert exc_info.value.code == 128 + signal.SIGTERM
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # _star's handler is gone either way
+
+
+def test_a_monte_carlo_validation_whose_stop_was_lost_replaces_no_file(tmp_path):
+    """``validate_robustness`` rewrites report.json and adds its files through ``_replacing``: a
+    stop lost while they were written leaves the run directory as it was."""
+    from mjtraj.run import _replacing
+
+    (tmp_path / "report.json").write_text("before\n")
+    with pytest.raises(SystemExit):
+        with _replacing(tmp_path) as (capture, written):
+            partial = tmp_path / ".report.json.partial"
+            partial.write_text("after\n")
+            written.append((partial, tmp_path / "report.json"))
+            _lose(SystemExit(128 + signal.SIGTERM))
+    assert (tmp_path / "report.json").read_text() == "before\n"
+    assert _left(tmp_path) == ["report.json"]
