@@ -352,6 +352,23 @@ def _step_motion(t):
     return tuple(np.hstack([a, b]) for a, b in zip((z, zd, zdd), foot, strict=True))
 
 
+@pytest.mark.parametrize("feet", ["fixed_feet", "swinging"])
+def test_the_motion_without_jacobians_is_the_one_with_them(feet, request, rng):
+    """The values-only motion (θ̈ from the bias F2[θ̇, θ̇], no tensor) gives the θ, θ̇, θ̈ of the
+    tensor path (1e-12 relative), and the bias is F2 contracted twice."""
+    feet = request.getfixturevalue(feet)
+    t = np.array([0.2, 0.9, 1.6])
+    z, zd, zdd = _step_motion(t) if feet.swing else _pelvis_motion(t)
+    values, full = feet.motion(z, zd, zdd, jacobian=False), feet.motion(z, zd, zdd)
+    assert values.dq_dz is None
+    for got, want in ((values.q, full.q), (values.qd, full.qd), (values.qdd, full.qdd)):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    theta, w = feet.theta(z), rng.normal(size=(3, 18))
+    _, _, F2, _ = feet.forward_tensors(theta)
+    bias = feet._bias(feet._first_order(theta)[2], w)
+    np.testing.assert_allclose(bias, np.einsum("sjkl,sk,sl->sj", F2, w, w), atol=1e-12)
+
+
 def test_the_swing_foot_pose_drives_its_fixture_rows_with_the_right_derivatives(swinging, rng):
     """G (the forward model's rows of the swing foot) of its 6D pose: F(θ(z)) = G(z), and G1, G2,
     G3 equal central differences of G, G1, G2."""

@@ -334,39 +334,60 @@ class SpatialFeet:
         origins[:, :, 6:] = T
         return axes, origins, points
 
+    def _first_order(self, theta: np.ndarray):
+        """y = F(θ) (S, 18), F1 (S, 18, 18), and per foot what the higher derivatives are made of:
+        its rows and columns, the chain elements' axes a (S, 12, 3) and d1 (S, F, 12, 3), the
+        fixture points' velocities per unit rate of each element, d1[k] = a_k × (p - o_k) (a
+        slide's a_k)."""
+        S = theta.shape[0]
+        axes, origins, points = self._chains(theta)
+        y, F1 = np.zeros((S, 18)), np.zeros((S, 18, 18))
+        y[:, :6] = theta[:, :6]
+        F1[:, np.arange(6), np.arange(6)] = 1.0
+        feet = []
+        for i in range(len(SIDES)):
+            cols = np.concatenate([np.arange(6), 6 + 6 * i + np.arange(6)])
+            rows = 6 + 6 * i + np.arange(_POINT_OF.size)
+            a, o, p = axes[:, i], origins[:, i], points[:, i]  # (S, 12, 3), (S, 12, 3), (S, F, 3)
+            d1 = np.where(_SLIDE[None, None, :, None], a[:, None], cross(a[:, None], p[:, :, None] - o[:, None]))
+            y[:, rows] = p[:, _POINT_OF, _COORD_OF]
+            F1[:, rows[:, None], cols[None, :]] = d1[:, _POINT_OF, :, _COORD_OF].transpose(1, 0, 2)
+            feet.append((rows, cols, a, d1))
+        return y, F1, feet
+
+    @staticmethod
+    def _bias(feet, w: np.ndarray) -> np.ndarray:
+        """F2[w, w] (S, 18) without the tensor: F2[j, k] = a_j × d1[k] for j ≤ k (zero with a slide),
+        so F2[w, w] = Σ_k w_k (C_k + C_(k-1)) × d1[k] over hinges, C_k = Σ_(l ≤ k) w_l a_l."""
+        out = np.zeros(w.shape)
+        for rows, cols, a, d1 in feet:
+            wh = w[:, cols] * _HINGE  # (S, 12)
+            C = np.cumsum(wh[:, :, None] * a, axis=1)  # (S, 12, 3)
+            terms = cross((2.0 * C - wh[:, :, None] * a)[:, None], d1)  # (S, F, 12, 3)
+            out[:, rows] = np.einsum("sk,sfkc->sfc", wh, terms)[:, _POINT_OF, _COORD_OF]
+        return out
+
     def forward_tensors(self, theta: np.ndarray):
         """y = F(θ) (S, 18), its derivative tensors F1 (S, 18, 18), F2 (…, 18), and F3 as the
         function w ↦ F3[·, ·, ·, w] (S, 18, 18, 18) of a direction w (S, 18): all that
         ``joint_motion`` uses of it, 18 times smaller than the tensor."""
         theta = np.atleast_2d(theta)
         S = theta.shape[0]
-        axes, origins, points = self._chains(theta)
-        slide, I2, point_of, coord_of = _SLIDE, _I2, _POINT_OF, _COORD_OF
-        y = np.zeros((S, 18))
-        F1, F2 = np.zeros((S, 18, 18)), np.zeros((S, 18, 18, 18))
-        y[:, :6] = theta[:, :6]
-        F1[:, np.arange(6), np.arange(6)] = 1.0
+        y, F1, feet = self._first_order(theta)
+        F2 = np.zeros((S, 18, 18, 18))
         third = []  # per foot: its rows and columns, and what its rows of F3 are made of
-        for i in range(len(SIDES)):
-            cols = np.concatenate([np.arange(6), 6 + 6 * i + np.arange(6)])
-            rows = 6 + 6 * i + np.arange(point_of.size)
-            a, o = axes[:, i], origins[:, i]  # (S, 12, 3)
-            p = points[:, i]  # (S, F, 3)
-            # per fixture point (axis 1): d1[k] = a_k × (p - o_k), a slide's a_k
-            d1 = np.where(slide[None, None, :, None], a[:, None], cross(a[:, None], p[:, :, None] - o[:, None]))
+        for rows, cols, a, d1 in feet:
             # unsymmetrized d2[j, k] = a_j × d1[k] (valid for j ≤ k), zero with a slide; d3 likewise
             d2u = cross(a[:, None, :, None], d1[:, :, None, :])  # (S, F, 12, 12, 3)
-            d2u[:, :, slide] = 0.0
-            d2u[:, :, :, slide] = 0.0
-            d2 = d2u[:, :, I2[..., 0], I2[..., 1]]
-            y[:, rows] = p[:, point_of, coord_of]
-            F1[:, rows[:, None], cols[None, :]] = d1[:, point_of, :, coord_of].transpose(1, 0, 2)
+            d2u[:, :, _SLIDE] = 0.0
+            d2u[:, :, :, _SLIDE] = 0.0
+            d2 = d2u[:, :, _I2[..., 0], _I2[..., 1]]
             F2[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = d2[
-                :, point_of, :, :, coord_of
+                :, _POINT_OF, :, :, _COORD_OF
             ].transpose(1, 0, 2, 3)
             third.append((rows, cols, a, d1, d2u))
 
-        hinge, both, off_diagonal = _HINGE, _BOTH, _OFF_DIAGONAL
+        hinge, both, off_diagonal, point_of, coord_of = _HINGE, _BOTH, _OFF_DIAGONAL, _POINT_OF, _COORD_OF
 
         def F3(w: np.ndarray) -> np.ndarray:
             """F3[·, ·, ·, w] without the tensor: for j ≤ k, Σ_l d3[sort(j, k, l)] w_l splits by
@@ -401,6 +422,8 @@ class SpatialFeet:
         """θ, θ̇, θ̈ (S, 18) for the task motion (z, ż, z̈) (S, 6 or 12), and their Jacobians (21)-(22)
         (without ``jacobian``: θ, θ̇, θ̈ alone)."""
         theta = self.theta(z)
+        if not jacobian:
+            return self._motion_values(theta, z, zd, zdd)
         _, F1, F2, F3 = self.forward_tensors(theta)
         Y = np.zeros((18, self.n_z))
         Y[np.arange(6), TASK_TO_BASE] = 1.0
@@ -409,7 +432,7 @@ class SpatialFeet:
         # the swing foot's fixture rows: G(pose) with its derivatives
         S, m = z.shape[0], self.n_z
         rows = 6 + 6 * SIDES.index(self.swing) + np.arange(6)
-        _, G1s, G2s, G3s = self.swing_fixture(z[:, 6:12], 3 if jacobian else 2)
+        _, G1s, G2s, G3s = self.swing_fixture(z[:, 6:12], 3)
         G1 = np.broadcast_to(Y, (S, 18, m)).copy()
         G2 = np.zeros((S, 18, m, m))
         sw = 6 + np.arange(6)
@@ -422,6 +445,23 @@ class SpatialFeet:
                 :, rows[:, None, None, None], sw[None, :, None, None], sw[None, None, :, None], sw[None, None, None, :]
             ] = G3s
         return joint_motion(theta, F1, F2, F3, G1, z, zd, zdd, G2, G3, jacobian=jacobian)
+
+    def _motion_values(self, theta, z, zd, zdd) -> TaskMotion:
+        """θ, θ̇, θ̈ alone, from F(θ(t)) = G(z(t)): θ̇ = F1⁻¹ G1 ż and θ̈ = F1⁻¹ (G1 z̈ + G2[ż, ż] -
+        F2[θ̇, θ̇]), the bias F2[θ̇, θ̇] without F2 (``_bias``) and the swing foot's G2[ż, ż] from
+        its pose's (``swing_fixture``); the task's base rows are θ's own (G1 selects them)."""
+        _, F1, feet = self._first_order(theta)
+        yd, ydd = np.zeros(theta.shape), np.zeros(theta.shape)
+        yd[:, :6], ydd[:, :6] = zd[:, TASK_TO_BASE], zdd[:, TASK_TO_BASE]
+        if self.swing is not None:
+            rows = 6 + 6 * SIDES.index(self.swing) + np.arange(6)
+            _, G1s, G2s, _ = self.swing_fixture(z[:, 6:12], 2)
+            sw, swd = zd[:, 6:12], zdd[:, 6:12]
+            yd[:, rows] = np.einsum("sij,sj->si", G1s, sw)
+            ydd[:, rows] = np.einsum("sij,sj->si", G1s, swd) + np.einsum("sijk,sj,sk->si", G2s, sw, sw)
+        qd = np.linalg.solve(F1, yd[:, :, None])[:, :, 0]
+        qdd = np.linalg.solve(F1, (ydd - self._bias(feet, qd))[:, :, None])[:, :, 0]
+        return TaskMotion(theta, qd, qdd)
 
 
 def euler_rates(yaw, pitch, roll):
