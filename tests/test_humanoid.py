@@ -355,7 +355,8 @@ def _step_motion(t):
 @pytest.mark.parametrize("feet", ["fixed_feet", "swinging"])
 def test_the_motion_without_jacobians_is_the_one_with_them(feet, request, rng):
     """The values-only motion (θ̈ from the bias F2[θ̇, θ̇], no tensor) gives the θ, θ̇, θ̈ of the
-    tensor path (1e-12 relative), and the bias is F2 contracted twice."""
+    tensor path (1e-12 relative): the bias is F2 contracted twice, and the swing foot's rows'
+    rates are those of its G1 and G2."""
     feet = request.getfixturevalue(feet)
     t = np.array([0.2, 0.9, 1.6])
     z, zd, zdd = _step_motion(t) if feet.swing else _pelvis_motion(t)
@@ -367,6 +368,13 @@ def test_the_motion_without_jacobians_is_the_one_with_them(feet, request, rng):
     _, _, F2, _ = feet.forward_tensors(theta)
     bias = feet._bias(feet._first_order(theta)[2], w)
     np.testing.assert_allclose(bias, np.einsum("sjkl,sk,sl->sj", F2, w, w), atol=1e-12)
+    if feet.swing:  # the swing foot's rows' rates and accelerations, as its pose's G1 and G2 give them
+        pose, rate, acceleration = z[:, 6:], zd[:, 6:], zdd[:, 6:]
+        _, G1, G2, _ = feet.swing_fixture(pose, 2)
+        yd, ydd = feet.swing_rates(pose, rate, acceleration)
+        np.testing.assert_allclose(yd, np.einsum("sij,sj->si", G1, rate), atol=1e-12)
+        want = np.einsum("sij,sj->si", G1, acceleration) + np.einsum("sijk,sj,sk->si", G2, rate, rate)
+        np.testing.assert_allclose(ydd, want, atol=1e-12)
 
 
 def test_the_swing_foot_pose_drives_its_fixture_rows_with_the_right_derivatives(swinging, rng):

@@ -182,6 +182,29 @@ class SpatialFeet:
                 (G1, G2, G3)[len(indices) - 1][(slice(None), row, *indices)] = corner[:, k]
         return G, G1, G2, G3
 
+    def swing_rates(self, pose: np.ndarray, rate: np.ndarray, acceleration: np.ndarray):
+        """The swing foot's fixture coordinates' rates G1 ṗ and accelerations G1 p̈ + G2[ṗ, ṗ] (S, 6)
+        each along its pose's motion (p, ṗ, p̈), without G1 and G2: R = Z Y X by the product rule,
+        each factor F(φ) = exp(φ [e]×) with Ḟ = φ̇ [e]× F and F̈ = (φ̈ [e]× + φ̇² [e]×²) F."""
+        F, dF, ddF = [], [], []
+        for angle, axis, k in ((pose[:, 5], 2, 5), (pose[:, 4], 1, 4), (pose[:, 3], 0, 3)):  # yaw, pitch, roll
+            M = (rot_x, rot_y, rot_z)[axis](angle)
+            HM = _HAT_POWERS[axis, 1] @ M
+            r, a = rate[:, k, None, None], acceleration[:, k, None, None]
+            F.append(M)
+            dF.append(r * HM)
+            ddF.append(a * HM + r**2 * (_HAT_POWERS[axis, 2] @ M))
+        (Z, Y, X), (dZ, dY, dX), (ddZ, ddY, ddX) = F, dF, ddF
+        Rd = dZ @ Y @ X + Z @ dY @ X + Z @ Y @ dX
+        Rdd = ddZ @ Y @ X + Z @ ddY @ X + Z @ Y @ ddX + 2.0 * (dZ @ dY @ X + dZ @ Y @ dX + Z @ dY @ dX)
+        yd, ydd = np.zeros((pose.shape[0], 6)), np.zeros((pose.shape[0], 6))
+        yd[:, :3], ydd[:, :3] = rate[:, :3], acceleration[:, :3]
+        fl, bl = self.corners
+        for row, (c, k) in enumerate(((fl, 1), (fl, 2), (bl, 2)), start=3):  # as in ``swing_fixture``
+            yd[:, row] = rate[:, k] + (Rd @ c)[:, k]
+            ydd[:, row] = acceleration[:, k] + (Rdd @ c)[:, k]
+        return yd, ydd
+
     @cached_property
     def _solved(self) -> dict:
         """θ of the last two calls of ``theta`` (z's bytes → θ, read-only): an evaluation asks for
@@ -448,17 +471,14 @@ class SpatialFeet:
 
     def _motion_values(self, theta, z, zd, zdd) -> TaskMotion:
         """θ, θ̇, θ̈ alone, from F(θ(t)) = G(z(t)): θ̇ = F1⁻¹ G1 ż and θ̈ = F1⁻¹ (G1 z̈ + G2[ż, ż] -
-        F2[θ̇, θ̇]), the bias F2[θ̇, θ̇] without F2 (``_bias``) and the swing foot's G2[ż, ż] from
-        its pose's (``swing_fixture``); the task's base rows are θ's own (G1 selects them)."""
+        F2[θ̇, θ̇]), the bias F2[θ̇, θ̇] without F2 (``_bias``) and the swing foot's rows' rates
+        without G1, G2 (``swing_rates``); the task's base rows are θ's own (G1 selects them)."""
         _, F1, feet = self._first_order(theta)
         yd, ydd = np.zeros(theta.shape), np.zeros(theta.shape)
         yd[:, :6], ydd[:, :6] = zd[:, TASK_TO_BASE], zdd[:, TASK_TO_BASE]
         if self.swing is not None:
             rows = 6 + 6 * SIDES.index(self.swing) + np.arange(6)
-            _, G1s, G2s, _ = self.swing_fixture(z[:, 6:12], 2)
-            sw, swd = zd[:, 6:12], zdd[:, 6:12]
-            yd[:, rows] = np.einsum("sij,sj->si", G1s, sw)
-            ydd[:, rows] = np.einsum("sij,sj->si", G1s, swd) + np.einsum("sijk,sj,sk->si", G2s, sw, sw)
+            yd[:, rows], ydd[:, rows] = self.swing_rates(z[:, 6:12], zd[:, 6:12], zdd[:, 6:12])
         qd = np.linalg.solve(F1, yd[:, :, None])[:, :, 0]
         qdd = np.linalg.solve(F1, (ydd - self._bias(feet, qd))[:, :, None])[:, :, 0]
         return TaskMotion(theta, qd, qdd)
