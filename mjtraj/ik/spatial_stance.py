@@ -443,7 +443,7 @@ class SpatialFeet:
 
     def motion(self, z: np.ndarray, zd: np.ndarray, zdd: np.ndarray, jacobian: bool = True) -> TaskMotion:
         """θ, θ̇, θ̈ (S, 18) for the task motion (z, ż, z̈) (S, 6 or 12), and their Jacobians (21)-(22)
-        (without ``jacobian``: θ, θ̇, θ̈ alone)."""
+        (without ``jacobian``: θ, θ̇, θ̈ alone, ``_motion_values``)."""
         theta = self.theta(z)
         if not jacobian:
             return self._motion_values(theta, z, zd, zdd)
@@ -451,7 +451,7 @@ class SpatialFeet:
         Y = np.zeros((18, self.n_z))
         Y[np.arange(6), TASK_TO_BASE] = 1.0
         if self.swing is None:
-            return joint_motion(theta, F1, F2, F3, Y, z, zd, zdd, jacobian=jacobian)
+            return joint_motion(theta, F1, F2, F3, Y, z, zd, zdd)
         # the swing foot's fixture rows: G(pose) with its derivatives
         S, m = z.shape[0], self.n_z
         rows = 6 + 6 * SIDES.index(self.swing) + np.arange(6)
@@ -461,13 +461,11 @@ class SpatialFeet:
         sw = 6 + np.arange(6)
         G1[:, rows[:, None], sw[None, :]] = G1s
         G2[:, rows[:, None, None], sw[None, :, None], sw[None, None, :]] = G2s
-        G3 = None  # only the Jacobians use it
-        if jacobian:
-            G3 = np.zeros((S, 18, m, m, m))
-            G3[
-                :, rows[:, None, None, None], sw[None, :, None, None], sw[None, None, :, None], sw[None, None, None, :]
-            ] = G3s
-        return joint_motion(theta, F1, F2, F3, G1, z, zd, zdd, G2, G3, jacobian=jacobian)
+        G3 = np.zeros((S, 18, m, m, m))
+        G3[:, rows[:, None, None, None], sw[None, :, None, None], sw[None, None, :, None], sw[None, None, None, :]] = (
+            G3s
+        )
+        return joint_motion(theta, F1, F2, F3, G1, z, zd, zdd, G2, G3)
 
     def _motion_values(self, theta, z, zd, zdd) -> TaskMotion:
         """θ, θ̇, θ̈ alone, from F(θ(t)) = G(z(t)): θ̇ = F1⁻¹ G1 ż and θ̈ = F1⁻¹ (G1 z̈ + G2[ż, ż] -
