@@ -370,7 +370,7 @@ def test_the_motion_without_jacobians_is_the_one_with_them(feet, request, rng):
     np.testing.assert_allclose(bias, np.einsum("sjkl,sk,sl->sj", F2, w, w), atol=1e-12)
     if feet.swing:  # the swing foot's rows' rates and accelerations, as its pose's G1 and G2 give them
         pose, rate, acceleration = z[:, 6:], zd[:, 6:], zdd[:, 6:]
-        _, G1, G2, _ = feet.swing_fixture(pose, 2)
+        _, G1, G2, _ = feet.swing_fixture(pose)
         yd, ydd = feet.swing_rates(pose, rate, acceleration)
         np.testing.assert_allclose(yd, np.einsum("sij,sj->si", G1, rate), atol=1e-12)
         want = np.einsum("sij,sj->si", G1, acceleration) + np.einsum("sijk,sj,sk->si", G2, rate, rate)

@@ -138,10 +138,10 @@ class SpatialFeet:
             out[self.swing] = (z[:, 6:9], pelvis_rotation(z[:, 9], z[:, 10], z[:, 11]))
         return out
 
-    def swing_fixture(self, pose: np.ndarray, order: int = 3):
+    def swing_fixture(self, pose: np.ndarray):
         """The swing foot's fixture coordinates G (S, 6) for its pose (S, 6) = (x, y, z, roll,
-        pitch, yaw), and their derivatives G1 (S, 6, 6), G2 (S, 6, 6, 6), G3 (S, 6, 6, 6, 6); G3
-        None for ``order`` 2 (the motion without its Jacobians)."""
+        pitch, yaw), and their derivatives G1 (S, 6, 6), G2 (S, 6, 6, 6), G3 (S, 6, 6, 6, 6) (the
+        motion without Jacobians takes its rates from ``swing_rates`` instead)."""
         S = pose.shape[0]
         roll, pitch, yaw = pose[:, 3], pose[:, 4], pose[:, 5]
         factors = (rot_z(yaw), rot_y(pitch), rot_x(roll))
@@ -158,7 +158,7 @@ class SpatialFeet:
         angle_order = {3: 2, 4: 1, 5: 0}  # pose index -> position in (yaw, pitch, roll) orders
         G = np.zeros((S, 6))
         G1, G2 = np.zeros((S, 6, 6)), np.zeros((S, 6, 6, 6))
-        G3 = np.zeros((S, 6, 6, 6, 6)) if order >= 3 else None
+        G3 = np.zeros((S, 6, 6, 6, 6))
         G[:, :3] = pose[:, :3]
         G1[:, np.arange(3), np.arange(3)] = 1.0
         R = R_derivative((0, 0, 0))
@@ -169,7 +169,7 @@ class SpatialFeet:
         for indices in (
             [(a,) for a in range(3, 6)]
             + [(a, b) for a in range(3, 6) for b in range(3, 6)]
-            + [(a, b, c) for a in range(3, 6) for b in range(3, 6) for c in range(3, 6) if order >= 3]
+            + [(a, b, c) for a in range(3, 6) for b in range(3, 6) for c in range(3, 6)]
         ):
             orders = [0, 0, 0]
             for a in indices:
@@ -204,6 +204,11 @@ class SpatialFeet:
             yd[:, row] = rate[:, k] + (Rd @ c)[:, k]
             ydd[:, row] = acceleration[:, k] + (Rdd @ c)[:, k]
         return yd, ydd
+
+    @cached_property
+    def _swing_rows(self) -> np.ndarray:
+        """The swing foot's six fixture rows of the forward model y = F(θ)."""
+        return 6 + 6 * SIDES.index(self.swing) + np.arange(6)
 
     @cached_property
     def _solved(self) -> dict:
@@ -454,8 +459,8 @@ class SpatialFeet:
             return joint_motion(theta, F1, F2, F3, Y, z, zd, zdd)
         # the swing foot's fixture rows: G(pose) with its derivatives
         S, m = z.shape[0], self.n_z
-        rows = 6 + 6 * SIDES.index(self.swing) + np.arange(6)
-        _, G1s, G2s, G3s = self.swing_fixture(z[:, 6:12], 3)
+        rows = self._swing_rows
+        _, G1s, G2s, G3s = self.swing_fixture(z[:, 6:12])
         G1 = np.broadcast_to(Y, (S, 18, m)).copy()
         G2 = np.zeros((S, 18, m, m))
         sw = 6 + np.arange(6)
@@ -475,7 +480,7 @@ class SpatialFeet:
         yd, ydd = np.zeros(theta.shape), np.zeros(theta.shape)
         yd[:, :6], ydd[:, :6] = zd[:, TASK_TO_BASE], zdd[:, TASK_TO_BASE]
         if self.swing is not None:
-            rows = 6 + 6 * SIDES.index(self.swing) + np.arange(6)
+            rows = self._swing_rows
             yd[:, rows], ydd[:, rows] = self.swing_rates(z[:, 6:12], zd[:, 6:12], zdd[:, 6:12])
         qd = np.linalg.solve(F1, yd[:, :, None])[:, :, 0]
         qdd = np.linalg.solve(F1, (ydd - self._bias(feet, qd))[:, :, None])[:, :, 0]
