@@ -155,6 +155,23 @@ def test_a_qp_below_its_size_is_left_to_piqp_untried():
     assert _solve(qp, p) is not None and qp.settled == 1
 
 
+def test_below_its_worth_it_is_tried_every_probe_th_time():
+    """Settling rarely of late (rate 0.1), it is tried every 16th time under the interior point's
+    gate (worth 0.5), each settled try raising the rate by a fifth of what it lacks; at the rate
+    that leaves (0.42), every time under piqp's (worth 0.25)."""
+    rng = np.random.default_rng(4)
+    p = _qp(rng)
+    qp = ActiveSetQP(min_size=0)
+    _adopt(qp, p, _piqp(p))
+    qp._gate.rate = 0.1
+    qp.gate(worth=0.5, probe=16)
+    tried = [_solve(qp, p) is not None for _ in range(32)]
+    assert np.flatnonzero(tried).tolist() == [15, 31] and qp.skipped == 30
+    assert qp.settle_rate == pytest.approx(0.1 * 0.8**2 + 0.2 * 0.8 + 0.2)
+    qp.gate(worth=0.25, probe=4)
+    assert all(_solve(qp, p) is not None for _ in range(4)) and qp.skipped == 30
+
+
 def _primal_kkt(p):
     """The primal method from δ = 0 on p, its working set checked (one round from it, no changes)."""
     L = np.linalg.cholesky(p["B"])

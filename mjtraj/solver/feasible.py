@@ -29,6 +29,15 @@ from mjtraj.solver.qp import QPSolution, solve_qp
 from mjtraj.solver.result import STATUSES
 from mjtraj.solver.sqp import _BFGS, SQPCore, _full, _HessianModel, _Point
 
+# The active-set method's tries are worth it while more of them settle than break even against the
+# solver that takes what they leave: below ``worth`` settling of late, every ``probe``-th time only.
+# piqp: a try that does not settle costs a quarter of piqp's solve (the humanoid walk: 4.6 ms against
+# 18 ms). The interior point: about what one that settles saves (~30 ms against ~40 ms on the
+# humanoid's single support; 10 ms against 12 ms on the planar one, where 27 % settle and the
+# failed tries took 0.55 s of 3.6 s, against 0.16 s with this gate, the same 37 iterations).
+PIQP_GATE = {"worth": 0.25, "probe": 4}
+INTERIOR_POINT_GATE = {"worth": 0.5, "probe": 16}
+
 
 class FeasibleSQP(SQPCore):
     """Steps 1-3 of the module docstring; every accepted iterate keeps d ≤ 0 and, from step 3, c ≤ 0."""
@@ -43,13 +52,14 @@ class FeasibleSQP(SQPCore):
         # whether the interior point takes every QP the active set leaves (enabled, and from its size;
         # below it, while the active set settles few: ``_takes_interior_point``)
         self.uses_interior_point = self.options.interior_point and self.scale.size >= interior_point.MIN_SIZE
-        # step 3's QPs, warm-started from the last one's active set. Where the interior point takes
-        # what it leaves, a solve that does not settle costs about what one that does saves (~30 ms
-        # against ~40 ms on the humanoid's single support, where 30 % settle): tried while half of
-        # them settle, else every 16th time. Their rate forgets slowly (each outcome weighs 0.1):
-        # the 2-step planar walk (271 parameters) settles nearly all, and with weights of 0.2 a burst
-        # of 3-4 failures shut the active set out for 90 of its 237 QPs (11.2 s against 7.4 s)
-        self.active_set = ActiveSetQP(worth=0.5, probe=16, memory=0.9) if self.uses_interior_point else ActiveSetQP()
+        # step 3's QPs, warm-started from the last one's active set (gated: INTERIOR_POINT_GATE).
+        # Where the interior point takes every QP, their rate forgets slowly (each outcome weighs
+        # 0.1): the 2-step planar walk (271 parameters) settles nearly all, and with weights of 0.2 a
+        # burst of 3-4 failures shut the active set out for 90 of its 237 QPs (11.2 s against 7.4 s)
+        if self.uses_interior_point:
+            self.active_set = ActiveSetQP(**INTERIOR_POINT_GATE, memory=0.9)
+        else:
+            self.active_set = ActiveSetQP(**PIQP_GATE)
 
     def _run(self, pt: _Point):
         return self._feasible(pt)
@@ -305,6 +315,8 @@ class FeasibleSQP(SQPCore):
         g = pt.g - K.T @ pt.kinks.slopes[kr] if m else pt.g
         qp, active = None, self._uses_active_set(pt)
         while True:
+            if active and not self.uses_interior_point:  # the gate of the solver that takes what it leaves
+                self.active_set.gate(**(INTERIOR_POINT_GATE if self._takes_interior_point() else PIQP_GATE))
             found = self.active_set.solve(B, g, G, h - margin, keys, K, e, kr, lo, hi) if active else None
             if found is None and self._takes_interior_point():
                 found = interior_point.solve(B, g, G, h - margin, K, e, lo, hi)
