@@ -94,3 +94,67 @@ def chain_points(R, T, cols, local, slide, parents, offsets, rows, index, base, 
                     dJ_all[s, rows[k], index[j], index[t]] = v0
                     dJ_all[s, rows[k] + 1, index[j], index[t]] = v1
                     dJ_all[s, rows[k] + 2, index[j], index[t]] = v2
+
+
+@njit(cache=True)
+def chain_second(a, d1, point_of, coord_of, first_hinge):
+    """A stance foot's block of F2 (``SpatialFeet.forward_tensors``), rows (point, coordinate) r of
+    ``point_of``, ``coord_of``: out[s, r, j, k] = (a_j × d1[f, k])[x] for j ≤ k (symmetric), zero
+    where j or k is a slide (below ``first_hinge``). a (S, K, 3): the chain elements' axes;
+    d1 (S, F, K, 3): the fixture points' velocities per unit rate of each."""
+    S, K, R = a.shape[0], a.shape[1], point_of.size
+    out = np.zeros((S, R, K, K))
+    for s in range(S):
+        for r in range(R):
+            f, x = point_of[r], coord_of[r]
+            y, z = (x + 1) % 3, (x + 2) % 3
+            for j in range(first_hinge, K):
+                for k in range(j, K):
+                    v = a[s, j, y] * d1[s, f, k, z] - a[s, j, z] * d1[s, f, k, y]
+                    out[s, r, j, k] = v
+                    out[s, r, k, j] = v
+    return out
+
+
+@njit(cache=True)
+def chain_third(a, d1, wh, point_of, coord_of, first_hinge):
+    """The same block of F3[·, ·, ·, w], wh (S, K) the direction's rates of the chain (zero on
+    slides): for j ≤ k both hinges, C_j × d2[j, k] + a_j × ((C_k - C_j) × d1[k]) + a_j × (a_k × D_k)
+    with d2[j, k] = a_j × d1[k], C_j = Σ_{l ≤ j} wh_l a_l, D_k = Σ_{l > k} wh_l d1[l]
+    (``forward_tensors``' F3), in the same order of operations as its numpy form."""
+    S, F, K, R = d1.shape[0], d1.shape[1], d1.shape[2], point_of.size
+    out = np.zeros((S, R, K, K))
+    C, D = np.empty((K, 3)), np.empty((F, K, 3))
+    w1, total = np.empty(3), np.empty(3)
+    d2, e, g = np.empty(3), np.empty(3), np.empty(3)
+    for s in range(S):
+        for c in range(3):
+            C[0, c] = wh[s, 0] * a[s, 0, c]
+        for j in range(1, K):
+            for c in range(3):
+                C[j, c] = C[j - 1, c] + wh[s, j] * a[s, j, c]
+        for f in range(F):  # Σ_{l ≥ k} by a cumulative sum from the end, then the k-th term off
+            for c in range(3):
+                total[c] = 0.0
+            for k in range(K - 1, -1, -1):
+                for c in range(3):
+                    w1[c] = wh[s, k] * d1[s, f, k, c]
+                    total[c] = total[c] + w1[c] if k < K - 1 else w1[c]
+                    D[f, k, c] = total[c] - w1[c]
+        for r in range(R):
+            f, x = point_of[r], coord_of[r]
+            y, z = (x + 1) % 3, (x + 2) % 3
+            for j in range(first_hinge, K):
+                for k in range(j, K):
+                    for c in range(3):
+                        cy, cz = (c + 1) % 3, (c + 2) % 3
+                        d2[c] = a[s, j, cy] * d1[s, f, k, cz] - a[s, j, cz] * d1[s, f, k, cy]
+                        e[c] = (C[k, cy] - C[j, cy]) * d1[s, f, k, cz] - (C[k, cz] - C[j, cz]) * d1[s, f, k, cy]
+                        g[c] = a[s, k, cy] * D[f, k, cz] - a[s, k, cz] * D[f, k, cy]
+                    t1 = C[j, y] * d2[z] - C[j, z] * d2[y]
+                    t2 = a[s, j, y] * e[z] - a[s, j, z] * e[y]
+                    t3 = a[s, j, y] * g[z] - a[s, j, z] * g[y]
+                    v = t1 + t2 + t3
+                    out[s, r, j, k] = v
+                    out[s, r, k, j] = v
+    return out

@@ -212,19 +212,33 @@ def test_the_margin_lp_on_a_degenerate_vertex_is_warm_started(humanoid, rng, mon
     np.testing.assert_allclose(got.f, fresh.f, atol=1e-7 * weight)
 
 
+def dense(blocks, S: int, n: int) -> np.ndarray:
+    """The (S, n, n, n) tensor of blocks [(rows, columns, T[:, rows, columns, columns])]."""
+    out = np.zeros((S, n, n, n))
+    for rows, cols, T in blocks:
+        out[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = T
+    return out
+
+
+def _dense_tensors(feet, theta):
+    """forward_tensors with F2 as the tensor (S, 18, 18, 18)."""
+    y, F1, F2, F3 = feet.forward_tensors(theta)
+    return y, F1, dense(F2, theta.shape[0], 18), F3
+
+
 def test_fixed_feet_forward_model_and_its_derivative_tensors(fixed_feet):
     """y = F(θ) holds the feet where they were put, and F1, F2, F3 (nested cross products; F3
     read along each axis) equal central differences of y, F1, F2."""
     theta = fixed_feet.theta(np.array([[0.02, 0.01, 0.64, 0.05, -0.03, 0.04]]))
-    y, F1, F2, F3_along = fixed_feet.forward_tensors(theta)
-    F3 = np.stack([F3_along(np.eye(18)[k][None]) for k in range(18)], axis=-1)
+    y, F1, F2, F3_along = _dense_tensors(fixed_feet, theta)
+    F3 = np.stack([dense(F3_along(np.eye(18)[k][None]), 1, 18) for k in range(18)], axis=-1)
     for i, side in enumerate("lr"):
         np.testing.assert_allclose(y[0, 6 + 6 * i : 9 + 6 * i], fixed_feet.ankles[side], atol=1e-12)
     step, fd = 1e-6, [np.zeros((18,) * n) for n in (2, 3, 4)]
     for k in range(18):
         e = np.zeros(18)
         e[k] = step
-        plus, minus = fixed_feet.forward_tensors(theta + e)[:3], fixed_feet.forward_tensors(theta - e)[:3]
+        plus, minus = _dense_tensors(fixed_feet, theta + e)[:3], _dense_tensors(fixed_feet, theta - e)[:3]
         for n in range(3):
             fd[n][..., k] = (plus[n][0] - minus[n][0]) / (2 * step)
     for got, want in zip((F1, F2, F3), fd, strict=True):
@@ -365,7 +379,7 @@ def test_the_motion_without_jacobians_is_the_one_with_them(feet, request, rng):
     for got, want in ((values.q, full.q), (values.qd, full.qd), (values.qdd, full.qdd)):
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
     theta, w = feet.theta(z), rng.normal(size=(3, 18))
-    _, _, F2, _ = feet.forward_tensors(theta)
+    _, _, F2, _ = _dense_tensors(feet, theta)
     bias = feet._bias(feet._first_order(theta)[2], w)
     np.testing.assert_allclose(bias, np.einsum("sjkl,sk,sl->sj", F2, w, w), atol=1e-12)
     if feet.swing:  # the swing foot's rows' rates and accelerations, as its pose's G1 and G2 give them

@@ -53,6 +53,7 @@ from mjtraj.ik.leg6 import Leg6, rot_x, rot_y, rot_z
 from mjtraj.ik.leg_chain import LegChain, leg_chains
 from mjtraj.kinematics import cross, joint_placements
 from mjtraj.model import Robot
+from mjtraj.point_jacobians import chain_second, chain_third
 
 # each foot's fixture: (point, coordinates used); the point is the foot origin or a sole corner
 FIXTURE = (("origin", (0, 1, 2)), ("front_left", (1, 2)), ("back_left", (2,)))
@@ -396,47 +397,27 @@ class SpatialFeet:
         return out
 
     def forward_tensors(self, theta: np.ndarray):
-        """y = F(θ) (S, 18), its derivative tensors F1 (S, 18, 18), F2 (…, 18), and F3 as the
-        function w ↦ F3[·, ·, ·, w] (S, 18, 18, 18) of a direction w (S, 18): all that
-        ``joint_motion`` uses of it, 18 times smaller than the tensor."""
+        """y = F(θ) (S, 18), its derivative tensors F1 (S, 18, 18), F2 as its blocks per foot
+        [(rows, columns, F2[:, rows, columns, columns])] (a foot's rows depend on the base's and its
+        leg's coordinates only: ``joint_motion``'s sparse form), and F3 as the function
+        w ↦ F3[·, ·, ·, w] of a direction w (S, 18), as blocks likewise: all that ``joint_motion``
+        uses of it."""
         theta = np.atleast_2d(theta)
-        S = theta.shape[0]
         y, F1, feet = self._first_order(theta)
-        F2 = np.zeros((S, 18, 18, 18))
-        third = []  # per foot: its rows and columns, and what its rows of F3 are made of
-        for rows, cols, a, d1 in feet:
-            # unsymmetrized d2[j, k] = a_j × d1[k] (valid for j ≤ k), zero with a slide; d3 likewise
-            d2u = cross(a[:, None, :, None], d1[:, :, None, :])  # (S, F, 12, 12, 3)
-            d2u[:, :, _SLIDE] = 0.0
-            d2u[:, :, :, _SLIDE] = 0.0
-            d2 = d2u[:, :, _I2[..., 0], _I2[..., 1]]
-            F2[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = d2[
-                :, _POINT_OF, :, :, _COORD_OF
-            ].transpose(1, 0, 2, 3)
-            third.append((rows, cols, a, d1, d2u))
+        feet = [(rows, cols, np.ascontiguousarray(a), d1) for rows, cols, a, d1 in feet]
+        # d2[j, k] = a_j × d1[k] (j ≤ k, symmetric), zero with a slide; d3 likewise (compiled:
+        # mjtraj.point_jacobians.chain_second, chain_third)
+        F2 = [(rows, cols, chain_second(a, d1, _POINT_OF, _COORD_OF, _FIRST_HINGE)) for rows, cols, a, d1 in feet]
 
-        hinge, both, off_diagonal, point_of, coord_of = _HINGE, _BOTH, _OFF_DIAGONAL, _POINT_OF, _COORD_OF
-
-        def F3(w: np.ndarray) -> np.ndarray:
-            """F3[·, ·, ·, w] without the tensor: for j ≤ k, Σ_l d3[sort(j, k, l)] w_l splits by
-            where l falls, d3[m1, m2, m3] = a_m1 × d2[m2, m3] (zero if any is a slide):
+        def F3(w: np.ndarray) -> list:
+            """F3[·, ·, ·, w] without the tensor, per foot: for j ≤ k, Σ_l d3[sort(j, k, l)] w_l splits
+            by where l falls, d3[m1, m2, m3] = a_m1 × d2[m2, m3] (zero if any is a slide):
             l ≤ j: C_j × d2[j, k];  j < l ≤ k: a_j × ((C_k - C_j) × d1[k]);  l > k: a_j × (a_k × D_k),
             with C_j = Σ_{l ≤ j} w_l a_l and D_k = Σ_{l > k} w_l d1[l] over hinges."""
-            out = np.zeros((S, 18, 18, 18))
-            for rows, cols, a, d1, d2u in third:
-                wh = w[:, cols] * hinge  # (S, 12)
-                C = np.cumsum(wh[:, :, None] * a, axis=1)  # (S, 12, 3)
-                wd1 = wh[:, None, :, None] * d1  # (S, F, 12, 3)
-                D = np.cumsum(wd1[:, :, ::-1], axis=2)[:, :, ::-1] - wd1  # Σ_{l > k}
-                t = cross(C[:, None, :, None], d2u)  # (S, F, 12, 12, 3)
-                t += cross(a[:, None, :, None], cross(C[:, None, None, :] - C[:, None, :, None], d1[:, :, None]))
-                t += cross(a[:, None, :, None], cross(a[:, None], D)[:, :, None])
-                t *= both[None, None, :, :, None]
-                t = t + t.transpose(0, 1, 3, 2, 4) * off_diagonal  # symmetric
-                out[:, rows[:, None, None], cols[None, :, None], cols[None, None, :]] = t[
-                    :, point_of, :, :, coord_of
-                ].transpose(1, 0, 2, 3)
-            return out
+            return [
+                (rows, cols, chain_third(a, d1, w[:, cols] * _HINGE, _POINT_OF, _COORD_OF, _FIRST_HINGE))
+                for rows, cols, a, d1 in feet
+            ]
 
         return y, F1, F2, F3
 
@@ -466,10 +447,14 @@ class SpatialFeet:
         sw = 6 + np.arange(6)
         G1[:, rows[:, None], sw[None, :]] = G1s
         G2[:, rows[:, None, None], sw[None, :, None], sw[None, None, :]] = G2s
-        G3 = np.zeros((S, 18, m, m, m))
-        G3[:, rows[:, None, None, None], sw[None, :, None, None], sw[None, None, :, None], sw[None, None, None, :]] = (
-            G3s
-        )
+
+        def G3(w: np.ndarray) -> np.ndarray:
+            """G3[·, ·, ·, w]: the swing foot's rows and pose coordinates only."""
+            out = np.zeros((S, 18, m, m))
+            along = (G3s @ w[:, None, None, sw, None])[..., 0]
+            out[:, rows[:, None, None], sw[None, :, None], sw[None, None, :]] = along
+            return out
+
         return joint_motion(theta, F1, F2, F3, G1, z, zd, zdd, G2, G3)
 
     def _motion_values(self, theta, z, zd, zdd) -> TaskMotion:
@@ -521,16 +506,13 @@ def euler_rates(yaw, pitch, roll):
     return E, dE, d2E
 
 
-# ``forward_tensors``' constants: a chain's 12 elements (3 slides, then hinges); chain order j ≤ k,
-# the sorted index of every (j, k); the fixture's rows of one foot, (point, coordinate) in FIXTURE
-# order; the pairs j ≤ k of hinges; and the off-diagonal pairs
+# ``forward_tensors``' constants: a chain's 12 elements (3 slides, then hinges); the fixture's rows
+# of one foot, (point, coordinate) in FIXTURE order
 _SLIDE = np.arange(12) < 3
-_I2 = np.sort(np.stack(np.meshgrid(np.arange(12), np.arange(12), indexing="ij"), -1), axis=-1)
+_FIRST_HINGE = 3
 _POINT_OF = np.array([f for f, (_, coords) in enumerate(FIXTURE) for _ in coords])
 _COORD_OF = np.array([c for _, coords in FIXTURE for c in coords])
 _HINGE = (~_SLIDE).astype(float)
-_BOTH = _HINGE[:, None] * _HINGE[None, :] * np.triu(np.ones((12, 12)))  # (12, 12): j ≤ k, both hinges
-_OFF_DIAGONAL = (1.0 - np.eye(12))[None, None, :, :, None]
 _HAT = np.cross(np.eye(3)[:, None, :], -np.eye(3)[None])  # [e_k]× for k = 0, 1, 2
 _HAT_POWERS = np.array([[np.linalg.matrix_power(h, k) for k in range(4)] for h in _HAT])  # [e_axis]×^k
 
