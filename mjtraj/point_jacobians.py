@@ -6,6 +6,11 @@ As numpy operations batched over samples, points and column pairs, the (S, K, n,
 temporaries and the small operations on them were the cost (~0.4 ms a call, 8 % of the G1 walk's
 one-process solve); here each sample is a plain loop that writes straight into the stacked
 arrays. The formulas are SpatialPoint's (its docstring).
+
+Also the blocks of a 3D stance's forward-model tensors, per foot (``chain_second``,
+``chain_third``: ``SpatialFeet.forward_tensors``' F2 and F3[·, ·, ·, w] on the foot's fixture rows
+and its chain's 12 coordinates), as nested cross products of the chain's axes and the fixture
+points' velocities.
 """
 
 from __future__ import annotations
@@ -121,7 +126,7 @@ def chain_third(a, d1, wh, point_of, coord_of, first_hinge):
     """The same block of F3[·, ·, ·, w], wh (S, K) the direction's rates of the chain (zero on
     slides): for j ≤ k both hinges, C_j × d2[j, k] + a_j × ((C_k - C_j) × d1[k]) + a_j × (a_k × D_k)
     with d2[j, k] = a_j × d1[k], C_j = Σ_{l ≤ j} wh_l a_l, D_k = Σ_{l > k} wh_l d1[l]
-    (``forward_tensors``' F3), in the same order of operations as its numpy form."""
+    (``forward_tensors``' F3; D_k as Σ_{l ≥ k} less its own term)."""
     S, F, K, R = d1.shape[0], d1.shape[1], d1.shape[2], point_of.size
     out = np.zeros((S, R, K, K))
     C, D = np.empty((K, 3)), np.empty((F, K, 3))

@@ -508,8 +508,8 @@ def euler_rates(yaw, pitch, roll):
 
 # ``forward_tensors``' constants: a chain's 12 elements (3 slides, then hinges); the fixture's rows
 # of one foot, (point, coordinate) in FIXTURE order
-_SLIDE = np.arange(12) < 3
 _FIRST_HINGE = 3
+_SLIDE = np.arange(12) < _FIRST_HINGE
 _POINT_OF = np.array([f for f, (_, coords) in enumerate(FIXTURE) for _ in coords])
 _COORD_OF = np.array([c for _, coords in FIXTURE for c in coords])
 _HINGE = (~_SLIDE).astype(float)
