@@ -29,8 +29,15 @@ from numba import njit
 
 def stacked(x, count: int, shape: tuple) -> np.ndarray:
     """x broadcast to (count, *shape) as a contiguous float array: the layout the kernels are
-    compiled for (a shared matrix, or a batch's slice, becomes one C array)."""
-    return np.ascontiguousarray(np.broadcast_to(x, (count, *shape)), dtype=float)
+    compiled for (a shared matrix, or a batch's slice, becomes one C array). An x already so
+    laid out comes back as a read-only view, as from the broadcast, without its cost (~12 µs,
+    70 000 calls in a G1 walk's solve)."""
+    full = (count, *shape)
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == full and x.flags.c_contiguous:
+        view = x.view()
+        view.flags.writeable = False
+        return view
+    return np.ascontiguousarray(np.broadcast_to(x, full), dtype=float)
 
 
 @njit(cache=True, inline="always")
