@@ -131,6 +131,30 @@ def test_numerical_leg_inverse_solves_each_sample_on_its_own(robots, rng):
     np.testing.assert_allclose(together[~bad], angles[~bad], atol=1e-14, rtol=0)
 
 
+def test_a_leg_reached_only_through_a_singular_jacobian_is_out_of_the_domain(robots, rng):
+    """The Newton inverse's regularity test (J's smallest singular value above SINGULAR_FLOOR, by a
+    Cholesky factorization of JᵀJ - floor² I) says what LAPACK's SVD says, near the floor too; a
+    nearly straight knee (a leg near its singular pose) gives NaN where a bent one gives its angles."""
+    from mjtraj.ik.leg_chain import KNEE, SINGULAR_FLOOR
+    from mjtraj.ik.newton import above_floor
+
+    U, sigma, Vt = np.linalg.svd(rng.normal(size=(500, 6, 6)) * 0.3)
+    sigma[:, -1] = SINGULAR_FLOOR * rng.uniform(0.5, 1.5, 500)
+    J = U @ (sigma[:, :, None] * Vt)
+    J[7, 2, 3] = np.nan
+    want = np.zeros(500, dtype=bool)
+    finite = np.isfinite(J).all(axis=(1, 2))
+    want[finite] = np.linalg.svd(J[finite], compute_uv=False)[:, -1] > SINGULAR_FLOOR
+    assert np.array_equal(above_floor(J, SINGULAR_FLOOR), want) and 0 < want.sum() < 499
+    chain = _chain(robots["g1"], "l")
+    angles = np.zeros((2, 6))
+    angles[:, KNEE] = [0.8, 1e-4]  # bent: its angles; nearly straight: J's smallest singular value ~1e-5
+    p_foot, R_foot = chain.forward(np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1)), angles)
+    got = chain.inverse(np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1)), p_foot, R_foot)
+    np.testing.assert_allclose(got[0], angles[0], atol=1e-12)
+    assert np.isnan(got[1]).all()
+
+
 def _feet_standing(robot, numerical):
     """Both feet flat under the hips, the base 0.9 of the leg's reach above the ankles."""
     chains = {s: _chain(robot, s) for s in "lr"}

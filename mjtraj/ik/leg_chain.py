@@ -166,10 +166,8 @@ class LegChain:
             NEWTON_TOLERANCE,
             NEWTON_STEP,
         )
-        sigma = np.full(S, np.nan)  # NaN where the pose is (LAPACK's SVD raises on NaN)
-        finite = np.isfinite(J).all(axis=(1, 2))
-        sigma[finite] = np.linalg.svd(J[finite], compute_uv=False)[:, -1]
-        ok = (error < 1e-10) & (np.sign(q[:, KNEE]) == np.sign(self.seed[KNEE])) & (sigma > SINGULAR_FLOOR)
+        regular = newton.above_floor(J, SINGULAR_FLOOR)  # J's smallest singular value above it (not NaN)
+        ok = (error < 1e-10) & (np.sign(q[:, KNEE]) == np.sign(self.seed[KNEE])) & regular
         return np.where(ok[:, None], q, np.nan)
 
     @cached_property
