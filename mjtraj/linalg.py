@@ -17,8 +17,8 @@ them) serve the other kernel modules too.
 numba caches compiled code beside each module and checks only that module's file: after editing
 this one, the kernels of other modules that call ``lu_solve`` or ``cross3`` (``mjtraj.ik.newton``,
 ``mjtraj.point_jacobians``) keep their cached copy until their own file changes or their
-``__pycache__`` entries are removed (also ``mjtraj.sim.stepping``, ``mjtraj.solver.active_set`` and
-``mjtraj.solver.dual_active_set``, which call the Cholesky functions).
+``__pycache__`` entries are removed (also ``mjtraj.sim.stepping``, ``mjtraj.solver.active_set``,
+``mjtraj.solver.dual_active_set`` and ``mjtraj.ik.newton``, which call the Cholesky functions).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from numba import njit
 def stacked(x, count: int, shape: tuple) -> np.ndarray:
     """x broadcast to (count, *shape) as a contiguous float array: the layout the kernels are
     compiled for (a shared matrix, or a batch's slice, becomes one C array). An x already so
-    laid out comes back as a read-only view, as from the broadcast, without its cost (~12 µs,
+    laid out comes back as a read-only view, as from the broadcast, without its cost (~5 µs,
     70 000 calls in a G1 walk's solve)."""
     full = (count, *shape)
     if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == full and x.flags.c_contiguous:

@@ -130,35 +130,30 @@ def chain_third(a, d1, wh, point_of, coord_of, first_hinge):
     S, F, K, R = d1.shape[0], d1.shape[1], d1.shape[2], point_of.size
     out = np.zeros((S, R, K, K))
     C, D = np.empty((K, 3)), np.empty((F, K, 3))
-    w1, total = np.empty(3), np.empty(3)
-    d2, e, g = np.empty(3), np.empty(3), np.empty(3)
     for s in range(S):
         for c in range(3):
             C[0, c] = wh[s, 0] * a[s, 0, c]
-        for j in range(1, K):
-            for c in range(3):
+            for j in range(1, K):
                 C[j, c] = C[j - 1, c] + wh[s, j] * a[s, j, c]
-        for f in range(F):  # Σ_{l ≥ k} by a cumulative sum from the end, then the k-th term off
-            for c in range(3):
-                total[c] = 0.0
-            for k in range(K - 1, -1, -1):
-                for c in range(3):
-                    w1[c] = wh[s, k] * d1[s, f, k, c]
-                    total[c] = total[c] + w1[c] if k < K - 1 else w1[c]
-                    D[f, k, c] = total[c] - w1[c]
+            for f in range(F):  # Σ_{l ≥ k} by a cumulative sum from the end, then the k-th term off
+                total = 0.0
+                for k in range(K - 1, -1, -1):
+                    term = wh[s, k] * d1[s, f, k, c]
+                    total += term
+                    D[f, k, c] = total - term
         for r in range(R):
             f, x = point_of[r], coord_of[r]
             y, z = (x + 1) % 3, (x + 2) % 3
             for j in range(first_hinge, K):
+                aj, Cj = a[s, j], C[j]
                 for k in range(j, K):
-                    for c in range(3):
-                        cy, cz = (c + 1) % 3, (c + 2) % 3
-                        d2[c] = a[s, j, cy] * d1[s, f, k, cz] - a[s, j, cz] * d1[s, f, k, cy]
-                        e[c] = (C[k, cy] - C[j, cy]) * d1[s, f, k, cz] - (C[k, cz] - C[j, cz]) * d1[s, f, k, cy]
-                        g[c] = a[s, k, cy] * D[f, k, cz] - a[s, k, cz] * D[f, k, cy]
-                    t1 = C[j, y] * d2[z] - C[j, z] * d2[y]
-                    t2 = a[s, j, y] * e[z] - a[s, j, z] * e[y]
-                    t3 = a[s, j, y] * g[z] - a[s, j, z] * g[y]
+                    dk = d1[s, f, k]
+                    d2 = cross3(aj[0], aj[1], aj[2], dk[0], dk[1], dk[2])
+                    e = cross3(C[k, 0] - Cj[0], C[k, 1] - Cj[1], C[k, 2] - Cj[2], dk[0], dk[1], dk[2])
+                    g = cross3(a[s, k, 0], a[s, k, 1], a[s, k, 2], D[f, k, 0], D[f, k, 1], D[f, k, 2])
+                    t1 = Cj[y] * d2[z] - Cj[z] * d2[y]
+                    t2 = aj[y] * e[z] - aj[z] * e[y]
+                    t3 = aj[y] * g[z] - aj[z] * g[y]
                     v = t1 + t2 + t3
                     out[s, r, j, k] = v
                     out[s, r, k, j] = v

@@ -369,8 +369,8 @@ def _step_motion(t):
 @pytest.mark.parametrize("feet", ["fixed_feet", "swinging"])
 def test_the_motion_without_jacobians_is_the_one_with_them(feet, request, rng):
     """The values-only motion (θ̈ from the bias F2[θ̇, θ̇], no tensor) gives the θ, θ̇, θ̈ of the
-    tensor path (1e-12 relative): the bias is F2 contracted twice, and the swing foot's rows'
-    rates are those of its G1 and G2."""
+    motion with Jacobians (1e-12 relative): the bias is F2 contracted twice, and the swing foot's
+    rows' rates are those of its G1 and G2."""
     feet = request.getfixturevalue(feet)
     t = np.array([0.2, 0.9, 1.6])
     z, zd, zdd = _step_motion(t) if feet.swing else _pelvis_motion(t)

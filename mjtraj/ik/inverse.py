@@ -56,8 +56,9 @@ def joint_motion(q, F1, F2, F3, Y, z, zd, zdd, G2=None, G3=None, jacobian: bool 
     F1inv = np.linalg.inv(F1)
     h1 = F1inv @ Y  # (S, n, m)
     S, n, m = h1.shape
+    F2 = _blocks(F2)
     # F2[h1] per block (S, rows, m, cols): Σ_k F2[s, j, k, l] h1[s, k, a]
-    F2h1 = [(rows, cols, h1[:, cols].transpose(0, 2, 1)[:, None] @ T) for rows, cols, T in _blocks(F2)]
+    F2h1 = [(rows, cols, h1[:, cols].transpose(0, 2, 1)[:, None] @ T) for rows, cols, T in F2]
     rhs2 = np.zeros((S, n, m, m))  # -F2[h1, h1]
     for rows, cols, P in F2h1:
         rhs2[:, rows] -= P @ h1[:, cols][:, None]
@@ -72,7 +73,7 @@ def joint_motion(q, F1, F2, F3, Y, z, zd, zdd, G2=None, G3=None, jacobian: bool 
     # only h3[ż] is needed: with w = h1 ż = q̇ and h2ż = h2[ż],
     # h3[a, b, ż] = -F1⁻¹ (F2[h1_a, h2ż_b] + F2[h1_b, h2ż_a] + F2[w, h2_ab] + F3[h1_a, h1_b, w] - G3[a, b, ż])
     rhs = np.zeros((S, n, m, m))
-    for (rows, cols, P), (_, _, T2) in zip(F2h1, _blocks(F2), strict=True):
+    for (rows, cols, P), (_, _, T2) in zip(F2h1, F2, strict=True):
         T = P @ h2zd[:, cols][:, None]
         F2w = (qd[:, cols][:, None, None, :] @ T2)[:, :, 0, :]  # F2[w] (S, rows, cols): Σ_k F2[s, j, k, l] w_k
         c = F2w.shape[-1]

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from mjtraj.linalg import cross3, lu_solve
+from mjtraj.linalg import cholesky, cross3, lu_solve
 
 
 @njit(cache=True, error_model="numpy")
@@ -122,19 +122,14 @@ def solve(seed, Rp, RK, RK2, pp, bp, Rf, pf, p_base, R_base, p_foot, R_foot, ite
 @njit(cache=True, error_model="numpy")
 def above_floor(J, floor):
     """Per sample: whether J's (S, n, n) smallest singular value exceeds ``floor``, as JᵀJ - floor² I
-    being positive definite (its Cholesky factorization runs through); False where J is not finite.
+    being positive definite (``mjtraj.linalg.cholesky`` runs through); False where J is not finite.
     A 6x6 factorization here costs well under a microsecond where LAPACK's SVD of the batch took
     ~90 µs a call with numpy's overhead."""
     S, n = J.shape[0], J.shape[1]
     out = np.zeros(S, dtype=np.bool_)
     M = np.empty((n, n))
     for s in range(S):
-        finite = True
-        for i in range(n):
-            for j in range(n):
-                if not np.isfinite(J[s, i, j]):
-                    finite = False
-        if not finite:
+        if not np.all(np.isfinite(J[s])):
             continue
         for i in range(n):
             for j in range(n):
@@ -143,20 +138,5 @@ def above_floor(J, floor):
                     v += J[s, k, i] * J[s, k, j]
                 M[i, j] = v
             M[i, i] -= floor * floor
-        ok = True
-        for j in range(n):  # Cholesky, in place in the lower triangle
-            d = M[j, j]
-            for k in range(j):
-                d -= M[j, k] * M[j, k]
-            if not d > 0.0:
-                ok = False
-                break
-            d = np.sqrt(d)
-            M[j, j] = d
-            for i in range(j + 1, n):
-                v = M[i, j]
-                for k in range(j):
-                    v -= M[i, k] * M[j, k]
-                M[i, j] = v / d
-        out[s] = ok
+        out[s] = cholesky(M, M)
     return out

@@ -52,7 +52,7 @@ class FeasibleSQP(SQPCore):
         # whether the interior point takes every QP the active set leaves (enabled, and from its size;
         # below it, while the active set settles few: ``_takes_interior_point``)
         self.uses_interior_point = self.options.interior_point and self.scale.size >= interior_point.MIN_SIZE
-        # step 3's QPs, warm-started from the last one's active set (gated: INTERIOR_POINT_GATE).
+        # step 3's QPs, warm-started from the last one's active set (gated as its fallback's: above).
         # Where the interior point takes every QP, their rate forgets slowly (each outcome weighs
         # 0.1): the 2-step planar walk (271 parameters) settles nearly all, and with weights of 0.2 a
         # burst of 3-4 failures shut the active set out for 90 of its 237 QPs (11.2 s against 7.4 s)
