@@ -75,7 +75,7 @@ def test_the_normal_matrix_by_groups_is_the_dense_one():
     B = np.eye(n)
     w = rng.uniform(0.1, 10.0, rows)
     M = np.empty((n, n))
-    groups = interior_point._patterns(A)
+    groups = interior_point._patterns(A[:50], A[50:])  # as G and K: rows 0-49, then 50-89
     assert groups[1].size - 1 <= 16
     interior_point._normal_matrix(M, B, w, *groups)
     np.testing.assert_allclose(M, B + A.T @ (w[:, None] * A), rtol=1e-13, atol=1e-12)
@@ -90,13 +90,40 @@ def test_the_products_by_groups_are_the_dense_ones():
         first = 4 * rng.integers(0, 8)
         A[i, first : first + 9] = rng.normal(size=9)
     A = A[rng.permutation(rows)]
-    groups = interior_point._patterns(A)
+    groups = interior_point._patterns(A[:25], A[25:])
     x, y = rng.normal(size=n), rng.normal(size=rows)
     Ax, Aty = np.full(rows, np.nan), np.full(n, np.nan)
     interior_point._times(Ax, x, *groups)
     interior_point._times_transposed(Aty, y, *groups)
     np.testing.assert_allclose(Ax, A @ x, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(Aty, A.T @ y, rtol=1e-13, atol=1e-13)
+
+
+def test_the_groups_are_the_rows_distinct_columns_in_order_of_first_rows():
+    """[G; K]'s rows grouped by their nonzero columns as a dictionary of each row's pattern groups
+    them: the groups in the order of their first rows, each group's rows in order, its columns and
+    the block A[rows, cols] and its transpose; an all-zero row and a one-column row among them."""
+    rng = np.random.default_rng(14)
+    n, rows = 30, 200
+    A = np.zeros((rows, n))
+    for i in range(rows):
+        first = 3 * rng.integers(0, 9)
+        A[i, first : first + rng.integers(1, 5)] = rng.normal()  # windows of 1-4 columns from 9 starts
+    A[7] = 0.0
+    A[11, :] = 0.0
+    A[11, 29] = -0.5
+    index: dict[bytes, list[int]] = {}
+    for i, key in enumerate(A != 0.0):
+        index.setdefault(key.tobytes(), []).append(i)
+    order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at = interior_point._patterns(A[:120], A[120:])
+    assert rows_at.size - 1 == len(index)
+    for g, members in enumerate(index.values()):
+        assert order[rows_at[g] : rows_at[g + 1]].tolist() == members
+        c = np.flatnonzero(A[members[0]])
+        assert cols[cols_at[g] : cols_at[g + 1]].tolist() == c.tolist()
+        block = A[members][:, c]
+        assert np.array_equal(blocks[blocks_at[g] : blocks_at[g + 1]], block.ravel())
+        assert np.array_equal(blocks_t[blocks_at[g] : blocks_at[g + 1]], block.T.ravel())
 
 
 def test_an_inconsistent_qp_gives_none():

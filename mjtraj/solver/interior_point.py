@@ -56,44 +56,121 @@ def solve(B, c, G, h, K, a, lo, hi, tolerance: float = 1e-8, max_iterations: int
     Converged by piqp's tests with its defaults (ε_abs = ``tolerance``, ε_rel = ``tolerance`` / 10):
     the inequalities' residual, the stationarity residual and the duality gap w·z each within
     ε_abs + ε_rel times the size of the terms they sum."""
-    A = np.ascontiguousarray(np.vstack([G, K]), dtype=float)  # the rows: G's, then the terms'
     B, c, h, a, lo, hi = (np.ascontiguousarray(x, dtype=float) for x in (B, c, h, a, lo, hi))
-    ok, delta, z_rows, theta = _interior_point(B, c, h, a, lo, hi, _patterns(A), tolerance, max_iterations)
+    G, K = (np.ascontiguousarray(x, dtype=float).reshape(-1, c.size) for x in (G, K))
+    groups = _patterns(G, K)  # the rows: G's, then the terms'
+    ok, delta, z_rows, theta = _interior_point(B, c, h, a, lo, hi, groups, tolerance, max_iterations)
     if not ok:
         return None
     s = np.maximum(a + K @ delta, 0.0)
     return StepSolution(delta, s, np.maximum(z_rows, 0.0), np.clip(theta, 0.0, 1.0))
 
 
-def _patterns(A):
-    """A's rows grouped by their nonzero columns: per group its rows, its columns and the block
-    A[rows, cols] (and its transpose), concatenated, with the groups' offsets into each."""
-    keys = np.packbits(A != 0.0, axis=1)
-    index: dict[bytes, list[int]] = {}
-    for i, key in enumerate(keys):
-        index.setdefault(key.tobytes(), []).append(i)
-    order = np.array([i for rows in index.values() for i in rows], dtype=np.int64)
-    rows_at = np.cumsum([0] + [len(rows) for rows in index.values()]).astype(np.int64)
-    cols, cols_at, blocks, blocks_t, blocks_at = [], [0], [], [], [0]
-    for g in range(rows_at.size - 1):
-        rows = order[rows_at[g] : rows_at[g + 1]]
-        c = np.flatnonzero(A[rows[0]])
-        block = A[rows][:, c]
-        cols.append(c)
-        blocks.append(block.ravel())
-        blocks_t.append(block.T.ravel())
-        cols_at.append(cols_at[-1] + c.size)
-        blocks_at.append(blocks_at[-1] + block.size)
-    join = lambda parts, dtype: np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)  # noqa: E731
-    return (
-        order,
-        rows_at,
-        join(cols, np.int64),
-        np.array(cols_at, dtype=np.int64),
-        join(blocks, float),
-        join(blocks_t, float),
-        np.array(blocks_at, dtype=np.int64),
-    )
+@njit(cache=True)
+def _row(G, K, i):
+    """Row i of [G; K]."""
+    return G[i] if i < G.shape[0] else K[i - G.shape[0]]
+
+
+@njit(cache=True)
+def _salt(n):
+    """n pseudo-random 64-bit constants (splitmix64): a set of columns' key is the sum of theirs."""
+    salt = np.empty(n, dtype=np.uint64)
+    state = np.uint64(0x9E3779B97F4A7C15)
+    for j in range(n):
+        state += np.uint64(0x9E3779B97F4A7C15)
+        x = state
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        salt[j] = x ^ (x >> np.uint64(31))
+    return salt
+
+
+@njit(cache=True)
+def _patterns(G, K):
+    """The rows of A = [G; K] grouped by their nonzero columns, groups in the order of their first
+    rows and each group's rows in order: per group its rows, its columns and the block A[rows, cols]
+    (and its transpose), concatenated, with the groups' offsets into each. Compiled: 0.2 ms for the
+    planar single support's 371 rows, 0.7 ms for a humanoid's 711, against 1.6 and 2.1 ms by a
+    Python dictionary of packed rows."""
+    rows, n = G.shape[0] + K.shape[0], G.shape[1]
+    salt = _salt(n)
+    # every row's nonzero columns, and its key
+    at = np.zeros(rows + 1, dtype=np.int64)
+    nonzero = np.empty(rows * n, dtype=np.int64)
+    keys = np.empty(rows, dtype=np.uint64)
+    for i in range(rows):
+        x = _row(G, K, i)
+        k = at[i]
+        key = np.uint64(0)
+        for j in range(n):
+            if x[j] != 0.0:
+                nonzero[k] = j
+                k += 1
+                key += salt[j]
+        at[i + 1] = k
+        keys[i] = key
+    # the groups by an open-addressing table on the keys; a key's slot taken by another group whose
+    # columns differ (a collision) moves on to the next slot
+    size = 1
+    while size < 2 * rows:
+        size *= 2
+    slots = np.full(size, -1, dtype=np.int64)
+    mask = np.uint64(size - 1)
+    group = np.empty(rows, dtype=np.int64)
+    first = np.empty(rows, dtype=np.int64)  # each group's first row
+    ng = 0
+    for i in range(rows):
+        slot = keys[i] & mask
+        while True:
+            g = slots[slot]
+            if g < 0:  # columns not seen before: a new group
+                slots[slot] = ng
+                first[ng] = i
+                group[i] = ng
+                ng += 1
+                break
+            f = first[g]
+            same = keys[f] == keys[i] and at[i + 1] - at[i] == at[f + 1] - at[f]
+            if same:
+                for r in range(at[i + 1] - at[i]):
+                    if nonzero[at[i] + r] != nonzero[at[f] + r]:
+                        same = False
+                        break
+            if same:
+                group[i] = g
+                break
+            slot = (slot + np.uint64(1)) & mask
+    sizes = np.zeros(ng, dtype=np.int64)
+    for i in range(rows):
+        sizes[group[i]] += 1
+    rows_at = np.zeros(ng + 1, dtype=np.int64)
+    cols_at = np.zeros(ng + 1, dtype=np.int64)
+    blocks_at = np.zeros(ng + 1, dtype=np.int64)
+    for g in range(ng):
+        nc = at[first[g] + 1] - at[first[g]]
+        rows_at[g + 1] = rows_at[g] + sizes[g]
+        cols_at[g + 1] = cols_at[g] + nc
+        blocks_at[g + 1] = blocks_at[g] + nc * sizes[g]
+    cols = np.empty(cols_at[ng], dtype=np.int64)
+    for g in range(ng):
+        cols[cols_at[g] : cols_at[g + 1]] = nonzero[at[first[g]] : at[first[g] + 1]]
+    order = np.empty(rows, dtype=np.int64)
+    filled = rows_at[:-1].copy()
+    for i in range(rows):
+        order[filled[group[i]]] = i
+        filled[group[i]] += 1
+    blocks = np.empty(blocks_at[ng])
+    blocks_t = np.empty(blocks_at[ng])
+    for g in range(ng):
+        nr, nc = sizes[g], cols_at[g + 1] - cols_at[g]
+        for r in range(nr):
+            x = _row(G, K, order[rows_at[g] + r])
+            for k in range(nc):
+                v = x[cols[cols_at[g] + k]]
+                blocks[blocks_at[g] + r * nc + k] = v
+                blocks_t[blocks_at[g] + k * nr + r] = v
+    return order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at
 
 
 @njit(cache=True)
