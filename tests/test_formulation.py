@@ -123,19 +123,31 @@ TASKS = Path(__file__).resolve().parents[1] / "tasks"
 
 
 @pytest.mark.parametrize(
-    "task", ["arm2_vertical_line", "planar_single_support", "humanoid_double_support", "planar_walk", "humanoid_walk"]
+    ("task", "smoothing"),
+    [
+        ("arm2_vertical_line", None),
+        ("planar_single_support", None),
+        ("humanoid_double_support", None),
+        ("planar_walk", None),
+        ("humanoid_walk", None),
+        ("planar_single_support", 50.0),  # δ in W: φ'' bends the unmodelled terms
+        ("humanoid_double_support", 5.0),
+    ],
 )
-def test_the_sample_hessian_matches_differences_of_the_lagrangian_gradient(task, rng):
-    """sample_hessian (each sample's ∇²ℓ from its own (z, ż, z̈), 3 n_z + 1 evaluations) against
+def test_the_sample_hessian_matches_differences_of_the_lagrangian_gradient(task, smoothing, rng):
+    """sample_hessian (each sample's ∇²ℓ from its own (z, ż, z̈), 2 n_z + 1 evaluations) against
     forward differences of ∇L = ∇f + λ_cᵀ∇c + λ_dᵀ∇d + the kink terms, one per parameter, with
     multipliers on the rows nearest to active and on some kink terms: the knots' block agrees; the
-    t_f column is left to the solver. A walk's: its segments' through their maps A_j, t_ds left."""
+    t_f column is left to the solver. A walk's: its segments' through their maps A_j, t_ds left.
+    With a smoothed max (δ > 0) its second derivative bends the terms the QP does not model."""
     task = load_task(TASKS / f"{task}.toml")
     if task.walk is None:
         fm = build_formulation(task, n_phases=3)
     else:  # a cycle: its segments' Hessians through their maps A_j
         walk = dataclasses.replace(task.walk, double_support_phases=2, single_support_phases=3)
         fm = build_formulation(dataclasses.replace(task, walk=walk))
+    if smoothing is not None:
+        fm.smoothing = smoothing
     scale = fm.scale()
     p = fm.initial_guess() + 1e-3 * scale * rng.uniform(-1, 1, scale.size) * (np.arange(scale.size) < scale.size - 1)
     e, (d, _) = fm.evaluate(p), fm.domain(p)

@@ -201,14 +201,15 @@ class TrajectoryFormulation(ABC):
         return Evaluation(f, df, c, dc, h, dh, kinks)
 
     def _criterion_and_inequalities(
-        self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True, local: bool = False
+        self, p, s: JointSamples, grid: Grid, delta: float, jacobian: bool = True, local: bool = False, dyn=None
     ):
         """f, ∇f, c, its Jacobian and the kink terms at the samples s; with ``local`` the rows'
-        Jacobians (c's, the kinks') are LocalRows, made dense only where read."""
+        Jacobians (c's, the kinks') are LocalRows, made dense only where read. ``dyn``: the phase's
+        dynamics at s, where the caller has them already."""
         robot = self.robot
         motors = robot.motors
         qa, va = robot.actuated_q_index, robot.actuated_v_index
-        dyn = self._dynamics(s, grid, jacobian)
+        dyn = self._dynamics(s, grid, jacobian) if dyn is None else dyn
         u, v = dyn.u, s.v[:, va]
         h = p[-1] / self.n_phases
         density, d_du, d_dv = criteria.energy_density(u, v, motors.resistance, motors.kem, delta)

@@ -284,9 +284,14 @@ class CycleFormulation:
     @property
     def sample_hessian_evaluations(self) -> int:
         """What ``sample_hessian`` costs in evaluations of the cycle, with the solver's difference
-        along t_ds: each segment's samples' Hessian takes 3 n_z + 1 of its own gradients, so all
-        of them at most 3 n_z + 1 of the cycle's (which evaluate every segment once), and t_ds one."""
-        return 3 * max(seg.layout.n_coord for seg in self.segments) + 2
+        along t_ds: each segment's samples' Hessian takes 2 n_z + 1 of its own gradients, so all
+        of them at most 2 n_z + 1 of the cycle's (which evaluate every segment once), and t_ds one."""
+        return 2 * max(seg.layout.n_coord for seg in self.segments) + 2
+
+    @property
+    def sample_hessian_period(self) -> int:
+        """The iterations between two ``sample_hessian`` (ReducedFormulation.sample_hessian_period)."""
+        return max(seg.sample_hessian_period for seg in self.segments)
 
     def sample_hessian(self, p: np.ndarray, lagrangian, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
         """∇²L over the cycle's parameters, and the parameter whose column it leaves to the solver

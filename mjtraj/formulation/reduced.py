@@ -13,9 +13,10 @@ from functools import cached_property
 
 import numpy as np
 
+from mjtraj import criteria
 from mjtraj.errors import OutOfDomainError
-from mjtraj.formulation.base import JointSamples, TrajectoryFormulation, slot_scale
-from mjtraj.spline import Columns, Grid, KnotLayout, bump_knots
+from mjtraj.formulation.base import JointSamples, Kinks, TrajectoryFormulation, slot_scale
+from mjtraj.spline import Columns, Grid, KnotLayout, LocalRows, bump_knots
 
 # (23) counts as holding up to this (the solver's inequality tolerance); the inverse model itself
 # exists up to ε = 1e-3 m beyond
@@ -95,7 +96,15 @@ class ReducedFormulation(TrajectoryFormulation):
     @property
     def sample_hessian_evaluations(self) -> int:
         """What ``sample_hessian`` costs, with the solver's difference along t_f: one gradient
-        at the samples' states, one per slot (order, coordinate) of a sample, one along t_f."""
+        at the samples' states, one per slot (order z or ż, coordinate) of a sample, one along t_f."""
+        return 2 * self.layout.n_coord + 2
+
+    @property
+    def sample_hessian_period(self) -> int:
+        """The iterations from one ``sample_hessian`` to the next (BFGS between): 3 n_z + 2, what it
+        cost while its z̈ columns came from differences too. Refreshed every 2 n_z + 2 (its cost now),
+        the Talos double support's end crawled (steps of 1e-12, 64 iterations and 1206 evaluations to
+        line_search_failed, against 35 and 225 to convergence at the same 83.0457 J)."""
         return 3 * self.layout.n_coord + 2
 
     def sample_hessian(self, p: np.ndarray, lagrangian, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -103,15 +112,16 @@ class ReducedFormulation(TrajectoryFormulation):
         (t_f). ``lagrangian(df, dc, dh, dd, kinks)`` is the solver's ∇L from the criterion's,
         the rows' and the kink terms' Jacobians in any columns. L is a sum over samples of terms
         ℓ_s(Z_s, t_f) of the sample's own state Z_s = (z, ż, z̈), and Z_s is linear in the knots:
-        ∇²_KK L = Σ_s J_sᵀ ∇²ℓ_s J_s. Each ∇²ℓ_s (3 n_z square) comes from differences of the
-        samples' gradients, all samples moved at once along one slot of Z: 3 n_z + 1 evaluations
-        for any N, against 9 n_z + 1 for the knots' colors; a sample whose moved z would leave
-        (23) is moved the other way, or not at all (its column then zero)."""
+        ∇²_KK L = Σ_s J_sᵀ ∇²ℓ_s J_s. Each ∇²ℓ_s (3 n_z square) has its z and ż columns from
+        differences of the samples' gradients, all samples moved at once along one slot: 2 n_z + 1
+        evaluations for any N, against 9 n_z + 1 for the knots' colors; a sample whose moved z
+        would leave (23) is moved the other way, or not at all (its column then zero). Its z̈
+        columns: by symmetry off the z̈ block, and that block exactly (``_acceleration_block``)."""
         Z, dZ, columns = self._z_samples(p, self.grid, True)
         t_f, (_, S, nz) = float(p[-1]), Z.shape
         scale = slot_scale(self.layout, self.t_f0, self.typical)
         trials, moves = [Z], []
-        for r in range(3):
+        for r in range(2):
             for c in range(nz):
                 moved = np.full(S, step * scale[r, c])
                 if r == 0:  # (23) depends on z alone
@@ -124,11 +134,14 @@ class ReducedFormulation(TrajectoryFormulation):
                 trial[r, :, c] += moved
                 trials.append(trial)
                 moves.append(moved)
-        base, *gradients = self._gradients(trials, t_f, lagrangian)
+        (base, block), *gradients = self._gradients(trials, t_f, lagrangian)
         local = np.zeros((S, 3 * nz, 3 * nz))
         for k, (moved, gradient) in enumerate(zip(moves, gradients, strict=True)):  # slot k = r n_z + c
             on = moved != 0.0
             local[on, :, k] = (gradient[on] - base[on]) / moved[on, None]
+        acc = slice(2 * nz, 3 * nz)
+        local[:, : 2 * nz, acc] = local[:, acc, : 2 * nz].transpose(0, 2, 1)
+        local[:, acc, acc] = block
         local = 0.5 * (local + local.transpose(0, 2, 1))
         J = dZ[..., :-1].transpose(1, 0, 2, 3).reshape(S, 3 * nz, -1)  # the knots' columns of each sample
         blocks = J.transpose(0, 2, 1) @ local @ J
@@ -145,19 +158,21 @@ class ReducedFormulation(TrajectoryFormulation):
         kinks = int(np.count_nonzero(self.grid.weights > 0.0)) * self.robot.actuated_v_index.size
         return c, self.domain(p, jacobian=False)[0].size, kinks
 
-    def _gradients(self, trials: list[np.ndarray], t_f: float, lagrangian) -> list[np.ndarray]:
-        """``_sample_gradients`` at each of the samples' states ``trials``, each from the contact
-        model's memory as it is now, which is as before afterwards (their failures counted): no
-        trial depends on another, so the processes of a solve may share them (``pool.spread``:
-        mjtraj.formulation.workers) with the same numbers, once the first alone took long
-        enough (SPREAD_SECONDS) to pay for them."""
+    def _gradients(self, trials: list[np.ndarray], t_f: float, lagrangian) -> list:
+        """``_sample_gradients`` at each of the samples' states ``trials``, the first with its
+        ``_acceleration_block``, each from the contact model's memory as it is now, which is as
+        before afterwards (their failures counted): no trial depends on another, so the processes
+        of a solve may share them (``pool.spread``: mjtraj.formulation.workers) with the same
+        numbers, once the first alone took long enough (SPREAD_SECONDS) to pay for them."""
         n = len(trials)
         self.counters.evaluations += n
         self.counters.gradient_evaluations += n
         memory = self.memory()
         args = [(Z, t_f, lagrangian, memory) for Z in trials]
         start = time.perf_counter()
-        out = [self.trial_gradients(*args[0])]
+        self.recall(memory)
+        first = self._sample_gradients(trials[0], t_f, lagrangian, second=True)
+        out = [(first, 0 if memory is None else self.phase.contact.failures - memory.failures)]
         if self.pool is not None and (time.perf_counter() - start) * (n - 1) > SPREAD_SECONDS:
             out += self.pool.spread("trial_gradients", args[1:])
         else:
@@ -174,10 +189,10 @@ class ReducedFormulation(TrajectoryFormulation):
         gradient = self._sample_gradients(Z, t_f, lagrangian)
         return gradient, 0 if memory is None else self.phase.contact.failures - memory.failures
 
-    def _sample_gradients(self, Z: np.ndarray, t_f: float, lagrangian) -> np.ndarray:
+    def _sample_gradients(self, Z: np.ndarray, t_f: float, lagrangian, second: bool = False):
         """∇ℓ_s with respect to each sample's own (z, ż, z̈) (slot r·n_z + coordinate): (S, 3 n_z).
         The criterion, rows and domain as ``evaluate`` and ``domain`` make them, with each sample's
-        columns its own (and t_f's last, dropped)."""
+        columns its own (and t_f's last, dropped). With ``second``, also ``_acceleration_block``."""
         _, S, nz = Z.shape
         W = 3 * nz
         dZ = np.zeros((3, S, nz, W + 1))  # each sample's Z in its own columns: identity blocks
@@ -186,12 +201,55 @@ class ReducedFormulation(TrajectoryFormulation):
         index = np.concatenate([np.arange(S * W).reshape(S, W), np.full((S, 1), S * W)], axis=1)
         columns = Columns(index, S * W + 1)
         samples = self._joint_samples_at(Z, dZ, columns, True)
+        dyn = self._dynamics(samples, self.grid, True)
         duration = np.array([t_f])  # what the criterion reads of p
-        _, df, _, dc, kinks = self._criterion_and_inequalities(duration, samples, self.grid, self.smoothing, local=True)
+        _, df, _, dc, kinks = self._criterion_and_inequalities(
+            duration, samples, self.grid, self.smoothing, local=True, dyn=dyn
+        )
         _, grad = self.phase.domain(Z[0])
         dd = columns.local_rows(_times(grad, dZ[0]))
-        gradient = lagrangian(df, dc, np.zeros((0, df.size)), dd, kinks)
-        return gradient[:-1].reshape(S, W)
+        gradient = lagrangian(df, dc, np.zeros((0, df.size)), dd, kinks)[:-1].reshape(S, W)
+        if not second:
+            return gradient
+        return gradient, self._acceleration_block(samples, dyn, kinks, lagrangian, t_f, nz)
+
+    def _acceleration_block(self, samples: JointSamples, dyn, kinks, lagrangian, t_f: float, nz: int) -> np.ndarray:
+        """∇²ℓ_s over each sample's z̈ (S, n_z, n_z), exactly. z̈ moves q̈ = h1 z̈ + h2[ż, ż] alone,
+        affinely, hence the torques u = τ_a - J_aᵀ f affinely too (RNEA is affine in q̈, and QP (14)'s
+        forces in τ on its active set), with U = ∂u/∂z̈; every row is affine in u (the envelope (25))
+        or free of it (limits, clearances, the domain), the margin LP's t* piecewise linear but for
+        its 1e-5 quadratic term. What bends is each term φ(P) of (28), P = R u²/K² + u θ̇:
+        ∂²P/∂z̈² = (2R/K²) UᵀU with ∂P/∂z̈ = (2R u/K² + θ̇) U, so with e = h w P the block is
+        Σ_j ω_j h w (2R_j/K_j²) U_jᵀU_j + (the unmodelled terms) h w φ''(P) ∂P∂Pᵀ, ω a term's
+        weight in ∇L: its QP multiplier where the QP modelled it, else φ'(P). ω and which terms
+        are modelled are read off ``lagrangian`` itself, which is linear in the Jacobians: given the
+        terms' identity as their Jacobian it returns Σ_modelled (multiplier - slope) e_k."""
+        motors, va = self.robot.motors, self.robot.actuated_v_index
+        weighed = self.grid.weights > 0.0
+        U = self._chain(dyn.du, samples)[weighed][..., 2 * nz : 3 * nz]  # (S_w, n_u, n_z)
+        Sw, nu = U.shape[:2]
+        K = Sw * nu
+        identity = LocalRows(((np.broadcast_to(np.eye(nu), (Sw, nu, nu)), np.arange(K).reshape(Sw, nu)),), K)
+        none = LocalRows((), K)
+
+        def modelled(slopes: np.ndarray) -> np.ndarray:  # Σ_modelled (multiplier - slope) e_k, per term
+            terms = Kinks(kinks.values, identity, slopes)
+            return lagrangian(np.zeros(K), none, np.zeros((0, K)), none, terms).reshape(Sw, nu)
+
+        h = t_f / self.n_phases
+        hw = h * self.grid.weights[weighed, None]
+        slopes = kinks.slopes.reshape(Sw, nu)
+        joule = hw * (slopes + modelled(kinks.slopes)) * 2.0 * motors.resistance / motors.kem**2
+        block = np.zeros((samples.q.shape[0], nz, nz))
+        block[weighed] = np.einsum("sj,sja,sjb->sab", joule, U, U)
+        if self.smoothing > 0.0:
+            u, v = dyn.u[weighed], samples.v[weighed][:, va]
+            power = criteria.joint_power(u, v, motors.resistance, motors.kem)
+            _, bend = criteria.smooth_max0_derivatives(power, self.smoothing)
+            unmodelled = 1.0 - (modelled(np.zeros(K)) - modelled(np.ones(K)))
+            dP = (2.0 * motors.resistance * u / motors.kem**2 + v)[..., None] * U
+            block[weighed] += np.einsum("sj,sja,sjb->sab", hw * bend * unmodelled, dP, dP)
+        return block
 
 
 def _times(A: np.ndarray, B: np.ndarray) -> np.ndarray:

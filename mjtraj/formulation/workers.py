@@ -13,7 +13,7 @@ bit for bit. Where a segment raises (a point outside (23)), the others are still
 either mode, and the first error in segment order is raised.
 
 A phase of its own (a double or single support, the arm) has one unit of work, but its sample
-Hessian takes 3 n_z + 1 gradients that each start from the same contact memory
+Hessian takes 2 n_z + 1 gradients that each start from the same contact memory
 (ReducedFormulation._gradients): the processes share those out (``Workers.spread``), with the
 same numbers as one process, where they take long enough to pay for a fork (not on the arm).
 The processes start at the first call that needs them.

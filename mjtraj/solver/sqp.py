@@ -62,9 +62,9 @@ class SQPOptions:
     # qp_backend, as below that size
     interior_point: bool = True
     hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored where the problem offers it, else bfgs)
-    # with a colored Hessian: recomputed every this many iterations, BFGS between; None: after as many
-    # iterations as it costs evaluations (from the samples' states: 5 on the arm, 20 on the humanoid's
-    # double support; colored over the knots: 10 and 55)
+    # with a colored Hessian: recomputed every this many iterations, BFGS between; None: the problem's
+    # period (from the samples' states: 5 on the arm, 20 on the humanoid's double support), else as
+    # many iterations as the colors cost evaluations (over the knots: 10 and 55)
     hessian_refresh: int | None = None
     kinks: bool = True  # step 3 models the criterion's max(·, 0) terms exactly where the problem exposes them
     mode: str = "auto"  # "feasible", "infeasible" or "auto" (feasible unless there are equalities)
@@ -103,8 +103,9 @@ BOX_COLLAPSE = 16.0  # the box shrunk this much since the last finite-difference
 
 class _HessianModel:
     """B for the QP: the colored finite-difference ∇²L, computed afresh where asked (and every
-    ``hessian_refresh`` iterations, by default as many as it costs evaluations) and BFGS-updated
-    in between; or plain BFGS where the problem has no colors."""
+    ``hessian_refresh`` iterations, by default the problem's ``sample_hessian_period`` or as many
+    as the colors cost evaluations) and BFGS-updated in between; or plain BFGS where the problem
+    has no colors."""
 
     radius_at_exact: float | None = None  # the box's radius when the last ∇²L was computed
 
@@ -114,10 +115,10 @@ class _HessianModel:
         self.lam = {"d": np.zeros(pt.d.size), "c": np.zeros(pt.c.size), "h": np.zeros(pt.h.size)}
         self.age = None  # iterations since the last exact Hessian
         self.period = sqp.options.hessian_refresh  # iterations between exact Hessians
-        if self.colored and self.period is None:  # its cost in evaluations
+        if self.colored and self.period is None:  # the problem's, else the colors' cost in evaluations
             problem = sqp.problem
-            cost = getattr(problem, "sample_hessian_evaluations", None)
-            self.period = cost if cost is not None else len(np.unique(problem.hessian_colors()[0]))
+            period = getattr(problem, "sample_hessian_period", None)
+            self.period = period if period is not None else len(np.unique(problem.hessian_colors()[0]))
         warm = sqp.warm_hessian
         if warm is not None and warm.shape == (pt.y.size, pt.y.size):
             # a re-solve (more samples, same parameters): the last solve's B, as if BFGS-updated, so
