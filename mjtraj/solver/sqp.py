@@ -8,10 +8,10 @@
 Shared here (``SQPCore``): scaled variables x / scale, evaluation with and without Jacobians,
 the working set, the box, the record of iterations, and B, the Lagrangian's Hessian model: for
 problems with knot structure a finite-difference Hessian, from each sample's own state where the
-problem offers it (``sample_hessian``: 3·(coordinates) + 2 gradient evaluations for any N on a
-phase, 3·(a segment's most coordinates) + 2 on a walk), from colored knot parameters otherwise
-(the full formulation: 3·(parameters per knot) + 1), recomputed after as many
-iterations as it costs evaluations (or every ``hessian_refresh``), wherever the convergence
+problem offers it (``sample_hessian``: 2·(coordinates) + 2 gradient evaluations for any N on a
+phase, 2·(a segment's most coordinates) + 2 on a walk, recomputed every 3·(coordinates) + 2
+iterations), from colored knot parameters otherwise (the full formulation: 3·(parameters per
+knot) + 1, recomputed after as many iterations), or every ``hessian_refresh``, wherever the convergence
 test wants B afresh, and where the box has shrunk ``BOX_COLLAPSE``-fold since the last one
 (``_HessianModel.matrix``), damped-BFGS-updated in between; otherwise damped BFGS from the
 problem's Gauss-Newton curvature.
