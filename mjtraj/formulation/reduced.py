@@ -170,9 +170,7 @@ class ReducedFormulation(TrajectoryFormulation):
         memory = self.memory()
         args = [(Z, t_f, lagrangian, memory) for Z in trials]
         start = time.perf_counter()
-        self.recall(memory)
-        first = self._sample_gradients(trials[0], t_f, lagrangian, second=True)
-        out = [(first, 0 if memory is None else self.phase.contact.failures - memory.failures)]
+        out = [self.trial_gradients(*args[0], second=True)]
         if self.pool is not None and (time.perf_counter() - start) * (n - 1) > SPREAD_SECONDS:
             out += self.pool.spread("trial_gradients", args[1:])
         else:
@@ -182,11 +180,11 @@ class ReducedFormulation(TrajectoryFormulation):
             self.phase.contact.failures += sum(failures for _, failures in out)
         return [gradient for gradient, _ in out]
 
-    def trial_gradients(self, Z: np.ndarray, t_f: float, lagrangian, memory) -> tuple[np.ndarray, int]:
-        """``_sample_gradients`` at Z from the contact model's ``memory``, and the samples whose
-        QP (14) failed on the way (``_gradients``)."""
+    def trial_gradients(self, Z: np.ndarray, t_f: float, lagrangian, memory, second: bool = False) -> tuple:
+        """``_sample_gradients`` at Z from the contact model's ``memory`` (with ``second``, also its
+        ``_acceleration_block``), and the samples whose QP (14) failed on the way (``_gradients``)."""
         self.recall(memory)
-        gradient = self._sample_gradients(Z, t_f, lagrangian)
+        gradient = self._sample_gradients(Z, t_f, lagrangian, second)
         return gradient, 0 if memory is None else self.phase.contact.failures - memory.failures
 
     def _sample_gradients(self, Z: np.ndarray, t_f: float, lagrangian, second: bool = False):
