@@ -102,8 +102,8 @@ class ReducedFormulation(TrajectoryFormulation):
     @property
     def sample_hessian_period(self) -> int:
         """The iterations from one ``sample_hessian`` to the next (BFGS between): 3 n_z + 2, what it
-        cost while its z̈ columns came from differences too. Refreshed every 2 n_z + 2 (its cost now),
-        the Talos double support's end crawled (steps of 1e-12, 64 iterations and 1206 evaluations to
+        costs with its z̈ columns by differences too. Refreshed every 2 n_z + 2 (its cost), the Talos
+        double support's end crawls (steps of 1e-12, 64 iterations and 1206 evaluations to
         line_search_failed, against 35 and 225 to convergence at the same 83.0457 J)."""
         return 3 * self.layout.n_coord + 2
 
