@@ -20,8 +20,10 @@ import json
 import os
 import re
 import shutil
+import signal
 import stat
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from mjtraj import stop
@@ -131,14 +133,16 @@ def _alive(pid: int) -> bool:
 def stale_partials(target: Path) -> list[Path]:
     """Hidden directories of earlier runs to ``target`` that were killed before they finished: the
     directory being assembled (marked UNFINISHED), or the run directory being replaced (marked as
-    a run directory, moved aside just before the new one took its place)."""
+    a run directory, moved aside just before the new one took its place), and an empty directory
+    being assembled (a run killed outright between making it and marking it)."""
     target = Path(target)
     out = []
     for kind, marker in (("partial", UNFINISHED), ("replaced", MARKER)):
         for path in target.parent.glob(f".{glob_escape(target.name)}.{kind}-*"):
             pid = path.name.rsplit("-", 1)[-1]
             if path.is_dir() and not path.is_symlink() and (not pid.isdigit() or not _alive(int(pid))):
-                if (path / marker).is_file():  # only what a run of mjtraj left
+                # only what a run of mjtraj left
+                if (path / marker).is_file() or (kind == "partial" and not any(path.iterdir())):
                     out.append(path)
     return out
 
@@ -146,6 +150,18 @@ def stale_partials(target: Path) -> list[Path]:
 def glob_escape(text: str) -> str:
     """``text`` matched literally by Path.glob."""
     return re.sub(r"([*?\[])", r"[\1]", text)
+
+
+@contextmanager
+def _signals_held():
+    """SIGTERM and SIGINT held back for the block (a few file operations that must happen together);
+    one sent meanwhile is delivered, and its handler runs, as the block ends."""
+    held = {signal.SIGTERM, signal.SIGINT}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 class RunLock:
@@ -230,20 +246,22 @@ class RunDirectory:
             for path in stale_partials(self.target):
                 shutil.rmtree(path, ignore_errors=True)
                 self.removed_stale.append(path)
-            self.path = self.target.parent / f".{self.target.name}.partial-{os.getpid()}"
-            if self.path.exists() and (self.path / UNFINISHED).is_file():
-                shutil.rmtree(self.path)
-            self.path.mkdir()
-            (self.path / UNFINISHED).write_text(
-                f"{self.about} into {self.target}, started {time.strftime('%Y-%m-%d %H:%M:%S')} by process "
-                f"{os.getpid()}, did not finish: this directory is what it left. Nothing in {self.target} was "
-                "changed.\n"
-            )
+            path = self.target.parent / f".{self.target.name}.partial-{os.getpid()}"
+            if path.exists() and (path / UNFINISHED).is_file():
+                shutil.rmtree(path)
+            with _signals_held():  # a stop lands before the directory or after its UNFINISHED, not between
+                path.mkdir()
+                self.path = path
+                (path / UNFINISHED).write_text(
+                    f"{self.about} into {self.target}, started {time.strftime('%Y-%m-%d %H:%M:%S')} by process "
+                    f"{os.getpid()}, did not finish: this directory is what it left. Nothing in {self.target} was "
+                    "changed.\n"
+                )
         except OSError as exc:
-            self._lock.release()
+            self.__exit__(None, None, None)
             raise RunDirectoryError(f"cannot write run directory {self.target}: {exc.strerror or exc}") from None
-        except BaseException:
-            self._lock.release()
+        except BaseException:  # a stop (SIGTERM, Ctrl-C) as the directory was made: nothing is left of it
+            self.__exit__(None, None, None)
             raise
         return self
 
@@ -266,11 +284,12 @@ class RunDirectory:
             self.path = None
             raise RunDirectoryError(f"{exc}; this run's results are kept in {kept}") from None
         old = None
-        if self.target.exists():
-            old = self.target.parent / f".{self.target.name}.replaced-{os.getpid()}"
-            os.replace(self.target, old)
-        os.replace(self.path, self.target)
-        self.path = None
+        with _signals_held():  # a stop lands before both renames or after them: never with the target moved away
+            if self.target.exists():
+                old = self.target.parent / f".{self.target.name}.replaced-{os.getpid()}"
+                os.replace(self.target, old)
+            os.replace(self.path, self.target)
+            self.path = None
         if old is not None:
             shutil.rmtree(old)
 

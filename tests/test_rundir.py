@@ -252,3 +252,54 @@ def test_what_a_killed_replacement_left_is_removed_by_the_next_run(tmp_path):
         assert rd.removed_stale == [left]
         rd.commit("run")
     assert not left.exists() and (mine / "keep.txt").read_text() == "mine"
+
+
+def test_a_stop_while_the_run_directory_is_made_leaves_nothing(tmp_path, monkeypatch):
+    """SIGTERM arriving between making the hidden directory and marking it UNFINISHED (a sweep's
+    worker stopped as it starts its next point) is held until the directory is marked, then stops
+    the run, which removes the directory and releases the lock."""
+    import signal
+
+    from mjtraj import rundir
+
+    target = tmp_path / "run"
+    made = Path.mkdir
+
+    def mkdir_then_terminated(self, *args, **kwargs):
+        made(self, *args, **kwargs)
+        if self.name.startswith(".run.partial-"):
+            os.kill(os.getpid(), signal.SIGTERM)  # held: delivered once UNFINISHED is written
+
+    def terminated(signum, frame):
+        assert (target.parent / f".run.partial-{os.getpid()}" / rundir.UNFINISHED).is_file()
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        monkeypatch.setattr(Path, "mkdir", mkdir_then_terminated)
+        with pytest.raises(SystemExit):
+            with RunDirectory(target) as rd:
+                rd.commit("run")
+        monkeypatch.undo()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert list(tmp_path.iterdir()) == []
+    with RunDirectory(target) as rd:  # the lock is free again
+        rd.commit("run")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_an_empty_directory_of_a_killed_run_is_removed_by_the_next_run(tmp_path):
+    """A run killed outright (SIGKILL) between making its hidden directory and marking it leaves an
+    empty .NAME.partial-PID; the next run removes it. One with a file in it that is not UNFINISHED
+    is not mjtraj's to remove."""
+    target = tmp_path / "run"
+    empty = tmp_path / ".run.partial-999999999"  # no such process
+    empty.mkdir()
+    mine = tmp_path / ".run.partial-999999998"
+    mine.mkdir()
+    (mine / "keep.txt").write_text("mine")
+    with RunDirectory(target) as rd:
+        assert rd.removed_stale == [empty]
+        rd.commit("run")
+    assert not empty.exists() and (mine / "keep.txt").read_text() == "mine"
