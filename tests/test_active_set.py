@@ -126,6 +126,30 @@ def test_dependent_rows_give_the_optimum_or_nothing():
     assert answers >= 8
 
 
+def test_a_working_set_larger_than_the_variables_is_reduced_once_only(monkeypatch):
+    """A working set of more members than variables (every row and kink term held, 45 on 30
+    variables: a degenerate vertex) is cut to an independent subset once per solve; where the
+    rounds grow past the variables again they stop (from this start, the rounds before that rule
+    went on for 5-16 factorizations, half of them past 30, and none settled). An answer is the
+    optimum. (That one cut still settles a vertex given twice: the test of dependent rows.)"""
+    from mjtraj.solver import active_set
+
+    rng = np.random.default_rng(4)
+    sizes = []
+    real = active_set._cholesky
+    monkeypatch.setattr(active_set, "_cholesky", lambda S: sizes.append(S.shape[0]) or real(S))
+    for _ in range(10):
+        p = _qp(rng)
+        qp = ActiveSetQP(min_size=0)
+        qp._remember(np.arange(ROWS), np.arange(KINKS), np.zeros(KINKS, dtype=int), np.zeros(N, dtype=int))
+        sizes.clear()
+        got = _solve(qp, p)
+        assert sizes[0] == ROWS + KINKS and sum(size > N for size in sizes) == 1, sizes
+        if got is not None:
+            _assert_kkt(p, got)
+            assert _objective(p, got.delta) <= _objective(p, _piqp(p).x[:N]) + 1e-9
+
+
 def test_an_indefinite_b_is_left_to_piqp():
     rng = np.random.default_rng(3)
     p = _qp(rng)
