@@ -22,6 +22,7 @@ import re
 import shutil
 import signal
 import stat
+import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -154,14 +155,31 @@ def glob_escape(text: str) -> str:
 
 @contextmanager
 def _signals_held():
-    """SIGTERM and SIGINT held back for the block (a few file operations that must happen together);
-    one sent meanwhile is delivered, and its handler runs, as the block ends."""
-    held = {signal.SIGTERM, signal.SIGINT}
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    """SIGTERM and SIGINT held back for the block (a few file operations that must happen together):
+    one that arrives meanwhile is recorded, and its handler runs as the block ends. Python runs
+    signal handlers in the main thread (a mask would not do: any other thread may take a signal
+    sent to the process); in another thread the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    arrived: list[int] = []
+    previous = {}
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        handler = signal.getsignal(signum)
+        if handler is not None:  # None: a handler not set from Python, left in place
+            previous[signum] = handler
+            signal.signal(signum, lambda number, frame: arrived.append(number))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if arrived:
+            handler = previous[arrived[0]]
+            if callable(handler):
+                handler(arrived[0], None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(arrived[0])
 
 
 class RunLock:

@@ -257,8 +257,13 @@ def test_what_a_killed_replacement_left_is_removed_by_the_next_run(tmp_path):
 def test_a_stop_while_the_run_directory_is_made_leaves_nothing(tmp_path, monkeypatch):
     """SIGTERM arriving between making the hidden directory and marking it UNFINISHED (a sweep's
     worker stopped as it starts its next point) is held until the directory is marked, then stops
-    the run, which removes the directory and releases the lock."""
+    the run, which removes the directory and releases the lock; also with another thread running,
+    which may be the one the kernel gives the signal to."""
     import signal
+    import threading
+
+    other = threading.Event()
+    threading.Thread(target=other.wait, daemon=True).start()
 
     from mjtraj import rundir
 
@@ -283,6 +288,7 @@ def test_a_stop_while_the_run_directory_is_made_leaves_nothing(tmp_path, monkeyp
         monkeypatch.undo()
     finally:
         signal.signal(signal.SIGTERM, previous)
+        other.set()
     assert list(tmp_path.iterdir()) == []
     with RunDirectory(target) as rd:  # the lock is free again
         rd.commit("run")
