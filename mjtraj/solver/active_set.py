@@ -197,7 +197,7 @@ class ActiveSetQP:
                 # more members than variables, a degenerate vertex: an independent subset is kept
                 # once (rows given twice), but a second time the rounds thrash (on the humanoid's
                 # single support, 90 % of the tries that fail, 7 rounds and 3-4 reductions each; no
-                # try that settles, on the shipped tasks, has more members than half its variables)
+                # try that settles, on the single supports and 3D walks, holds more than 0.6 n)
                 if reduced:
                     break
                 reduced = True
