@@ -60,6 +60,33 @@ def test_the_margins_broken_at_zero_are_met():
         assert _objective(p, got.delta) == pytest.approx(_objective(p, _piqp(p).x[:N]), rel=1e-8, abs=1e-8)
 
 
+def test_a_correction_started_from_the_qp_it_corrects_reaches_its_optimum_sooner():
+    """A second-order correction's QP (the rows' h lowered by margins, the active ones' included)
+    started from the optimum of the QP it corrects: the same optimum as from the cold start (KKT,
+    piqp's objective), within a budget of iterations that the cold start does not meet; a start of
+    another QP's sizes is not taken."""
+    rng = np.random.default_rng(14)
+    sooner = 0
+    for _ in range(20):
+        p = _qp(rng)
+        first = _solve(p)
+        assert first is not None and first.interior is not None
+        q = dict(p, h=p["h"] - 1e-4 * rng.uniform(0.5, 1.0, p["h"].size))
+        args = (q["B"], q["c"], q["G"], q["h"], q["K"], q["a"], q["lo"], q["hi"])
+        warm = interior_point.solve(*args, start=first.interior)
+        assert warm is not None
+        _assert_kkt(q, warm)
+        assert _objective(q, warm.delta) == pytest.approx(_objective(q, _piqp(q).x[:N]), rel=1e-8, abs=1e-8)
+        budget = 8
+        if interior_point.solve(*args, max_iterations=budget) is None:
+            assert interior_point.solve(*args, max_iterations=budget, start=first.interior) is not None
+            sooner += 1
+        other = (first.interior[0][:-1], first.interior[1], first.interior[2])
+        cold = interior_point.solve(*args)
+        np.testing.assert_array_equal(interior_point.solve(*args, start=other).delta, cold.delta)
+    assert sooner >= 15
+
+
 def test_the_normal_matrix_by_groups_is_the_dense_one():
     """Rows that share their columns in groups (a sample's rows, knots near it), in shuffled order:
     B + Σ w_i a_iᵀa_i summed group by group equals the dense product to rounding."""

@@ -50,6 +50,7 @@ class StepSolution:
     s: np.ndarray
     z_rows: np.ndarray
     z_kinks: np.ndarray
+    interior: tuple | None = None  # the interior point's last iterate (δ, s, z), to start a neighbour from
 
 
 def _cholesky(S: np.ndarray) -> np.ndarray | None:

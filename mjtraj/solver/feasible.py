@@ -61,6 +61,8 @@ class FeasibleSQP(SQPCore):
         else:
             self.active_set = ActiveSetQP(**PIQP_GATE)
 
+    _interior_last = None  # (point, B, row keys, kink rows, box, iterate) of the last interior-point QP
+
     def _run(self, pt: _Point):
         return self._feasible(pt)
 
@@ -319,7 +321,13 @@ class FeasibleSQP(SQPCore):
                 self.active_set.gate(**(INTERIOR_POINT_GATE if self._takes_interior_point() else PIQP_GATE))
             found = self.active_set.solve(B, g, G, h - margin, keys, K, e, kr, lo, hi) if active else None
             if found is None and self._takes_interior_point():
-                found = interior_point.solve(B, g, G, h - margin, K, e, lo, hi)
+                # a second-order correction (the same point, B, rows, terms and box; other margins)
+                # starts from the QP it corrects
+                last = self._interior_last
+                same = last is not None and last[0] is pt and last[1] is B
+                same = same and all(np.array_equal(x, y) for x, y in zip(last[2:6], (keys, kr, lo, hi), strict=True))
+                found = interior_point.solve(B, g, G, h - margin, K, e, lo, hi, start=last[6] if same else None)
+                self._interior_last = None if found is None else (pt, B, keys, kr, lo, hi, found.interior)
                 if found is not None and active:
                     d = found.delta
                     self.active_set.adopt(d, e + K @ d, found.z_rows, found.z_kinks, keys, kr, lo, hi)

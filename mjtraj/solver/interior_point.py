@@ -46,24 +46,40 @@ MIN_SIZE = 200
 # the G1 walk's path moved to 52.11 J (+0.49 %), the others within 0.02 % (the valley above)
 MIN_SIZE_UNSETTLED = 128
 UNSETTLED_RATE = 0.5  # "fewer than half" above: ActiveSetQP.settle_rate below this
+WARM_SHIFT = 1e-3  # a warm start's least slack and multiplier (``solve``)
 STALL = 3  # iterations without a better point, once within STALL_TOLERANCE, before the solve stops
 STALL_TOLERANCE = 10.0  # a stalled solve's best point counts where it is within this many times the tests
 
 
-def solve(B, c, G, h, K, a, lo, hi, tolerance: float = 1e-8, max_iterations: int = 40) -> StepSolution | None:
+def solve(
+    B, c, G, h, K, a, lo, hi, tolerance: float = 1e-8, max_iterations: int = 40, start: tuple | None = None
+) -> StepSolution | None:
     """The QP's optimum (δ, s, the rows' multipliers z ≥ 0, the terms' θ ∈ [0, 1]), or None.
 
     Converged by piqp's tests with its defaults (ε_abs = ``tolerance``, ε_rel = ``tolerance`` / 10):
     the inequalities' residual, the stationarity residual and the duality gap w·z each within
-    ε_abs + ε_rel times the size of the terms they sum."""
+    ε_abs + ε_rel times the size of the terms they sum. ``start``: the ``interior`` of the solution
+    of a QP with the same rows, terms and box that differs in h (a second-order correction's
+    margins), from which this one starts: its δ and s, its multipliers and the slacks h - Gδ, each
+    at least ``WARM_SHIFT`` (on the humanoid's single support a correction then takes 7 iterations
+    where it takes 17 from the cold start)."""
     B, c, h, a, lo, hi = (np.ascontiguousarray(x, dtype=float) for x in (B, c, h, a, lo, hi))
     G, K = (np.ascontiguousarray(x, dtype=float).reshape(-1, c.size) for x in (G, K))
     groups = _patterns(G, K)  # the rows: G's, then the terms'
-    ok, delta, z_rows, theta = _interior_point(B, c, h, a, lo, hi, groups, tolerance, max_iterations)
+    warm = start is not None and (start[0].size, start[1].size, start[2].size) == (c.size, a.size, _count(h, a, lo, hi))
+    sd, ss, sz = start if warm else (np.zeros(0), np.zeros(0), np.zeros(0))
+    ok, delta, z_rows, theta, s_end, z_end = _interior_point(
+        B, c, h, a, lo, hi, groups, tolerance, max_iterations, sd, ss, sz, warm
+    )
     if not ok:
         return None
     s = np.maximum(a + K @ delta, 0.0)
-    return StepSolution(delta, s, np.maximum(z_rows, 0.0), np.clip(theta, 0.0, 1.0))
+    return StepSolution(delta, s, np.maximum(z_rows, 0.0), np.clip(theta, 0.0, 1.0), (delta, s_end, z_end))
+
+
+def _count(h, a, lo, hi) -> int:
+    """The length of the interior point's inequality vector: G's rows, two per term, the finite bounds."""
+    return h.size + 2 * a.size + int(np.isfinite(hi).sum()) + int(np.isfinite(lo).sum())
 
 
 @njit(cache=True)
@@ -270,7 +286,7 @@ def _factor(M):
 
 
 @njit(cache=True)
-def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations):
+def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations, sd, ss, sz, warm):
     """``solve``, compiled, on A = [G; K] given by its groups of rows (``_patterns``): (converged, δ,
     z of G's rows, θ)."""
     n, r, m = c.size, h.size, a.size
@@ -304,6 +320,12 @@ def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations):
     w = np.maximum(bound - inequalities(d, s, Ad), 1.0)
     z = np.ones(total)
     z[b1:b3] = 0.5
+    if warm:  # a neighbouring QP's optimum, its slacks and multipliers kept off 0 (``solve``)
+        d = np.minimum(np.maximum(sd, lo), hi)
+        _times(Ad, d, *groups)
+        s = np.maximum(ss, np.maximum(a + Ad[b1:], 0.0)) + WARM_SHIFT
+        w = np.maximum(bound - inequalities(d, s, Ad), WARM_SHIFT)
+        z = np.maximum(sz, WARM_SHIFT)
     M = np.empty((n, n))
     weight = np.empty(b2)
     best, best_d, best_z, since = np.inf, d.copy(), z.copy(), 0
@@ -319,7 +341,7 @@ def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations):
         primal = _largest(rp)
         dual = max(_largest(rd), _largest(rs))
         if not (np.isfinite(primal) and np.isfinite(dual) and np.isfinite(mu)):
-            return False, d, z[:b1], z[b1:b2]
+            return False, d, z[:b1], z[b1:b2], s, z
         # piqp's tests with its defaults: absolute tol + relative tol / 10 of the terms' sizes
         quadratic, linear = d @ Bd, c @ d + np.sum(s)
         merit = max(
@@ -328,7 +350,7 @@ def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations):
             (w @ z) / (tol * (1.0 + 0.1 * max(abs(quadratic), abs(linear)))),
         )
         if merit <= 1.0:
-            return True, d, z[:b1], z[b1:b2]
+            return True, d, z[:b1], z[b1:b2], s, z
         if merit < best:
             best, best_d, best_z, since = merit, d.copy(), z.copy(), 0
         elif best <= STALL_TOLERANCE:
@@ -381,4 +403,4 @@ def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations):
         z += alpha * dz
     # stalled (the normal matrix's condition reaches 1e20 near the end and the last digits of the
     # stationarity residual go): the best point where it is within STALL_TOLERANCE times the tests
-    return best <= STALL_TOLERANCE, best_d, best_z[:b1], best_z[b1:b2]
+    return best <= STALL_TOLERANCE, best_d, best_z[:b1], best_z[b1:b2], np.zeros(0), np.zeros(0)
