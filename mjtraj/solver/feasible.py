@@ -61,7 +61,7 @@ class FeasibleSQP(SQPCore):
         else:
             self.active_set = ActiveSetQP(**PIQP_GATE)
 
-    _interior_last = None  # (point, B, row keys, kink rows, box, iterate) of the last interior-point QP
+    _interior_last = None  # ((point, B, row keys, kink rows, box), iterate) of the last interior-point QP
 
     def _run(self, pt: _Point):
         return self._feasible(pt)
@@ -323,11 +323,13 @@ class FeasibleSQP(SQPCore):
             if found is None and self._takes_interior_point():
                 # a second-order correction (the same point, B, rows, terms and box; other margins)
                 # starts from the QP it corrects
-                last = self._interior_last
-                same = last is not None and last[0] is pt and last[1] is B
-                same = same and all(np.array_equal(x, y) for x, y in zip(last[2:6], (keys, kr, lo, hi), strict=True))
-                found = interior_point.solve(B, g, G, h - margin, K, e, lo, hi, start=last[6] if same else None)
-                self._interior_last = None if found is None else (pt, B, keys, kr, lo, hi, found.interior)
+                shape, start = (pt, B, keys, kr, lo, hi), None
+                if self._interior_last is not None:
+                    last, iterate = self._interior_last
+                    if last[0] is pt and last[1] is B and all(map(np.array_equal, last[2:], shape[2:])):
+                        start = iterate
+                found = interior_point.solve(B, g, G, h - margin, K, e, lo, hi, start=start)
+                self._interior_last = None if found is None else (shape, found.interior)
                 if found is not None and active:
                     d = found.delta
                     self.active_set.adopt(d, e + K @ d, found.z_rows, found.z_kinks, keys, kr, lo, hi)

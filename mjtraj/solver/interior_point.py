@@ -66,20 +66,14 @@ def solve(
     B, c, h, a, lo, hi = (np.ascontiguousarray(x, dtype=float) for x in (B, c, h, a, lo, hi))
     G, K = (np.ascontiguousarray(x, dtype=float).reshape(-1, c.size) for x in (G, K))
     groups = _patterns(G, K)  # the rows: G's, then the terms'
-    warm = start is not None and (start[0].size, start[1].size, start[2].size) == (c.size, a.size, _count(h, a, lo, hi))
-    sd, ss, sz = start if warm else (np.zeros(0), np.zeros(0), np.zeros(0))
+    sd, ss, sz = start if start is not None else (np.zeros(0), np.zeros(0), np.zeros(0))
     ok, delta, z_rows, theta, s_end, z_end = _interior_point(
-        B, c, h, a, lo, hi, groups, tolerance, max_iterations, sd, ss, sz, warm
+        B, c, h, a, lo, hi, groups, tolerance, max_iterations, sd, ss, sz
     )
     if not ok:
         return None
     s = np.maximum(a + K @ delta, 0.0)
     return StepSolution(delta, s, np.maximum(z_rows, 0.0), np.clip(theta, 0.0, 1.0), (delta, s_end, z_end))
-
-
-def _count(h, a, lo, hi) -> int:
-    """The length of the interior point's inequality vector: G's rows, two per term, the finite bounds."""
-    return h.size + 2 * a.size + int(np.isfinite(hi).sum()) + int(np.isfinite(lo).sum())
 
 
 @njit(cache=True)
@@ -286,9 +280,10 @@ def _factor(M):
 
 
 @njit(cache=True)
-def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations, sd, ss, sz, warm):
-    """``solve``, compiled, on A = [G; K] given by its groups of rows (``_patterns``): (converged, δ,
-    z of G's rows, θ)."""
+def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations, sd, ss, sz):
+    """``solve``, compiled, on A = [G; K] given by its groups of rows (``_patterns``), from (sd, ss,
+    sz) where they have this QP's sizes (``solve``'s start), else cold: (converged, δ, z of G's
+    rows, θ, and the last s and z, empty where the solve stalled)."""
     n, r, m = c.size, h.size, a.size
     upper, lower = np.flatnonzero(np.isfinite(hi)), np.flatnonzero(np.isfinite(lo))
     # the blocks of the inequality vector: G's rows, s ≥ a + Kδ, s ≥ 0, upper, lower bounds
@@ -320,7 +315,7 @@ def _interior_point(B, c, h, a, lo, hi, groups, tol, max_iterations, sd, ss, sz,
     w = np.maximum(bound - inequalities(d, s, Ad), 1.0)
     z = np.ones(total)
     z[b1:b3] = 0.5
-    if warm:  # a neighbouring QP's optimum, its slacks and multipliers kept off 0 (``solve``)
+    if sd.size == n and ss.size == m and sz.size == total:  # a neighbour's optimum, kept off 0 (``solve``)
         d = np.minimum(np.maximum(sd, lo), hi)
         _times(Ad, d, *groups)
         s = np.maximum(ss, np.maximum(a + Ad[b1:], 0.0)) + WARM_SHIFT
