@@ -6,6 +6,7 @@ import pytest
 from mjtraj.errors import SolverError
 from mjtraj.formulation import ReducedFormulation
 from mjtraj.solver import SQPOptions, solve
+from mjtraj.solver.feasible import _feasible_fraction
 from tests import problems
 
 
@@ -236,3 +237,45 @@ def test_an_accepted_trial_point_is_evaluated_once(arm_path):
     accepted = {np.asarray(x).tobytes() for x in result.accepted}
     once = [key for key in accepted if sum(k == key for k, _ in calls) == 1]
     assert len(once) >= 3, (len(once), result.iterations)
+
+
+def test_a_step_that_breaks_a_curved_row_is_cut_where_the_row_reaches_zero():
+    """The fraction after a trial broke rows is 0.9 times where the first of their parabolas
+    (through the point, its slope along δ and the trial) reaches 0, each row below 0 there. Halving
+    would take 0.5 for a row a full step breaks by 1e-6."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        k, alpha = int(rng.integers(1, 6)), float(rng.choice([1.0, 0.5, 0.3]))
+        value, slope, error = -rng.uniform(0, 1, k), rng.normal(0, 2, k), rng.normal(0, 1, k)
+        broken = value + alpha * slope + error > 0
+        if not broken.any():
+            continue
+        value, slope, error = value[broken], slope[broken], error[broken]
+        t = _feasible_fraction(value, slope, error, alpha)
+        grid = np.linspace(0.0, alpha, 200001)[1:]
+        parabolas = value[:, None] + grid * slope[:, None] + grid**2 * (error / alpha**2)[:, None]
+        first = grid[np.argmax((parabolas >= 0).any(axis=0))]
+        assert t == pytest.approx(0.9 * first, abs=2e-5 * alpha)
+        assert np.all(value + t * slope + t**2 * error / alpha**2 <= 0.0)
+    one = _feasible_fraction(np.array([-1e-3]), np.array([1e-3]), np.array([1e-6]), 1.0)
+    assert one == pytest.approx(0.9, abs=1e-3)
+
+
+def test_a_full_step_past_a_curved_constraint_is_cut_near_it_not_halved():
+    """min -x + y² on the disk x² + y² ≤ 1, with no second-order correction: the linearized disk
+    lets each step past the circle, and the step kept is 0.9 of the way to it (the disk is its own
+    parabola along a line), not a power of one half. Every iterate stays in the disk."""
+    prob = problems.Problem(
+        "disk",
+        np.array([0.0, 0.3]),
+        -1.0,
+        np.array([1.0, 0.0]),
+        lambda x: (-x[0] + x[1] ** 2, np.array([-1.0, 2.0 * x[1]])),
+        lambda x: (np.array([x @ x - 1.0]), 2.0 * x[None, :]),
+    )
+    result = solve(prob, "sqp", SQPOptions(max_corrections=0))
+    assert result.status == "converged", result.log_lines()[-3:]
+    assert result.objective == pytest.approx(-1.0, abs=1e-6)
+    alphas = [it.alpha for it in result.history]
+    assert any(0.5 < a < 1.0 for a in alphas), alphas
+    assert all(x @ x <= 1.0 + 1e-10 for x in result.accepted)

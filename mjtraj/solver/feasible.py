@@ -437,7 +437,7 @@ class FeasibleSQP(SQPCore):
                     first_kept(False)
                 if alpha == 1.0 and may_correct:
                     return None, True
-                alpha *= 0.5
+                alpha = _feasible_fraction(base[bad], jac[bad] @ delta, err, alpha)
                 continue
             kept = trial.f <= pt.f + opts.armijo * alpha * slope
             first_kept(kept)
@@ -457,3 +457,20 @@ class FeasibleSQP(SQPCore):
         if sol is None:
             return False
         return -self._model_change(pt, kr, sol.x[: pt.y.size]) <= self.options.tolerance * (1.0 + abs(pt.f))
+
+
+def _feasible_fraction(value, slope, error, alpha: float) -> float:
+    """The next step fraction after the trial at ``alpha`` broke rows (``value`` ≤ 0 at the point,
+    linear change ``slope`` along δ, ``error`` the trial's value less its linearization): each row
+    as the parabola value + t·slope + t²·error/alpha² through both, 0.9 times the first t where one
+    of them reaches 0, at most 0.9 alpha; half of alpha where none does (a row already at 0).
+    Halving instead held the humanoid's single support to half steps for its first 20 iterations:
+    each after two corrections that still broke 1-6 rows (by 1.5e-5 at the median)."""
+    a = error / alpha**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = np.sqrt(np.maximum(slope**2 - 4.0 * a * value, 0.0))
+        q = -0.5 * (slope + np.where(slope >= 0.0, disc, -disc))
+        roots = np.stack([q / a, value / q])  # the parabola's two roots (stable form); inf/nan where none
+    roots = np.where((roots > 0.0) & (roots <= alpha), roots, np.inf)
+    first = float(np.min(roots, initial=np.inf))
+    return 0.9 * min(first, alpha) if np.isfinite(first) else 0.5 * alpha
