@@ -21,7 +21,9 @@ import numpy as np
 from mjtraj.solver import SolverResult
 
 TOLERANCE = 1e-6  # of each constraint's natural scale: rad, m, the envelope's 1, a margin in m g
-MAX_ROUNDS = 6
+# the shipped tasks take 0-4 rounds; the planar walk with two steps and ``hessian = "colored"`` 7
+# (its worst excess by round: 7.2e-4, 1.5e-4, 2.5e-5, 4.1e-6, 2.7e-6, 1.0e-6, 1.6e-6, 6.8e-7)
+MAX_ROUNDS = 8
 
 
 @dataclass(frozen=True)
