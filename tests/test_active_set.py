@@ -185,15 +185,14 @@ def test_below_its_worth_it_is_tried_every_probe_th_time():
     that leaves (0.42), every time under piqp's (worth 0.25)."""
     rng = np.random.default_rng(4)
     p = _qp(rng)
-    qp = ActiveSetQP(min_size=0)
-    _adopt(qp, p, _piqp(p))
-    qp._gate.rate = 0.1
-    qp.gate(worth=0.5, probe=16)
-    tried = [_solve(qp, p) is not None for _ in range(32)]
-    assert np.flatnonzero(tried).tolist() == [15, 31] and qp.skipped == 30
-    assert qp.settle_rate == pytest.approx(0.1 * 0.8**2 + 0.2 * 0.8 + 0.2)
-    qp.gate(worth=0.25, probe=4)
-    assert all(_solve(qp, p) is not None for _ in range(4)) and qp.skipped == 30
+    for worth, probe, expected in ((0.5, 16, [15, 31]), (0.25, 4, list(range(32)))):
+        qp = ActiveSetQP(min_size=0, worth=worth, probe=probe)
+        _adopt(qp, p, _piqp(p))
+        qp._gate.rate = 0.1 if worth == 0.5 else 0.1 * 0.8**2 + 0.2 * 0.8 + 0.2
+        tried = [_solve(qp, p) is not None for _ in range(32)]
+        assert np.flatnonzero(tried).tolist() == expected and qp.skipped == 32 - len(expected)
+        if worth == 0.5:
+            assert qp._gate.rate == pytest.approx(0.1 * 0.8**2 + 0.2 * 0.8 + 0.2)
 
 
 def _primal_kkt(p):

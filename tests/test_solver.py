@@ -63,40 +63,44 @@ def test_the_kinks_of_the_criterion_are_modelled_in_the_qp():
     assert blind.status != "converged" or blind.iterations > 2 * result.iterations
 
 
-def test_the_interior_point_takes_the_qps_below_200_parameters_while_few_settle():
-    """From 128 parameters, the interior point takes what the active set leaves only while that
-    settles fewer than half of its QPs of late; from 200 always; below 128 never. A kinked
-    problem of 150 parameters solved with it is at its optimum."""
+def test_the_interior_point_takes_what_the_active_set_leaves_from_100_parameters():
+    """From 100 parameters (where enabled) the interior point takes every QP the active set leaves,
+    below it never; a kinked problem of 150 parameters whose active set settles nothing is solved
+    by it to its optimum, piqp taking none of its QPs."""
     from mjtraj.solver import interior_point
+    from mjtraj.solver.active_set import ActiveSetQP
     from mjtraj.solver.feasible import FeasibleSQP
 
-    for n, before, after in ((100, False, False), (150, False, True), (250, True, True)):
-        sqp = FeasibleSQP(problems.kinked(n), SQPOptions())
-        assert sqp._takes_interior_point() is before, n
-        while sqp.active_set.settle_rate >= interior_point.UNSETTLED_RATE:
-            sqp.active_set._gate.record(False)
-        assert sqp._takes_interior_point() is after, n
-        assert FeasibleSQP(problems.kinked(n), SQPOptions(interior_point=False))._takes_interior_point() is False
-    # an active set that settles nothing: its rate falls below one half, and the interior point
-    # (not piqp) then takes step 3's QPs, to the optimum
-    from mjtraj.solver.active_set import ActiveSetQP
+    assert interior_point.MIN_SIZE == 100
+    for n, takes in ((99, False), (100, True), (150, True)):
+        assert FeasibleSQP(problems.kinked(n), SQPOptions()).uses_interior_point is takes, n
+        assert FeasibleSQP(problems.kinked(n), SQPOptions(interior_point=False)).uses_interior_point is False
 
-    calls = []
+    calls, piqp = [], []
     solve_ip, solve_as = interior_point.solve, ActiveSetQP.solve
 
     def counted(*args, **kwargs):
         calls.append(1)
         return solve_ip(*args, **kwargs)
 
+    import mjtraj.solver.feasible as feasible
+
+    solve_qp = feasible.solve_qp
+
+    def counted_piqp(*args, **kwargs):
+        piqp.append(1)
+        return solve_qp(*args, **kwargs)
+
     interior_point.solve, ActiveSetQP.solve = counted, lambda self, *args: self._fail()
+    feasible.solve_qp = counted_piqp
     try:
         prob = problems.kinked(150)
         result = solve(prob, "sqp")
     finally:
-        interior_point.solve, ActiveSetQP.solve = solve_ip, solve_as
+        interior_point.solve, ActiveSetQP.solve, feasible.solve_qp = solve_ip, solve_as, solve_qp
     assert result.status == "converged", result.log_lines()[-3:]
     assert result.objective == pytest.approx(prob.f_star, rel=1e-8)
-    assert calls  # after the first four QPs (by piqp, while the rate is above one half)
+    assert calls and not piqp, (len(calls), len(piqp))
 
 
 def test_iteration_limit_is_reported():

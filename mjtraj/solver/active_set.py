@@ -131,15 +131,6 @@ class ActiveSetQP:
         # the sets settle and those that do not cost 8 ms
         self.min_size = min_size
 
-    def gate(self, worth: float, probe: int) -> None:
-        """From now, tried every ``probe``-th time only while fewer than ``worth`` settle."""
-        self._gate.worth, self._gate.probe = worth, probe
-
-    @property
-    def settle_rate(self) -> float:
-        """How many of the solves tried settle, of late (a forgetting average; 1 before any)."""
-        return self._gate.rate
-
     def _inverse_factor(self, B: np.ndarray) -> np.ndarray | None:
         """L⁻¹ with B = L Lᵀ (B⁻¹ = L⁻ᵀ L⁻¹), kept while B is the same matrix."""
         if self._B is None or self._B.shape != B.shape or not np.array_equal(self._B, B):

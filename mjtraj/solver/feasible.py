@@ -49,8 +49,7 @@ class FeasibleSQP(SQPCore):
         # how often a line search kept the first trial point it evaluated, by whether its QP was a
         # correction (``_line_search_feasible``): a forgetting average
         self.kept_rate = {False: 0.5, True: 0.5}
-        # whether the interior point takes every QP the active set leaves (enabled, and from its size;
-        # below it, while the active set settles few: ``_takes_interior_point``)
+        # whether the interior point takes every QP the active set leaves (enabled, and from its size)
         self.uses_interior_point = self.options.interior_point and self.scale.size >= interior_point.MIN_SIZE
         # step 3's QPs, warm-started from the last one's active set (gated as its fallback's: above).
         # Where the interior point takes every QP, their rate forgets slowly (each outcome weighs
@@ -301,8 +300,8 @@ class FeasibleSQP(SQPCore):
         The margins η are relaxed (to zero at the end) until the QP is consistent and its step
         descends, so they never hide a descent direction nor fake a stationary point. Each QP is
         solved by the active-set method where enabled; where it does not settle (or is not
-        enabled), by the interior point in δ alone (mjtraj.solver.interior_point) where it takes
-        them (``_takes_interior_point``), else or where that does not converge by piqp. The
+        enabled), by the interior point in δ alone (mjtraj.solver.interior_point) from its
+        ``MIN_SIZE`` parameters, else or where that does not converge by piqp. The
         solution's active set starts the next one; without ``fallback``, None where neither the
         active-set method nor the interior point gets there.
         """
@@ -317,10 +316,8 @@ class FeasibleSQP(SQPCore):
         g = pt.g - K.T @ pt.kinks.slopes[kr] if m else pt.g
         qp, active = None, self._uses_active_set(pt)
         while True:
-            if active and not self.uses_interior_point:  # the gate of the solver that takes what it leaves
-                self.active_set.gate(**(INTERIOR_POINT_GATE if self._takes_interior_point() else PIQP_GATE))
             found = self.active_set.solve(B, g, G, h - margin, keys, K, e, kr, lo, hi) if active else None
-            if found is None and self._takes_interior_point():
+            if found is None and self.uses_interior_point:
                 # a second-order correction (the same point, B, rows, terms and box; other margins)
                 # starts from the QP it corrects
                 shape, start = (pt, B, keys, kr, lo, hi), None
@@ -353,18 +350,6 @@ class FeasibleSQP(SQPCore):
             margin *= 0.25
             if np.max(margin, initial=0.0) < 1e-14:
                 margin[:] = 0.0
-
-    def _takes_interior_point(self) -> bool:
-        """Whether the interior point takes a QP the active-set method leaves: from
-        ``interior_point.MIN_SIZE`` parameters, and from ``MIN_SIZE_UNSETTLED`` while that method
-        settles fewer than half of them."""
-        if self.uses_interior_point:
-            return True
-        return (
-            self.options.interior_point
-            and self.scale.size >= interior_point.MIN_SIZE_UNSETTLED
-            and self.active_set.settle_rate < interior_point.UNSETTLED_RATE
-        )
 
     def _uses_active_set(self, pt: _Point) -> bool:
         """Whether step 3's QPs go to the active-set method first (enabled, and large enough)."""

@@ -1,7 +1,6 @@
 """Step 3's QP by a primal-dual interior point in the step δ alone (Mehrotra's predictor-corrector),
 on QPs of ``MIN_SIZE`` parameters or more that the active-set method (mjtraj.solver.active_set)
-does not settle (70 % on a humanoid's single support), and of ``MIN_SIZE_UNSETTLED`` or more while
-that method settles fewer than half of them:
+does not settle (70 % on a humanoid's single support):
 
     min ½δᵀBδ + cᵀδ + Σ_k max(a_k + K_k δ, 0)   s.t.   G δ ≤ h,   lo ≤ δ ≤ hi.
 
@@ -33,19 +32,15 @@ from numba import njit
 from mjtraj.linalg import forward_solve
 from mjtraj.solver.active_set import StepSolution
 
-# from this many parameters. From 128 it took the planar single support (163) from 3.5-4.0 s to 2.9 s
-# but the G1 walk (181) from 340 iterations to 379, 23 s to 31 s: its last digits move G1's path, whose
-# stopping point moves by up to 0.5 % with any change of rounding. On a humanoid's single support
-# (253-325) it takes 40-42 ms a QP where piqp takes 60-220 ms, all its kink terms in one solve.
-MIN_SIZE = 200
-# from this many, while fewer than half of step 3's QPs settle by the active-set method of late (its
-# forgetting average, ``ActiveSetQP.settle_rate``), where piqp's kink rounds would take them: most of a
-# phase's (the humanoid's double support, 163 parameters, settles 1 of 27: 2.5-2.7 s against 4.0 s,
-# the same 21 iterations, energy within 1e-6), the walks' after a burst of failures (85-97 % settle;
-# the humanoid walk gives it 84 QPs: 12.0 s against 13.3-15.2 s). With a quarter in place of a half
-# the G1 walk's path moved to 52.11 J (+0.49 %), the others within 0.02 % (the valley above)
-MIN_SIZE_UNSETTLED = 128
-UNSETTLED_RATE = 0.5  # "fewer than half" above: ActiveSetQP.settle_rate below this
+# from this many parameters. Paired with 200 (one core each, with certification, the cores swapped
+# between two runs): the shipped humanoid single support (109) 5.4 -> 4.0 s, the Talos walk (181)
+# 10.3 -> 9.1 s, the arm at N = 40 (118) 1.32 -> 1.20 s, the planar and humanoid walks and G1's
+# within the cores' ±7 %, energies within 0.06 %; the planar single support and the humanoid double
+# support at N = 10 (163) on the same paths. From 20 (the double supports at N = 4, 55 parameters,
+# and the arm at N = 10) the Talos double support ends at line_search_failed (521 evaluations
+# against 225, the same 83.045 J). On a humanoid's single support (253-325) it takes 40-42 ms a QP
+# where piqp takes 60-220 ms, all its kink terms in one solve.
+MIN_SIZE = 100
 WARM_SHIFT = 1e-3  # a warm start's least slack and multiplier (``solve``)
 STALL = 3  # iterations without a better point, once within STALL_TOLERANCE, before the solve stops
 STALL_TOLERANCE = 10.0  # a stalled solve's best point counts where it is within this many times the tests

@@ -56,10 +56,9 @@ class SQPOptions:
     # step 3's QPs by the active-set method warm-started from the last QP's (solver.active_set),
     # by qp_backend where it does not settle; False: by qp_backend only
     active_set: bool = True
-    # from interior_point.MIN_SIZE parameters (from MIN_SIZE_UNSETTLED while the active-set method
-    # settles fewer than half), step 3's QPs that the active-set method leaves by the interior point
-    # in δ alone (solver.interior_point), by qp_backend where it does not converge; False: by
-    # qp_backend, as below that size
+    # from interior_point.MIN_SIZE parameters, step 3's QPs that the active-set method leaves by the
+    # interior point in δ alone (solver.interior_point), by qp_backend where it does not converge;
+    # False: by qp_backend, as below that size
     interior_point: bool = True
     hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored where the problem offers it, else bfgs)
     # with a colored Hessian: recomputed every this many iterations, BFGS between; None: the problem's
