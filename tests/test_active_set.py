@@ -185,14 +185,15 @@ def test_below_its_worth_it_is_tried_every_probe_th_time():
     that leaves (0.42), every time under piqp's (worth 0.25)."""
     rng = np.random.default_rng(4)
     p = _qp(rng)
-    for worth, probe, expected in ((0.5, 16, [15, 31]), (0.25, 4, list(range(32)))):
+    left = 0.1 * 0.8**2 + 0.2 * 0.8 + 0.2  # the rate after two settled tries from 0.1
+    for worth, probe, rate, expected in ((0.5, 16, 0.1, [15, 31]), (0.25, 4, left, list(range(32)))):
         qp = ActiveSetQP(min_size=0, worth=worth, probe=probe)
         _adopt(qp, p, _piqp(p))
-        qp._gate.rate = 0.1 if worth == 0.5 else 0.1 * 0.8**2 + 0.2 * 0.8 + 0.2
+        qp._gate.rate = rate
         tried = [_solve(qp, p) is not None for _ in range(32)]
         assert np.flatnonzero(tried).tolist() == expected and qp.skipped == 32 - len(expected)
         if worth == 0.5:
-            assert qp._gate.rate == pytest.approx(0.1 * 0.8**2 + 0.2 * 0.8 + 0.2)
+            assert qp._gate.rate == pytest.approx(left)
 
 
 def _primal_kkt(p):

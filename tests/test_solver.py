@@ -67,6 +67,7 @@ def test_the_interior_point_takes_what_the_active_set_leaves_from_100_parameters
     """From 100 parameters (where enabled) the interior point takes every QP the active set leaves,
     below it never; a kinked problem of 150 parameters whose active set settles nothing is solved
     by it to its optimum, piqp taking none of its QPs."""
+    import mjtraj.solver.feasible as feasible
     from mjtraj.solver import interior_point
     from mjtraj.solver.active_set import ActiveSetQP
     from mjtraj.solver.feasible import FeasibleSQP
@@ -82,8 +83,6 @@ def test_the_interior_point_takes_what_the_active_set_leaves_from_100_parameters
     def counted(*args, **kwargs):
         calls.append(1)
         return solve_ip(*args, **kwargs)
-
-    import mjtraj.solver.feasible as feasible
 
     solve_qp = feasible.solve_qp
 

@@ -385,7 +385,9 @@ class FeasibleSQP(SQPCore):
         return None
 
     def _line_search_feasible(self, pt: _Point, delta, slope, kappa, may_correct: bool, corrected: bool = False):
-        """Backtrack until feasible and Armijo, learning the curvature of the rows that block.
+        """Backtrack until feasible and Armijo, learning the curvature of the rows that block: a
+        trial that breaks rows is cut where they would reach 0 (``_feasible_fraction``), one that
+        fails Armijo halved.
 
         Returns ((alpha, point), False) on success; (None, True) when the full step broke a
         constraint and ``may_correct`` (retry the QP with the margins learnt); (None, False) when
@@ -415,14 +417,15 @@ class FeasibleSQP(SQPCore):
                 values, base, jac, name = trial.c, pt.c, pt.C, "c"
             bad = np.nonzero(values > self.tol_c)[0]
             if bad.size:
-                err = values[bad] - base[bad] - alpha * (jac[bad] @ delta)
+                along = jac[bad] @ delta  # the broken rows' linear change per unit step
+                err = values[bad] - base[bad] - alpha * along
                 kappa[name][bad] = np.maximum(kappa[name][bad], np.maximum(err, 0.0) / (alpha**2 * norm2))
                 self.forced.update((name, int(i)) for i in bad)
                 if name == "c":
                     first_kept(False)
                 if alpha == 1.0 and may_correct:
                     return None, True
-                alpha = _feasible_fraction(base[bad], jac[bad] @ delta, err, alpha)
+                alpha = _feasible_fraction(base[bad], along, err, alpha)
                 continue
             kept = trial.f <= pt.f + opts.armijo * alpha * slope
             first_kept(kept)
