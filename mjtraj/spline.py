@@ -266,6 +266,14 @@ class Columns:
         """Σ over samples of (S, W): the gradient of a sum of per-sample terms (n_params,)."""
         return np.bincount(self.index.ravel(), local.ravel(), minlength=self.n_params + 1)[:-1]
 
+    def square(self, local: np.ndarray) -> np.ndarray:
+        """Σ over samples of (S, W, W), each block in its sample's columns: the Hessian of a sum of
+        per-sample terms (n_params, n_params)."""
+        width = self.n_params + 1
+        pairs = (self.index[:, :, None] * width + self.index[:, None, :]).ravel()
+        out = np.bincount(pairs, local.ravel(), minlength=width * width).reshape(width, width)
+        return out[:-1, :-1]
+
     def local_rows(self, *locals: np.ndarray) -> LocalRows:
         """The rows ``rows`` would make of each of ``locals`` (S, ..., W), stacked, kept in the
         samples' columns until some are read."""

@@ -39,7 +39,7 @@ line (TaskError).
     [discretization]  phases, samples_per_phase, final_time_initial (s), final_time_bounds ([s, s])
     [criterion]       kind ("energy"), smoothing (W)
     [optimization]    formulation ("reduced" | "full"), solver ("sqp" | "slsqp"), max_iterations, tolerance,
-                      hessian ("auto" | "colored" | "bfgs"), certify, workers ("auto" | processes that
+                      hessian ("auto" | "colored" | "bfgs" | "partitioned"), certify, workers ("auto" | processes that
                       work for the SQP: a walk's segments side by side, a phase's Hessian gradients)
     [validation]      controller ("qp" | "pd"), timestep (s), mu (floor μ; -1: the planner's), hold (s),
                       and an upper bound for each metric of mjtraj.sim.validation (see ValidationSpec)
@@ -228,7 +228,7 @@ class OptimizationSpec:
     solver: Literal[SOLVERS] = "sqp"
     max_iterations: _count(100_000) = 300
     tolerance: _number(above=0, high=1.0, doc="stationarity tolerance of the SQP") = 1e-9
-    hessian: Literal["auto", "colored", "bfgs"] = "auto"  # "auto": colored where the problem offers it
+    hessian: Literal["auto", "colored", "bfgs", "partitioned"] = "auto"  # "auto": colored where the problem offers it
     certify: bool = True  # re-solve with samples added until every constraint holds on the 10x grid (mjtraj.certify)
     # processes that work for the SQP (a walk's segments side by side, a phase's Hessian gradients
     # shared): "auto" as many as CPUs (mjtraj.formulation.workers), 1 this process alone; the same

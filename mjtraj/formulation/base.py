@@ -271,10 +271,17 @@ class TrajectoryFormulation(ABC):
         return self.layout.hessian_colors()
 
     def curvature(self, p: np.ndarray) -> np.ndarray:
-        """PSD approximation of ∇²f from first derivatives only (a Gauss-Newton matrix of (28)).
+        """PSD approximation of ∇²f from first derivatives only (a Gauss-Newton matrix of (28)):
+        the samples' blocks (``sample_curvature``) summed."""
+        columns, blocks = self.sample_curvature(p)
+        return columns.square(blocks)
 
-        With P = R u²/K² + u θ̇ and φ the smoothed max: h Σ_s w_s Σ_j [φ''(P) ∇P ∇Pᵀ +
-        φ'(P) (2R/K²) ∇u ∇uᵀ]; the indefinite part of the mechanical power is left to BFGS.
+    def sample_curvature(self, p: np.ndarray) -> tuple[Columns, np.ndarray]:
+        """``curvature``'s terms, one per sample in its own columns: (Columns, (S, W, W)).
+
+        With P = R u²/K² + u θ̇ and φ the smoothed max, sample s's is h w_s Σ_j [φ''(P) ∇P ∇Pᵀ +
+        φ'(P) (2R/K²) ∇u ∇uᵀ]; the indefinite part of the mechanical power is left to BFGS. A
+        partitioned BFGS (mjtraj.solver.quasi_newton) starts each of its elements from these.
         """
         s = self.joint_samples(p, self.grid, jacobian=True)
         motors = self.robot.motors
@@ -282,13 +289,13 @@ class TrajectoryFormulation(ABC):
         dyn = self._dynamics(s, self.grid, True)
         du = self._chain(dyn.du, s)
         u, v, dv = dyn.u, s.v[:, va], s.dv[:, va]
-        du, dv = s.columns.dense(du), s.columns.dense(dv)
         power, dP = self._power(u, v, du, dv)
         slope, bend = criteria.smooth_max0_derivatives(power, self.smoothing)
         h = p[-1] / self.n_phases
         w = h * self.grid.weights[:, None]
         joule = w * slope * 2.0 * motors.resistance / motors.kem**2
-        return np.einsum("sj,sjp,sjq->pq", w * bend, dP, dP) + np.einsum("sj,sjp,sjq->pq", joule, du, du)
+        blocks = np.einsum("sj,sjp,sjq->spq", w * bend, dP, dP) + np.einsum("sj,sjp,sjq->spq", joule, du, du)
+        return s.columns, blocks
 
     def verify(self, p: np.ndarray, factor: int = 10) -> Verification:
         """Exact criterion and worst violations on a grid ``factor`` times denser.

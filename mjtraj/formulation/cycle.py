@@ -41,7 +41,7 @@ from mjtraj.formulation.base import Counters, Evaluation, JointSamples, Kinks, V
 from mjtraj.formulation.reduced import ReducedFormulation
 from mjtraj.formulation.workers import Workers, each_call
 from mjtraj.phases.walk import Walk
-from mjtraj.spline import KnotLayout, LocalRows, bump_knots, quintic_knots
+from mjtraj.spline import Columns, KnotLayout, LocalRows, bump_knots, quintic_knots
 
 
 @dataclass
@@ -311,9 +311,33 @@ class CycleFormulation:
         return H, np.array([self.n_params - 1])
 
     def curvature(self, p: np.ndarray) -> np.ndarray:
-        """Σ_j A_jᵀ B_j A_j of the segments' Gauss-Newton matrices of (28)."""
-        parts = self._map("curvature", [(pj,) for pj in self.local(p)])
-        return sum(A.T @ B @ A for (A, _), B in zip(self.maps, parts, strict=True))
+        """Σ_j A_jᵀ B_j A_j of the segments' Gauss-Newton matrices of (28): the samples' blocks
+        (``sample_curvature``) summed."""
+        columns, blocks = self.sample_curvature(p)
+        return columns.square(blocks)
+
+    def sample_curvature(self, p: np.ndarray) -> tuple[Columns, np.ndarray]:
+        """The segments' samples' Gauss-Newton blocks (ReducedFormulation.sample_curvature) in the
+        cycle's columns: a segment's column is ± one of the cycle's or fixed (dropped), its t_j ± t_ds.
+        Segments of fewer columns are padded with the dropped column n_params and zeros."""
+        parts = self._map("sample_curvature", [(pj,) for pj in self.local(p)])
+        width = max(columns.index.shape[1] for columns, _ in parts)
+        indices, all_blocks = [], []
+        for j, (columns, blocks) in enumerate(parts):
+            knots, cycle_columns, signs, time_sign = self._scatter[j]
+            n_local = columns.n_params
+            target = np.full(n_local + 1, self.n_params)  # the segment's columns (and its padding) in the cycle's
+            sign = np.zeros(n_local + 1)
+            target[knots], sign[knots] = cycle_columns, signs
+            target[n_local - 1], sign[n_local - 1] = self.n_params - 1, time_sign
+            index = np.full((columns.index.shape[0], width), self.n_params)
+            signed = np.zeros((blocks.shape[0], width, width))
+            w = columns.index.shape[1]
+            index[:, :w] = target[columns.index]
+            signed[:, :w, :w] = blocks * (sign[columns.index][:, :, None] * sign[columns.index][:, None, :])
+            indices.append(index)
+            all_blocks.append(signed)
+        return Columns(np.concatenate(indices), self.n_params), np.concatenate(all_blocks)
 
     def verify(self, p: np.ndarray, factor: int = 10) -> Verification:
         """The segments' verifications on their 10x grids: energies summed, violations maxed."""

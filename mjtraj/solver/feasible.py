@@ -26,8 +26,9 @@ from scipy import sparse
 from mjtraj.solver import interior_point
 from mjtraj.solver.active_set import ActiveSetQP
 from mjtraj.solver.qp import QPSolution, solve_qp
+from mjtraj.solver.quasi_newton import DampedBFGS
 from mjtraj.solver.result import STATUSES
-from mjtraj.solver.sqp import _BFGS, SQPCore, _full, _HessianModel, _Point
+from mjtraj.solver.sqp import SQPCore, _full, _HessianModel, _Point
 
 # The active-set method's tries are worth it while more of them settle than break even against the
 # solver that takes what they leave: below ``worth`` settling of late, every ``probe``-th time only.
@@ -96,7 +97,7 @@ class FeasibleSQP(SQPCore):
     def _minimax(self, pt: _Point, step: int):
         """Steps 1 and 2: drive the maximum of the targets (d, then c) to ≤ 0."""
         opts = self.options
-        bfgs = _BFGS(pt.y.size)
+        bfgs = DampedBFGS(pt.y.size)
         target_name = "d" if step == 1 else "c"
         while True:
             T, TJ = (pt.d, pt.D) if step == 1 else (pt.c, pt.C)

@@ -47,7 +47,8 @@ class SolverResult:
     history: list[Iteration] = field(default_factory=list)
     step_ends: dict[int, np.ndarray] = field(default_factory=dict)  # x at the end of each step
     accepted: list[np.ndarray] = field(default_factory=list)  # every accepted iterate, in order
-    hessian: np.ndarray | None = None  # the SQP's last B (scaled variables): a re-solve can start from it
+    # the SQP's last B (scaled variables), or its partitioned form (solver.quasi_newton): a re-solve can start from it
+    hessian: object | None = None
 
     @property
     def converged(self) -> bool:

@@ -14,7 +14,8 @@ iterations), from colored knot parameters otherwise (the full formulation: 3·(p
 knot) + 1, recomputed after as many iterations), or every ``hessian_refresh``, wherever the convergence
 test wants B afresh, and where the box has shrunk ``BOX_COLLAPSE``-fold since the last one
 (``_HessianModel.matrix``), damped-BFGS-updated in between; otherwise damped BFGS from the
-problem's Gauss-Newton curvature.
+problem's Gauss-Newton curvature, one matrix over all the parameters or, with ``hessian =
+"partitioned"``, one per element of the samples' columns (mjtraj.solver.quasi_newton).
 After a failed QP or line search, B restarts from that curvature (``max_restarts``). The working
 set holds the rows near active, the rows a step like the last would activate, and the rows that
 blocked a trial of the current iteration. Line-search trials are evaluated without Jacobians; an
@@ -32,6 +33,7 @@ from typing import ClassVar
 import numpy as np
 
 from mjtraj.solver.qp import check_backend
+from mjtraj.solver.quasi_newton import DampedBFGS, PartitionedBFGS
 from mjtraj.solver.result import Iteration, SolverResult
 
 
@@ -60,7 +62,9 @@ class SQPOptions:
     # interior point in δ alone (solver.interior_point), by qp_backend where it does not converge;
     # False: by qp_backend, as below that size
     interior_point: bool = True
-    hessian: str = "auto"  # "colored", "bfgs", or "auto" (colored where the problem offers it, else bfgs)
+    # "colored", "bfgs", "partitioned" (BFGS by elements: solver.quasi_newton), or "auto" (colored
+    # where the problem offers it, else bfgs)
+    hessian: str = "auto"
     # with a colored Hessian: recomputed every this many iterations, BFGS between; None: the problem's
     # period (from the samples' states: 5 on the arm, 20 on the humanoid's double support), else as
     # many iterations as the colors cost evaluations (over the knots: 10 and 55)
@@ -70,31 +74,6 @@ class SQPOptions:
     # processes that work for it (a walk's segments, a phase's Hessian: mjtraj.formulation.workers): "auto" or a count
     workers: int | str = "auto"
     callback: Callable[[Iteration], None] | None = None
-
-
-class _BFGS:
-    """Damped BFGS (Powell) on the Lagrangian; identity-scaled at the first update unless started
-    from a curvature matrix the problem provides."""
-
-    def __init__(self, n: int, start: np.ndarray | None = None):
-        self.B = np.eye(n) if start is None else start
-        self.fresh = start is None
-
-    def update(self, s: np.ndarray, r: np.ndarray) -> None:
-        sr = float(s @ r)
-        if self.fresh and sr > 1e-16:
-            self.B = np.eye(s.size) * max(float(r @ r) / sr, 1e-8)
-            self.fresh = False
-        Bs = self.B @ s
-        sBs = float(s @ Bs)
-        if sBs <= 1e-300:
-            return
-        if sr < 0.2 * sBs:
-            theta = 0.8 * sBs / (sBs - sr)
-            r = theta * r + (1 - theta) * Bs
-            sr = float(s @ r)
-        self.B += np.outer(r, r) / sr - np.outer(Bs, Bs) / sBs
-        self.B = 0.5 * (self.B + self.B.T)
 
 
 BOX_COLLAPSE = 16.0  # the box shrunk this much since the last finite-difference ∇²L: compute it again
@@ -119,17 +98,31 @@ class _HessianModel:
             period = getattr(problem, "sample_hessian_period", None)
             self.period = period if period is not None else len(np.unique(problem.hessian_colors()[0]))
         warm = sqp.warm_hessian
-        if warm is not None and warm.shape == (pt.y.size, pt.y.size):
+        if isinstance(warm, np.ndarray) and warm.shape == (pt.y.size, pt.y.size):
             # a re-solve (more samples, same parameters): the last solve's B, as if BFGS-updated, so
             # that a verdict of stationarity is taken again under B afresh, unless B came from a
             # colored Hessian: that one (confirmed where the last solve stopped, a few samples ago)
             # stands for one of this solve (the humanoid's single support spent 100 s of its 122 s of
             # certification on a Hessian per round; without them its energy is within 0.01 %)
-            self.bfgs = _BFGS(pt.y.size, warm.copy())
+            self.bfgs = DampedBFGS(pt.y.size, warm.copy())
             self.bfgs.fresh, self.age, self.updated = False, 0, True
             self.inherited = self.colored
         else:
-            self.bfgs = _BFGS(pt.y.size, None if self.colored else sqp._curvature(pt))
+            self.bfgs = None if self.colored else self._quasi_newton(pt)
+            if self.bfgs is None:
+                self.bfgs = DampedBFGS(pt.y.size, None if self.colored else sqp._curvature(pt))
+            elif isinstance(warm, PartitionedBFGS) and warm.matches(self.bfgs):
+                self.bfgs, self.age, self.updated = warm.copy(), 0, True  # as the dense one above
+
+    def _quasi_newton(self, pt: _Point) -> PartitionedBFGS | None:
+        """With ``hessian = "partitioned"``, B partitioned by the problem's samples
+        (mjtraj.solver.quasi_newton) where it offers their curvature and pt its Jacobians; else
+        None (one damped-BFGS matrix)."""
+        problem = self.sqp.problem
+        if self.sqp.options.hessian != "partitioned" or not hasattr(problem, "sample_curvature") or pt.g is None:
+            return None
+        columns, blocks = problem.sample_curvature(self.sqp._x(pt.y))
+        return PartitionedBFGS.start(columns, blocks, self.sqp.scale, pt.g, pt.kinks)
 
     @property
     def curvature_started(self) -> bool:
@@ -157,7 +150,7 @@ class _HessianModel:
 
     def restart(self, pt: _Point) -> None:
         """Forget the quasi-Newton updates: back to the problem's curvature (or the identity)."""
-        self.bfgs = _BFGS(pt.y.size, self.sqp._curvature(pt))
+        self.bfgs = self._quasi_newton(pt) or DampedBFGS(pt.y.size, self.sqp._curvature(pt))
         self.colored, self.age, self.updated, self.inherited = False, None, False, False
         self.restarts += 1
 
@@ -167,7 +160,7 @@ class _HessianModel:
         if self.colored:
             self.age = None
         else:
-            self.bfgs = _BFGS(pt.y.size, self.sqp._curvature(pt))
+            self.bfgs = self._quasi_newton(pt) or DampedBFGS(pt.y.size, self.sqp._curvature(pt))
         self.updated = False
 
     restarts = 0
@@ -191,6 +184,10 @@ class _HessianModel:
         self.updated = True
         if self.age is not None:
             self.age += 1
+        if isinstance(self.bfgs, PartitionedBFGS):
+            parts = [self.bfgs.gradients(lam, q.g, q.C, q.H, q.D, q.kinks) for q in (old, new)]
+            self.bfgs.update(new.y - old.y, *parts)
+            return
         grad_old = self.sqp._lagrangian_gradient(old, lam)
         self.bfgs.update(new.y - old.y, self.sqp._lagrangian_gradient(new, lam) - grad_old)
 
@@ -255,7 +252,7 @@ class SQPCore:
 
     problem: object
     options: SQPOptions = field(default_factory=SQPOptions)
-    warm_hessian: np.ndarray | None = None  # B to start from (a previous solve's, scaled variables)
+    warm_hessian: object | None = None  # B to start from (a previous solve's ``hessian``, scaled variables)
 
     def __post_init__(self):
         check_backend(self.options.qp_backend)
@@ -453,8 +450,13 @@ class SQPCore:
             history=self.history,
             step_ends=self.step_ends,
             accepted=self.accepted,
-            hessian=None if self.hessian_model is None else self.hessian_model.bfgs.B,
+            hessian=None if self.hessian_model is None else self._result_hessian(),
         )
+
+    def _result_hessian(self):
+        """B for a re-solve to start from: the matrix, or a copy of the partitioned one."""
+        bfgs = self.hessian_model.bfgs
+        return bfgs.copy() if isinstance(bfgs, PartitionedBFGS) else bfgs.B
 
     def _run(self, pt: _Point) -> tuple[str, str, _Point]:
         raise NotImplementedError
@@ -464,7 +466,7 @@ class SQPCore:
 
 
 def solve_sqp(
-    problem, options: SQPOptions | None = None, x0: np.ndarray | None = None, hessian: np.ndarray | None = None
+    problem, options: SQPOptions | None = None, x0: np.ndarray | None = None, hessian: object | None = None
 ) -> SolverResult:
     """Our SQP on a problem: feasible mode unless ``options.mode`` says otherwise or, in "auto",
     the problem has no domain rows and has equalities (probed at the start point); from B =
