@@ -58,6 +58,9 @@ CASES = {
     "planar walk 1 step (hessian colored)": ("planar_walk", None, 1, None, "colored"),
     "planar walk 2 steps": ("planar_walk", None, 2, None, None),
     "planar walk 2 steps (hessian colored)": ("planar_walk", None, 2, None, "colored"),
+    # one BFGS matrix over all the parameters, beside the shipped partitioned one (solver.quasi_newton)
+    "planar walk 1 step (hessian bfgs)": ("planar_walk", None, 1, None, "bfgs"),
+    "planar walk 2 steps (hessian bfgs)": ("planar_walk", None, 2, None, "bfgs"),
     "humanoid double support N=10": ("humanoid_double_support", 10, None, 5.0, None),
     "humanoid single support N=10": ("humanoid_single_support", 10, None, 5.0, None),
     "humanoid walk": ("humanoid_walk", None, None, 10.0, None),
@@ -70,6 +73,7 @@ RATIOS = (
     ("arm N=40", "arm N=10", 4.4),
     ("planar walk 2 steps", "planar walk 1 step", 2.2),
     ("planar walk 2 steps (hessian colored)", "planar walk 1 step (hessian colored)", 2.2),
+    ("planar walk 2 steps (hessian bfgs)", "planar walk 1 step (hessian bfgs)", 2.2),
 )
 
 
