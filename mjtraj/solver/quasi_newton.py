@@ -91,6 +91,7 @@ class PartitionedBFGS:
         member[np.arange(index.shape[0])[:, None], index] = True
         member = member[:, :n]
         sets, first = np.unique(member, axis=0, return_inverse=True)
+        first = first.ravel()  # each sample's set
         order = np.argsort(-sets.sum(axis=1), kind="stable")
         kept: list[np.ndarray] = []
         for i in order:
@@ -103,7 +104,7 @@ class PartitionedBFGS:
             position[k, c] = np.arange(c.size)
         owner = [next(k for k, e in enumerate(kept) if np.all(e[sets[i]])) for i in range(len(sets))]
         for s in range(index.shape[0]):
-            k = owner[first.ravel()[s]]
+            k = owner[first[s]]
             at = position[k, index[s]]
             keep = at >= 0
             starts[k][np.ix_(at[keep], at[keep])] += blocks[s][np.ix_(keep, keep)]
@@ -120,12 +121,6 @@ class PartitionedBFGS:
             return None
         out.residual = int(holding[0])
         return out
-
-    def matches(self, other: PartitionedBFGS) -> bool:
-        """Whether ``other`` has the same elements (a re-solve with more samples: the same phases)."""
-        return len(self.columns) == len(other.columns) and all(
-            np.array_equal(a, b) for a, b in zip(self.columns, other.columns, strict=True)
-        )
 
     def copy(self) -> PartitionedBFGS:
         return PartitionedBFGS(self.columns, [e.B.copy() for e in self.elements], self.n, self.residual)

@@ -98,7 +98,10 @@ class _HessianModel:
             period = getattr(problem, "sample_hessian_period", None)
             self.period = period if period is not None else len(np.unique(problem.hessian_colors()[0]))
         warm = sqp.warm_hessian
-        if isinstance(warm, np.ndarray) and warm.shape == (pt.y.size, pt.y.size):
+        if isinstance(warm, PartitionedBFGS) and warm.n == pt.y.size and not self.colored:
+            # a re-solve's samples lie in the phases of the last solve's: its elements, as below
+            self.bfgs, self.age, self.updated = warm.copy(), 0, True
+        elif isinstance(warm, np.ndarray) and warm.shape == (pt.y.size, pt.y.size):
             # a re-solve (more samples, same parameters): the last solve's B, as if BFGS-updated, so
             # that a verdict of stationarity is taken again under B afresh, unless B came from a
             # colored Hessian: that one (confirmed where the last solve stopped, a few samples ago)
@@ -107,12 +110,14 @@ class _HessianModel:
             self.bfgs = DampedBFGS(pt.y.size, warm.copy())
             self.bfgs.fresh, self.age, self.updated = False, 0, True
             self.inherited = self.colored
+        elif self.colored:
+            self.bfgs = DampedBFGS(pt.y.size)  # B comes from the first ``matrix``
         else:
-            self.bfgs = None if self.colored else self._quasi_newton(pt)
-            if self.bfgs is None:
-                self.bfgs = DampedBFGS(pt.y.size, None if self.colored else sqp._curvature(pt))
-            elif isinstance(warm, PartitionedBFGS) and warm.matches(self.bfgs):
-                self.bfgs, self.age, self.updated = warm.copy(), 0, True  # as the dense one above
+            self.bfgs = self._afresh(pt)
+
+    def _afresh(self, pt: _Point) -> PartitionedBFGS | DampedBFGS:
+        """B from the problem's curvature: partitioned (``_quasi_newton``) or one matrix."""
+        return self._quasi_newton(pt) or DampedBFGS(pt.y.size, self.sqp._curvature(pt))
 
     def _quasi_newton(self, pt: _Point) -> PartitionedBFGS | None:
         """With ``hessian = "partitioned"``, B partitioned by the problem's samples
@@ -150,7 +155,7 @@ class _HessianModel:
 
     def restart(self, pt: _Point) -> None:
         """Forget the quasi-Newton updates: back to the problem's curvature (or the identity)."""
-        self.bfgs = self._quasi_newton(pt) or DampedBFGS(pt.y.size, self.sqp._curvature(pt))
+        self.bfgs = self._afresh(pt)
         self.colored, self.age, self.updated, self.inherited = False, None, False, False
         self.restarts += 1
 
@@ -160,7 +165,7 @@ class _HessianModel:
         if self.colored:
             self.age = None
         else:
-            self.bfgs = self._quasi_newton(pt) or DampedBFGS(pt.y.size, self.sqp._curvature(pt))
+            self.bfgs = self._afresh(pt)
         self.updated = False
 
     restarts = 0
