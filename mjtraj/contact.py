@@ -524,12 +524,22 @@ class ContactDynamics:
         1e-6, then with every row widened by each of RELAX in turn (in its unit w: m g for
         forces). Those serve where the optimizer has driven t* to 0: the feasible set is then a sliver
         (t* = -3e-9 at a G1 walk's touchdown) that piqp's interior point does not find, and without it
-        the forces would come from the balance alone, off the cone by tens of newtons."""
+        the forces would come from the balance alone, off the cone by tens of newtons.
+
+        A solution of (14) itself is then solved again as the KKT system on its active rows
+        (``_on_active_sets``), kept where that is the optimum: piqp stops on its residuals, and
+        along a flat valley of (14) (cond P ~ 1e5 on the planar biped) its forces still lie 1e-4 N
+        off the optimum, which a KKT solve on the sample's rows at the next call would find
+        instead: the same state would get other forces by the path it came."""
         qp = self._dense("qp").solve(P, c, G, h, E, e)
         for settings in ({"eps_abs": 1e-8, "eps_rel": 1e-8}, {"eps_abs": 1e-6, "eps_rel": 1e-6}):
             if qp.found:
                 break
             qp = solve_qp(P, c, G, h, E, e, backend=self.backend, **settings)
+        if qp.found:
+            rows = [_active_rows(qp.z)]
+            exact = _on_active_sets(P[None], c[None], E[None], e[None], G[None], h[None], rows)[0]
+            return exact if exact is not None else qp
         for relax in RELAX:
             if qp.found:
                 break
