@@ -130,38 +130,44 @@ class Grid:
 class HermiteSampler:
     """Linear maps from knot values to samples on a grid, for derivative orders d = 0, 1, 2.
 
-    Knots are stacked as rows 3k + r (knot k, derivative order r) of a (3(N+1), n_coord) array.
+    Knots are stacked as rows 3k + r (knot k, derivative order r) of a (3(N+1), n_coord) array. A
+    sample reads the 6 rows of its phase's two knots only: the maps are kept in those, (3, S, 6),
+    so that sampling costs O(S) whatever N (a dense (S, 3(N+1)) map made the arm's N = 40 spend a
+    fifth of its solve forming and multiplying zeros).
     """
 
     grid: Grid
 
     @cached_property
-    def _parts(self) -> np.ndarray:
-        """P[d, r]: (n_samples, 3(N+1)) with samples^(d) = Σ_r h^(r-d) P[d, r] @ knots."""
+    def _parts(self) -> tuple[np.ndarray, np.ndarray]:
+        """(P, rows): P[d, r'] (3, 3, S, 6) with sample^(d) = Σ_r' h^(r'-d) P[d, r'] · knots[rows],
+        where slot 3j + r of a sample reads knot row 3(k + j) + r of its phase k (r' = r: P[d, r']
+        is zero off the slots of order r')."""
         g = self.grid
-        n_knots = g.n_phases + 1
-        parts = np.zeros((3, 3, g.size, 3 * n_knots))
-        rows = np.arange(g.size)
+        slot_order = np.tile(np.arange(3), 2)  # r of slot 3j + r
+        parts = np.zeros((3, 3, g.size, 6))
         for d in range(3):
-            basis = hermite_basis(g.s, d)
+            basis = hermite_basis(g.s, d)  # (S, 6): slots 3j + r
             for r in range(3):
-                parts[d, r, rows, 3 * g.phase + r] = basis[:, r]
-                parts[d, r, rows, 3 * (g.phase + 1) + r] = basis[:, 3 + r]
-        return parts
+                parts[d, r][:, slot_order == r] = basis[:, slot_order == r]
+        rows = 3 * g.phase[:, None] + np.arange(6)[None, :]
+        return parts, rows
 
-    def matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """S[d] (3, n_samples, 3(N+1)) and dS[d]/dh for phase duration h."""
+    def local(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """W[d] (3, S, 6), dW[d]/dh and the knot rows (S, 6) they read, for phase duration h:
+        sample^(d)_s = W[d, s] @ knots[rows[s]]."""
+        parts, rows = self._parts
         powers = np.arange(3)[None, :] - np.arange(3)[:, None]  # r - d
         scale = h ** powers.astype(float)
         dscale = powers * h ** (powers - 1.0)
-        S = np.einsum("dr,drij->dij", scale, self._parts)
-        dS = np.einsum("dr,drij->dij", dscale, self._parts)
-        return S, dS
+        W = np.einsum("dr,drij->dij", scale, parts)
+        dW = np.einsum("dr,drij->dij", dscale, parts)
+        return W, dW, rows
 
     def sample(self, knots: np.ndarray, t_f: float) -> np.ndarray:
-        """(3, n_samples, n_coord): value, first and second time derivative at every sample."""
-        S, _ = self.matrices(t_f / self.grid.n_phases)
-        return S @ knots
+        """(3, S, n_coord): value, first and second time derivative at every sample."""
+        W, _, rows = self.local(t_f / self.grid.n_phases)
+        return np.einsum("dsj,sjc->dsc", W, knots[rows])
 
 
 @dataclass(frozen=True)
@@ -341,9 +347,9 @@ class SplineTrajectory:
 
     @cached_property
     def _local(self):
-        """Per sample: its columns (knot k, k + 1 of its phase, each (r, coord), then t_f), the
-        rows 3k + r of the sampling matrices they read, which are parameters, and each slot's
-        coordinate as a one-hot (n_coord, 6 n_coord)."""
+        """Per sample: its columns (knot k, k + 1 of its phase, each (r, coord), then t_f); per
+        column, the slot 3j + r of the sampler's local maps it reads; which are parameters; and each
+        column's coordinate as a one-hot (n_coord, 6 n_coord)."""
         lay, g = self.layout, self.grid
         nc, n_params = lay.n_coord, lay.n_params
         param = np.full(lay.fixed.shape, n_params)  # (N+1, 3, n_coord): parameter index, or the pad
@@ -352,23 +358,23 @@ class SplineTrajectory:
         knot = g.phase[:, None] + j[None, :]  # (S, 6 n_coord)
         index = np.concatenate([param[knot, r[None, :], c[None, :]], np.full((g.size, 1), n_params - 1)], axis=1)
         free = index[:, :-1] < n_params
-        return Columns(index, n_params), 3 * knot + r[None, :], free, np.arange(nc)[:, None] == c[None, :]
+        return Columns(index, n_params), 3 * j + r, free, np.arange(nc)[:, None] == c[None, :]
 
     def evaluate(self, p: np.ndarray, jacobian: bool = True):
         """Samples X (3, S, n_coord) and, if asked, dX/dp in each sample's columns: (3, S,
         n_coord, W) and the Columns that name them."""
         t_f = p[-1]
         n = self.layout.n_phases
-        S, dS = self.sampler.matrices(t_f / n)
-        knots = self.layout.knots(p)
-        X = S @ knots
+        W, dW, knot_rows = self.sampler.local(t_f / n)
+        near = self.layout.knots(p)[knot_rows]  # (S, 6, n_coord): the knots each sample reads
+        X = np.einsum("dsj,sjc->dsc", W, near)
         if not jacobian:
             return X, None, None
-        columns, rows, free, onehot = self._local
-        weights = np.take_along_axis(S, rows[None], axis=2) * free  # (3, S, 6 n_coord)
-        J = np.empty(X.shape + (rows.shape[1] + 1,))
+        columns, slot, free, onehot = self._local
+        weights = W[:, :, slot] * free  # (3, S, 6 n_coord)
+        J = np.empty(X.shape + (slot.size + 1,))
         J[..., :-1] = weights[:, :, None, :] * onehot
-        J[..., -1] = (dS @ knots) / n
+        J[..., -1] = np.einsum("dsj,sjc->dsc", dW, near) / n
         return X, J, columns
 
 
