@@ -6,12 +6,16 @@ Per case (a shipped task, some at another N, number of steps or Hessian), as `mj
 status, iterations and evaluations (certification included), the solver's time without the
 certification's re-solves, the certification's, all of it (with the 10x-grid verification), the
 solver's time per evaluation, a values-only and a with-Jacobians evaluation at the initial guess
-(best of 5), and the energy. Every case is solved as a task asks by default (``workers =
+(best of 5), and the energy; then the same solve again in the same process ("again": without
+what a process pays once, the solver's lazy imports and its compiled kernels loaded from numba's
+cache), the work alone, as a sweep's or design loop's later solves and as Crocoddyl's solve is
+timed. Every case is solved as a task asks by default (``workers =
 "auto"``: a walk's segments evaluated side by side, a phase's Hessian gradients shared, in as
 many processes as CPUs: mjtraj.formulation.workers) and again in one process, its solve time
 given both ways (the same numbers); the targets are judged on the first. Then the QP
 controller's real-time factor on the plans of the planar and humanoid walks, and the scaling
-ratios (the arm at N = 40 against N = 10, the planar walk with two steps against one). Where
+ratios (the arm at N = 40 against N = 10, the planar walk with two steps against one), of the
+first solves and of the solves again. Where
 ``--croco`` names a Python with Crocoddyl (recipe: tools/peers/README.md), its own Talos-legs
 walk is timed in the same run and the ratio to mjtraj's Talos walk printed. ``--tolerance TOL``
 solves every case to that stationarity tolerance instead of its task's (and up to 5000
@@ -136,6 +140,13 @@ def _case(label: str, workers: int | str | None = None) -> dict:
         "energy": s["energy"],
         "target": target,
     }
+    # again in the same process: the first solve pays for what a process loads once (the solver's
+    # lazy imports, its compiled kernels from numba's cache: 0.4 s of the arm's 1.0 s at N = 40,
+    # none at N = 10, which the interior point does not serve), the second is the work alone, as
+    # in a sweep or design loop and as the Crocoddyl script times its solve
+    again = optimize(task, n_phases=n).summary()
+    out["again_seconds"] = again["seconds"] - again.get("certification", {}).get("seconds", 0.0)
+    out["again_same"] = again["iterations"] == s["iterations"] and again["energy"] == s["energy"]
     if label in SIMULATED:
         arrays = trajectory_arrays(run, periods=2 * task.walk.simulated_cycles)
         options, _ = sim_options(task.validation)
@@ -170,6 +181,14 @@ def _certification(r: dict) -> str:
     return f"{r['certification_seconds']:.2f}, " + ("certified" if r["certified"] else "not certified")
 
 
+def _again(r: dict) -> str:
+    """The solve again in the same process (the work without a process's first-use costs)."""
+    if "again_seconds" not in r:
+        return "–"
+    same = "" if r["again_same"] else ": NOT the same iterates"
+    return f"{r['again_seconds']:.2f}{same}"
+
+
 def _verdict(value: float, target: float | None) -> str:
     if target is None:
         return "–"
@@ -181,10 +200,10 @@ def table(rows: list[dict], croco: dict | None) -> str:
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}."
         + ("" if TOLERANCE is None else f" Every case solved to tolerance {TOLERANCE:g}: no speed targets."),
         "",
-        "| case | parameters | status | iterations | evaluations | solve (s) | certification (s) | all (s) "
-        "| ms per evaluation | values / with Jacobians (ms) | energy (J) | target (solve, s) "
+        "| case | parameters | status | iterations | evaluations | solve (s) | solve again (s) | certification (s) "
+        "| all (s) | ms per evaluation | values / with Jacobians (ms) | energy (J) | target (solve, s) "
         "| solve (s), one process |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     by = {r["case"]: r for r in rows}
     for r in rows:
@@ -192,9 +211,12 @@ def table(rows: list[dict], croco: dict | None) -> str:
             target = "–"
         else:
             target = f"≤ {r['target']:g}: {_verdict(r['seconds'], r['target'])}"
+            if "again_seconds" in r:
+                target += f"; again: {_verdict(r['again_seconds'], r['target'])}"
         lines.append(
             f"| {r['case']} | {r['params']} | {r['status']} | {r['iterations']} | {r['evaluations']} "
-            f"| {r['seconds']:.2f} | {_certification(r)} | {r['wall']:.2f} | {r['per_evaluation_ms']:.1f} "
+            f"| {r['seconds']:.2f} | {_again(r)} | {_certification(r)} | {r['wall']:.2f} "
+            f"| {r['per_evaluation_ms']:.1f} "
             f"| {r['values_ms']:.1f} / {r['jacobians_ms']:.1f} "
             f"| {r['energy']:.4f} | {target} | {_one_process(r)} |"
         )
@@ -210,16 +232,23 @@ def table(rows: list[dict], croco: dict | None) -> str:
             lines.append(f"| {r['case']} | {r['realtime']:.1f}x | ≥ {r['realtime_target']:g}x: {ok} |")
     pairs = [(a, b, target) for a, b, target in RATIOS if a in by and b in by]
     if pairs:
-        lines += ["", "| ratio | value | target |", "|---|---|---|"]
+        lines += ["", "| ratio | first solves | solves again | target |", "|---|---|---|---|"]
     for a, b, target in pairs:
         ratio = by[a]["seconds"] / by[b]["seconds"]
-        lines.append(f"| time of {a} / {b} | {ratio:.2f} | ≤ {target:g}: {_verdict(ratio, target)} |")
+        cells = f"{ratio:.2f} | –"
+        verdict = _verdict(ratio, target)
+        if "again_seconds" in by[a] and "again_seconds" in by[b]:
+            again = by[a]["again_seconds"] / by[b]["again_seconds"]
+            cells = f"{ratio:.2f} | {again:.2f}"
+            verdict += f"; again: {_verdict(again, target)}"
+        lines.append(f"| time of {a} / {b} | {cells} | ≤ {target:g}: {verdict} |")
     if croco is not None and "talos walk" in by:
-        ratio = by["talos walk"]["seconds"] / croco["seconds"]
+        ratio = by["talos walk"].get("again_seconds", by["talos walk"]["seconds"]) / croco["seconds"]
         lines += [
             "",
             f"Crocoddyl (FDDP, its own Talos-legs walk, {croco.get('nodes', '?')} nodes): {croco['seconds']:.3f} s, "
-            f"{croco.get('iterations', '?')} iterations; mjtraj's Talos walk takes {ratio:.0f}x as long "
+            f"{croco.get('iterations', '?')} iterations; mjtraj's Talos walk (solved again in its process: the "
+            f"script times Crocoddyl's solve alone, its libraries loaded) takes {ratio:.0f}x as long "
             "(a different problem: no hard friction cone, box torque limits, fixed timing, no energy criterion).",
         ]
     return "\n".join(lines) + "\n"
