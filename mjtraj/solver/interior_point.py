@@ -198,35 +198,51 @@ def _normal_matrix(M, B, weight, order, rows_at, cols, cols_at, blocks, blocks_t
                 M[c[i], c[j]] += product[i, j]
 
 
+# a group of rows with at most this many nonzeros is multiplied in a loop here, a larger one by BLAS:
+# on the arm at N = 40 (127 groups, 7231 nonzeros) BLAS's call per group made A x 0.029 ms where the
+# loops take 0.009; on a humanoid's single support (82 groups, 50853) 0.025 ms against 0.013
+LOOPED = 256
+
+
 @njit(cache=True)
 def _times(out, x, order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at):
     """out = A x, a dense product per group of rows with the same columns (A's nonzeros only);
     the groups as ``_patterns`` gives them (the transposed blocks unused here)."""
     for g in range(rows_at.size - 1):
-        nr, nc = rows_at[g + 1] - rows_at[g], cols_at[g + 1] - cols_at[g]
-        if nc == 0:
+        r0, nr = rows_at[g], rows_at[g + 1] - rows_at[g]
+        c0, nc = cols_at[g], cols_at[g + 1] - cols_at[g]
+        b0 = blocks_at[g]
+        if nr * nc > LOOPED:
+            y = blocks[b0 : blocks_at[g + 1]].reshape(nr, nc) @ x[cols[c0 : c0 + nc]]
             for i in range(nr):
-                out[order[rows_at[g] + i]] = 0.0
+                out[order[r0 + i]] = y[i]
             continue
-        block = blocks[blocks_at[g] : blocks_at[g + 1]].reshape(nr, nc)
-        y = block @ x[cols[cols_at[g] : cols_at[g + 1]]]
         for i in range(nr):
-            out[order[rows_at[g] + i]] = y[i]
+            acc = 0.0
+            row = b0 + i * nc
+            for j in range(nc):
+                acc += blocks[row + j] * x[cols[c0 + j]]
+            out[order[r0 + i]] = acc
 
 
 @njit(cache=True)
 def _times_transposed(out, y, order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at):
-    """out = Aᵀ y, by the same groups (the transposed blocks; the others unused here)."""
+    """out = Aᵀ y, by the same groups (the transposed blocks where BLAS takes the group)."""
     out[:] = 0.0
     for g in range(rows_at.size - 1):
-        nr, nc = rows_at[g + 1] - rows_at[g], cols_at[g + 1] - cols_at[g]
-        if nc == 0:
+        r0, nr = rows_at[g], rows_at[g + 1] - rows_at[g]
+        c0, nc = cols_at[g], cols_at[g + 1] - cols_at[g]
+        b0 = blocks_at[g]
+        if nr * nc > LOOPED:
+            x = blocks_t[b0 : blocks_at[g + 1]].reshape(nc, nr) @ y[order[r0 : r0 + nr]]
+            for i in range(nc):
+                out[cols[c0 + i]] += x[i]
             continue
-        block_t = blocks_t[blocks_at[g] : blocks_at[g + 1]].reshape(nc, nr)
-        x = block_t @ y[order[rows_at[g] : rows_at[g + 1]]]
-        c = cols[cols_at[g] : cols_at[g + 1]]
-        for i in range(nc):
-            out[c[i]] += x[i]
+        for i in range(nr):
+            yi = y[order[r0 + i]]
+            row = b0 + i * nc
+            for j in range(nc):
+                out[cols[c0 + j]] += blocks[row + j] * yi
 
 
 @njit(cache=True)
