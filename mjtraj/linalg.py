@@ -28,16 +28,19 @@ from numba import njit
 
 
 def stacked(x, count: int, shape: tuple) -> np.ndarray:
-    """x broadcast to (count, *shape) as a contiguous float array: the layout the kernels are
-    compiled for (a shared matrix, or a batch's slice, becomes one C array). An x already so
-    laid out comes back as a read-only view, as from the broadcast, without its cost (~5 µs,
-    70 000 calls in a G1 walk's solve)."""
+    """x broadcast to (count, *shape) as a read-only contiguous float array: the one layout the
+    kernels are compiled for (a shared matrix, or a batch's slice, becomes one C array). Read-only
+    always: numba compiles a kernel again for each mix of writable and read-only arguments, and
+    the mixes a solve met (a copy here, a view there) made three of kkt_on_rows and of
+    dual_active_set, 13 s of a fresh install's first planar walk. An x already so laid out comes
+    back as a view, without the broadcast's cost (~5 µs, 70 000 calls in a G1 walk's solve)."""
     full = (count, *shape)
     if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == full and x.flags.c_contiguous:
-        view = x.view()
-        view.flags.writeable = False
-        return view
-    return np.ascontiguousarray(np.broadcast_to(x, full), dtype=float)
+        out = x.view()
+    else:  # a new array, or a view of the broadcast (never x itself)
+        out = np.ascontiguousarray(np.broadcast_to(x, full), dtype=float)
+    out.flags.writeable = False
+    return out
 
 
 @njit(cache=True, inline="always")
