@@ -300,6 +300,25 @@ def test_an_active_set_that_is_not_the_optimum_is_refused():
     assert _on_active_set(P, q, A, b, G3, h3, np.array([0, 1, 2])) is None
 
 
+def test_a_batch_shared_or_per_problem_reaches_one_compiled_kernel():
+    """A batch's P and q shared (broadcast) or per problem, views or copies: the kernels get one
+    layout (mjtraj.linalg.stacked), so numba compiles each once (every mix of writable and
+    read-only arguments would be a compile of its own, seconds each on a fresh install)."""
+    from mjtraj.contact import _on_active_sets
+    from mjtraj.linalg import kkt_on_rows
+
+    P, q = np.eye(2), np.array([-1.0, 0.0])
+    A, b = np.zeros((2, 0, 2)), np.zeros((2, 0))
+    G, h = np.stack([np.eye(2)] * 2), np.array([[0.5, 1.0], [0.5, 1.0]])
+    rows = [np.array([0]), np.array([0])]
+    shared = _on_active_sets(P, q, A, b, G, h, rows)
+    each = _on_active_sets(np.stack([P, P]), np.stack([q, q]), A, b, G, h, rows)
+    for one, other in zip(shared, each, strict=True):
+        np.testing.assert_allclose(one.x, [0.5, 0.0])
+        np.testing.assert_array_equal(one.x, other.x)
+    assert len(kkt_on_rows.signatures) == 1, kkt_on_rows.signatures
+
+
 def test_the_dual_active_set_method_gives_the_interior_point_solution(biped, rng, monkeypatch):
     """Where no last active set serves, QP (14) and the margin LP go to the dual active-set method
     (and the KKT system on the active set it finds): forces, torques, margins and derivatives equal
