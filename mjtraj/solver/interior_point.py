@@ -204,14 +204,18 @@ def _normal_matrix(M, B, weight, order, rows_at, cols, cols_at, blocks, blocks_t
 LOOPED = 256
 
 
+@njit(cache=True, inline="always")
+def _group(g, rows_at, cols_at, blocks_at):
+    """Group g's first row and row count, first column and column count, and first block entry."""
+    return rows_at[g], rows_at[g + 1] - rows_at[g], cols_at[g], cols_at[g + 1] - cols_at[g], blocks_at[g]
+
+
 @njit(cache=True)
 def _times(out, x, order, rows_at, cols, cols_at, blocks, blocks_t, blocks_at):
     """out = A x, a dense product per group of rows with the same columns (A's nonzeros only);
     the groups as ``_patterns`` gives them (the transposed blocks unused here)."""
     for g in range(rows_at.size - 1):
-        r0, nr = rows_at[g], rows_at[g + 1] - rows_at[g]
-        c0, nc = cols_at[g], cols_at[g + 1] - cols_at[g]
-        b0 = blocks_at[g]
+        r0, nr, c0, nc, b0 = _group(g, rows_at, cols_at, blocks_at)
         if nr * nc > LOOPED:
             y = blocks[b0 : blocks_at[g + 1]].reshape(nr, nc) @ x[cols[c0 : c0 + nc]]
             for i in range(nr):
@@ -230,9 +234,7 @@ def _times_transposed(out, y, order, rows_at, cols, cols_at, blocks, blocks_t, b
     """out = Aᵀ y, by the same groups (the transposed blocks where BLAS takes the group)."""
     out[:] = 0.0
     for g in range(rows_at.size - 1):
-        r0, nr = rows_at[g], rows_at[g + 1] - rows_at[g]
-        c0, nc = cols_at[g], cols_at[g + 1] - cols_at[g]
-        b0 = blocks_at[g]
+        r0, nr, c0, nc, b0 = _group(g, rows_at, cols_at, blocks_at)
         if nr * nc > LOOPED:
             x = blocks_t[b0 : blocks_at[g + 1]].reshape(nc, nr) @ y[order[r0 : r0 + nr]]
             for i in range(nc):
