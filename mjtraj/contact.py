@@ -528,8 +528,8 @@ class ContactDynamics:
 
         A solution of (14) itself is then solved again as the KKT system on its active rows
         (``_on_active_sets``), kept where that is the optimum: piqp stops on its residuals, and
-        along a flat valley of (14) (cond P ~ 1e5 on the planar biped) its forces still lie 1e-4 N
-        off the optimum, which a KKT solve on the sample's rows at the next call would find
+        along a flat valley of (14) (cond P 7e4 at a planar-biped sample) its forces lay 6.9e-5 N off
+        the optimum, which a KKT solve on the sample's rows at the next call would find
         instead: the same state would get other forces by the path it came."""
         qp = self._dense("qp").solve(P, c, G, h, E, e)
         for settings in ({"eps_abs": 1e-8, "eps_rel": 1e-8}, {"eps_abs": 1e-6, "eps_rel": 1e-6}):
