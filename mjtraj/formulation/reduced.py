@@ -146,10 +146,8 @@ class ReducedFormulation(TrajectoryFormulation):
         J = dZ[..., :-1].transpose(1, 0, 2, 3).reshape(S, 3 * nz, -1)  # the knots' columns of each sample
         blocks = J.transpose(0, 2, 1) @ local @ J
         n = self.n_params
-        index = columns.index[:, :-1]  # padded with n: a column that is dropped
-        H = np.zeros((n + 1, n + 1))
-        np.add.at(H, (index[:, :, None], index[:, None, :]), blocks)
-        return H[:n, :n], np.array([n - 1])
+        knots = Columns(columns.index[:, :-1], n)  # padded with n: a column that is dropped
+        return knots.square(blocks), np.array([n - 1])
 
     def row_counts(self, p: np.ndarray) -> tuple[int, int, int]:
         """How many inequality rows c, domain rows d and kink terms an evaluation at p has (the
