@@ -139,30 +139,21 @@ class HermiteSampler:
     grid: Grid
 
     @cached_property
-    def _parts(self) -> tuple[np.ndarray, np.ndarray]:
-        """(P, rows): P[d, r'] (3, 3, S, 6) with sample^(d) = Σ_r' h^(r'-d) P[d, r'] · knots[rows],
-        where slot 3j + r of a sample reads knot row 3(k + j) + r of its phase k (r' = r: P[d, r']
-        is zero off the slots of order r')."""
+    def _basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The Hermite basis (3, S, 6) at every sample for d = 0, 1, 2 (slot 3j + r of a sample:
+        knot row 3(k + j) + r of its phase k), each slot's power r - d of h, and the knot rows
+        (S, 6) each sample reads."""
         g = self.grid
-        slot_order = np.tile(np.arange(3), 2)  # r of slot 3j + r
-        parts = np.zeros((3, 3, g.size, 6))
-        for d in range(3):
-            basis = hermite_basis(g.s, d)  # (S, 6): slots 3j + r
-            for r in range(3):
-                parts[d, r][:, slot_order == r] = basis[:, slot_order == r]
+        basis = np.stack([hermite_basis(g.s, d) for d in range(3)])
+        powers = (np.tile(np.arange(3), 2)[None, :] - np.arange(3)[:, None]).astype(float)  # (3, 6)
         rows = 3 * g.phase[:, None] + np.arange(6)[None, :]
-        return parts, rows
+        return basis, powers[:, None, :], rows
 
     def local(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """W[d] (3, S, 6), dW[d]/dh and the knot rows (S, 6) they read, for phase duration h:
         sample^(d)_s = W[d, s] @ knots[rows[s]]."""
-        parts, rows = self._parts
-        powers = np.arange(3)[None, :] - np.arange(3)[:, None]  # r - d
-        scale = h ** powers.astype(float)
-        dscale = powers * h ** (powers - 1.0)
-        W = np.einsum("dr,drij->dij", scale, parts)
-        dW = np.einsum("dr,drij->dij", dscale, parts)
-        return W, dW, rows
+        basis, powers, rows = self._basis
+        return basis * h**powers, basis * (powers * h ** (powers - 1.0)), rows
 
     def sample(self, knots: np.ndarray, t_f: float) -> np.ndarray:
         """(3, S, n_coord): value, first and second time derivative at every sample."""
