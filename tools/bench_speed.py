@@ -9,13 +9,14 @@ solver's time per evaluation, a values-only and a with-Jacobians evaluation at t
 (best of 5), and the energy; then the same solve again in the same process ("again": without
 what a process pays once, the solver's lazy imports and its compiled kernels loaded from numba's
 cache), the work alone, as a sweep's or design loop's later solves and as Crocoddyl's solve is
-timed. Every case is solved as a task asks by default (``workers =
-"auto"``: a walk's segments evaluated side by side, a phase's Hessian gradients shared, in as
-many processes as CPUs: mjtraj.formulation.workers) and again in one process, its solve time
-given both ways (the same numbers); the targets are judged on the first. Then the QP
-controller's real-time factor on the plans of the planar and humanoid walks, and the scaling
-ratios (the arm at N = 40 against N = 10, the planar walk with two steps against one), of the
-first solves and of the solves again. Where
+timed: the best of up to 5 such solves, as many as fit in 2 s. Every case is solved as a task
+asks by default (``workers = "auto"``: a walk's segments evaluated side by side, a phase's
+Hessian gradients shared, in as many processes as CPUs: mjtraj.formulation.workers) and again
+in one process, its solve time given both ways (the same numbers); the targets are judged on
+both the first solve and the solves again. Then the QP controller's real-time factor on the
+plans of the planar and humanoid walks, and the scaling ratios (the arm at N = 40 against
+N = 10, the planar walk with two steps against one), of the first solves and of the solves
+again. Where
 ``--croco`` names a Python with Crocoddyl (recipe: tools/peers/README.md), its own Talos-legs
 walk is timed in the same run and the ratio to mjtraj's Talos walk printed. ``--tolerance TOL``
 solves every case to that stationarity tolerance instead of its task's (and up to 5000
@@ -109,6 +110,9 @@ def _best(fn, x0, repeat: int = 5) -> float:
     return best
 
 
+AGAIN_SOLVES, AGAIN_SECONDS = 5, 2.0  # "solve again": the best of up to this many, while they fit in this time
+
+
 def _case(label: str, workers: int | str | None = None) -> dict:
     """One case as its task asks, or with its segments evaluated by ``workers`` processes."""
     name, n, steps, target, hessian = CASES[label]
@@ -141,12 +145,17 @@ def _case(label: str, workers: int | str | None = None) -> dict:
         "target": target,
     }
     # again in the same process: the first solve pays for what a process loads once (the solver's
-    # lazy imports, its compiled kernels from numba's cache: 0.4 s of the arm's 1.0 s at N = 40,
-    # none at N = 10, which the interior point does not serve), the second is the work alone, as
-    # in a sweep or design loop and as the Crocoddyl script times its solve
-    again = optimize(task, n_phases=n).summary()
-    out["again_seconds"] = again["seconds"] - again.get("certification", {}).get("seconds", 0.0)
-    out["again_same"] = again["iterations"] == s["iterations"] and again["energy"] == s["energy"]
+    # lazy imports, numba's compiler and its compiled kernels from its cache: 0.35 s of the arm's
+    # first solve at N = 40, none at N = 10, where the interior point does not serve), the later
+    # ones are the work alone, as in a sweep or design loop and as the Crocoddyl script times its
+    # solve; the best of AGAIN_SOLVES (or of those that fit in AGAIN_SECONDS): a single solve of the
+    # arm at N = 10 (0.06 s) read 0.12 s in one run, which made its N = 40 ratio 4.5 instead of 7.5
+    times, same = [], True
+    while len(times) < AGAIN_SOLVES and (not times or sum(times) + times[-1] <= AGAIN_SECONDS):
+        again = optimize(task, n_phases=n).summary()
+        times.append(again["seconds"] - again.get("certification", {}).get("seconds", 0.0))
+        same = same and again["iterations"] == s["iterations"] and again["energy"] == s["energy"]
+    out["again_seconds"], out["again_solves"], out["again_same"] = min(times), len(times), same
     if label in SIMULATED:
         arrays = trajectory_arrays(run, periods=2 * task.walk.simulated_cycles)
         options, _ = sim_options(task.validation)
@@ -186,7 +195,9 @@ def _again(r: dict) -> str:
     if "again_seconds" not in r:
         return "–"
     same = "" if r["again_same"] else ": NOT the same iterates"
-    return f"{r['again_seconds']:.2f}{same}"
+    solves = r.get("again_solves", 1)
+    best = f" (best of {solves})" if solves > 1 else ""
+    return f"{r['again_seconds']:.2f}{best}{same}"
 
 
 def _verdict(value: float, target: float | None) -> str:

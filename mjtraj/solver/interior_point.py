@@ -56,8 +56,8 @@ def solve(
     ε_abs + ε_rel times the size of the terms they sum. ``start``: the ``interior`` of the solution
     of a QP with the same rows, terms and box that differs in h (a second-order correction's
     margins), from which this one starts: its δ and s, its multipliers and the slacks h - Gδ, each
-    at least ``WARM_SHIFT`` (on 21 corrections captured from the humanoid's single support, 8
-    iterations on average where the cold start takes 19)."""
+    at least ``WARM_SHIFT`` (on the 84 corrections of a humanoid's single support at N = 10, 14.8
+    iterations on average where the cold start takes 17.6)."""
     B, c, h, a, lo, hi = (np.ascontiguousarray(x, dtype=float) for x in (B, c, h, a, lo, hi))
     G, K = (np.ascontiguousarray(x, dtype=float).reshape(-1, c.size) for x in (G, K))
     groups = _patterns(G, K)  # the rows: G's, then the terms'
