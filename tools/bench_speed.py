@@ -26,7 +26,10 @@ source tree, e.g. ``git worktree add /tmp/base REV``), every case also runs on t
 task files, at the same time as on this one (one process per core, one BLAS thread each, this
 code in one process too; then this code alone, as the task asks and in one process), and a
 second table compares them: iterations, solve time, certification and all-in time, time per evaluation,
-energy, and the ratios. Times are this machine's; read the ratios where it is noisy.
+energy, and the ratios. Before any timing, every case is solved once, untimed, in a process of its
+own (``--no-warm`` skips it): the first run after an install or a change of a kernel compiles
+numba's kernels into its cache (tens of seconds), which would otherwise land in whichever timed
+solve first meets each kernel. Times are this machine's; read the ratios where it is noisy.
 """
 
 from __future__ import annotations
@@ -163,6 +166,18 @@ def _case(label: str, workers: int | str | None = None) -> dict:
         out["realtime"] = sim.realtime_factor
         out["realtime_target"] = SIMULATED[label]
     return out
+
+
+def _warm(labels: list[str]) -> None:
+    """Each case solved once (and simulated where the bench simulates it), untimed: numba's kernels
+    compiled into its cache, so that no timed solve pays for compiling them."""
+    for label in labels:
+        name, n, steps, _, hessian = CASES[label]
+        task = _task(name, steps, hessian)
+        run = optimize(task, n_phases=n)
+        if label in SIMULATED:
+            arrays = trajectory_arrays(run, periods=2 * task.walk.simulated_cycles)
+            simulate(run.formulation.robot.nominal, Plan.from_arrays(arrays), sim_options(task.validation)[0])
 
 
 def _croco(python: str) -> dict | None:
@@ -330,6 +345,8 @@ def main() -> None:
     parser.add_argument(
         "--tolerance", type=float, help="solve every case to this stationarity tolerance (up to 5000 iterations)"
     )
+    parser.add_argument("--no-warm", action="store_true", help="skip the untimed solve of every case first")
+    parser.add_argument("--warm", help=argparse.SUPPRESS)  # comma-separated cases to solve once, untimed
     parser.add_argument("--one", help=argparse.SUPPRESS)  # a single case, its row as JSON (for --baseline)
     parser.add_argument("--code", help=argparse.SUPPRESS)  # the tree whose mjtraj --one times (read at import)
     parser.add_argument("--workers", help=argparse.SUPPRESS)  # --one: the case with this many processes
@@ -338,6 +355,9 @@ def main() -> None:
         parser.error(f"--tolerance {args.tolerance}: must lie in (0, 1)")
     global TOLERANCE
     TOLERANCE = args.tolerance
+    if args.warm:
+        _warm(args.warm.split(","))
+        return
     if args.one:
         workers = None if args.workers is None else args.workers if args.workers == "auto" else int(args.workers)
         print(json.dumps(_case(args.one, workers), default=float))
@@ -348,6 +368,12 @@ def main() -> None:
     unknown = [c for c in labels if c not in CASES]
     if unknown:
         parser.error(f"unknown case(s) {', '.join(unknown)}; cases: {', '.join(CASES)}")
+    if not args.no_warm:
+        print("bench_speed: solving every case once, untimed (numba's kernels into its cache)", file=sys.stderr)
+        started = time.perf_counter()
+        if subprocess.run([sys.executable, __file__, "--warm", ",".join(labels)]).returncode:
+            raise SystemExit("bench_speed: the untimed first solves failed (see above)")
+        print(f"bench_speed: warmed in {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
     rows, base = [], []
     for label in labels:
         if args.baseline is None:
