@@ -151,8 +151,8 @@ def _case(label: str, workers: int | str | None = None) -> dict:
     # lazy imports, numba's compiler and its compiled kernels from its cache: 0.35 s of the arm's
     # first solve at N = 40, none at N = 10, where the interior point does not serve), the later
     # ones are the work alone, as in a sweep or design loop and as the Crocoddyl script times its
-    # solve; the best of AGAIN_SOLVES (or of those that fit in AGAIN_SECONDS): a single solve of the
-    # arm at N = 10 (0.06 s) read 0.12 s in one run, which made its N = 40 ratio 4.5 instead of 7.5
+    # solve; the best of AGAIN_SOLVES (or of those that fit in AGAIN_SECONDS): one short solve can
+    # read twice its time on this noisy machine
     times, same = [], True
     while len(times) < AGAIN_SOLVES and (not times or sum(times) + times[-1] <= AGAIN_SECONDS):
         again = optimize(task, n_phases=n).summary()
@@ -160,12 +160,15 @@ def _case(label: str, workers: int | str | None = None) -> dict:
         same = same and again["iterations"] == s["iterations"] and again["energy"] == s["energy"]
     out["again_seconds"], out["again_solves"], out["again_same"] = min(times), len(times), same
     if label in SIMULATED:
-        arrays = trajectory_arrays(run, periods=2 * task.walk.simulated_cycles)
-        options, _ = sim_options(task.validation)
-        sim = simulate(run.formulation.robot.nominal, Plan.from_arrays(arrays), options)
-        out["realtime"] = sim.realtime_factor
+        out["realtime"] = _simulated(run, task).realtime_factor
         out["realtime_target"] = SIMULATED[label]
     return out
+
+
+def _simulated(run, task):
+    """The plan of a walk's run tracked in MuJoCo over two cycles by the task's controller."""
+    arrays = trajectory_arrays(run, periods=2 * task.walk.simulated_cycles)
+    return simulate(run.formulation.robot.nominal, Plan.from_arrays(arrays), sim_options(task.validation)[0])
 
 
 def _warm(labels: list[str]) -> None:
@@ -176,8 +179,7 @@ def _warm(labels: list[str]) -> None:
         task = _task(name, steps, hessian)
         run = optimize(task, n_phases=n)
         if label in SIMULATED:
-            arrays = trajectory_arrays(run, periods=2 * task.walk.simulated_cycles)
-            simulate(run.formulation.robot.nominal, Plan.from_arrays(arrays), sim_options(task.validation)[0])
+            _simulated(run, task)
 
 
 def _croco(python: str) -> dict | None:
@@ -210,8 +212,7 @@ def _again(r: dict) -> str:
     if "again_seconds" not in r:
         return "–"
     same = "" if r["again_same"] else ": NOT the same iterates"
-    solves = r.get("again_solves", 1)
-    best = f" (best of {solves})" if solves > 1 else ""
+    best = f" (best of {r['again_solves']})" if r["again_solves"] > 1 else ""
     return f"{r['again_seconds']:.2f}{best}{same}"
 
 
