@@ -26,8 +26,8 @@ source tree, e.g. ``git worktree add /tmp/base REV``), every case also runs on t
 task files, at the same time as on this one (one process per core, one BLAS thread each, this
 code in one process too; then this code alone, as the task asks and in one process), and a
 second table compares them: iterations, solve time, certification and all-in time, time per evaluation,
-energy, and the ratios. Before any timing, every case is solved once, untimed, in a process of its
-own (``--no-warm`` skips it): the first run after an install or a change of a kernel compiles
+energy, and the ratios. Before any timing, every case is solved once, untimed, on each tree, in a
+process of its own (``--no-warm`` skips it): the first run after an install or a change of a kernel compiles
 numba's kernels into its cache (tens of seconds), which would otherwise land in whichever timed
 solve first meets each kernel. Times are this machine's; read the ratios where it is noisy.
 """
@@ -372,8 +372,10 @@ def main() -> None:
     if not args.no_warm:
         print("bench_speed: solving every case once, untimed (numba's kernels into its cache)", file=sys.stderr)
         started = time.perf_counter()
-        if subprocess.run([sys.executable, __file__, "--warm", ",".join(labels)]).returncode:
-            raise SystemExit("bench_speed: the untimed first solves failed (see above)")
+        for code in [ROOT] + ([] if args.baseline is None else [args.baseline]):  # each tree has its own cache
+            command = [sys.executable, __file__, "--code", str(code), "--warm", ",".join(labels)]
+            if subprocess.run(command).returncode:
+                raise SystemExit(f"bench_speed: the untimed first solves failed on {code} (see above)")
         print(f"bench_speed: warmed in {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
     rows, base = [], []
     for label in labels:
